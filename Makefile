@@ -1,0 +1,38 @@
+# motionc - two commands on a fresh machine: `make demo` and `make test`.
+PYTHON ?= python3
+VENV   ?= .venv
+PY     := $(VENV)/bin/python
+STAMP  := $(VENV)/.installed-stamp
+
+.PHONY: demo test bench lint samples clean
+
+$(STAMP): pyproject.toml
+	@$(PYTHON) -c 'import sys; assert sys.version_info >= (3, 11), "motionc needs Python >= 3.11"'
+	$(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install --quiet --upgrade pip
+	$(PY) -m pip install --quiet -e '.[test]'
+	@touch $@
+
+## demo: install, compile the bundled box-lift clip onto the bundled robot, print a summary
+demo: $(STAMP)
+	@mkdir -p outputs
+	$(VENV)/bin/motionc compile mocap/box_lift.bvh --robot ruina -o outputs/box_lift.ruina.h5 --force
+	$(VENV)/bin/motionc inspect outputs/box_lift.ruina.h5
+
+## test: the whole suite (slow cases included)
+test: $(STAMP)
+	$(PY) -m pytest -q
+
+## bench: speed and accuracy benchmarks (medians over repeats), results in outputs/bench/
+bench: $(STAMP)
+	$(PY) benchmarks/run.py
+
+lint: $(STAMP)
+	$(VENV)/bin/ruff check motionc tests benchmarks
+
+## samples: regenerate mocap/*.bvh from motionc.mocapgen
+samples: $(STAMP)
+	$(VENV)/bin/motionc samples -o mocap
+
+clean:
+	rm -rf $(VENV) outputs/*.h5 outputs/bench

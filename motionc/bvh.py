@@ -1,0 +1,392 @@
+"""BVH reader and vectorised forward kinematics.
+
+`read_bvh(path)` parses any channel layout on any joint (position and rotation channels in any order),
+End Sites (kept as channel-less joints named `<parent>.end`), CRLF/LF/CR line endings, tabs, unindented
+lines and any number format Python's float() accepts. `forward_kinematics(clip, scale)` gives the world
+pose of every joint for all frames at once: the Python loop runs over joints, never over frames.
+
+Rotation channels compose in the order listed: `Zrotation Xrotation Yrotation` means
+R_local = Rz(a) @ Rx(b) @ Ry(c) (angles in degrees in the file).
+Root position channels: BVH exporters disagree whether they replace the OFFSET or add to it. We treat
+them as replacing the OFFSET when the first frame's position is closer to the OFFSET than to zero, as
+added to it otherwise (this only moves the whole skeleton; everything downstream is pelvis-relative).
+Position channels on non-root joints are added to the OFFSET.
+"""
+
+from __future__ import annotations
+
+import hashlib
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from .errors import MotioncError
+from .so3 import axis_rotation
+
+_AXES = {"X": 0, "Y": 1, "Z": 2}
+_CHANNELS = {f"{a}{kind}" for a in "XYZ" for kind in ("position", "rotation")}
+MAX_FRAMES = 10_000_000
+MAX_JOINTS = 10_000
+
+
+@dataclass(frozen=True)
+class Skeleton:
+    """Joint tree. Joints are in file order, so a parent always precedes its children."""
+
+    names: tuple[str, ...]
+    parents: np.ndarray  # (J,) int, -1 for the root
+    offsets: np.ndarray  # (J, 3) file units, relative to the parent
+    channels: tuple[tuple[str, ...], ...]  # per joint, e.g. ("Zrotation", "Xrotation", "Yrotation")
+    channel_start: np.ndarray  # (J,) int, first column of the joint in the motion matrix
+
+    def index(self, name: str) -> int:
+        return self.names.index(name)
+
+
+@dataclass(frozen=True)
+class Clip:
+    """A parsed BVH file: skeleton, raw motion (frames x channels, file units and degrees), timing."""
+
+    path: Path
+    sha256: str
+    skeleton: Skeleton
+    motion: np.ndarray  # (F, C) float64
+    frame_time: float  # s
+    motion_line: int  # 1-based line of the first motion row (for error messages)
+
+    @property
+    def fps(self) -> float:
+        return 1.0 / self.frame_time
+
+    @property
+    def n_frames(self) -> int:
+        return self.motion.shape[0]
+
+
+@dataclass(frozen=True)
+class GlobalPoses:
+    """World poses of every joint on every frame."""
+
+    R: np.ndarray  # (F, J, 3, 3) world rotation
+    p: np.ndarray  # (F, J, 3) world position, metres (after scaling)
+
+
+def _tokens(lines: list[str], start: int, stop: int):
+    for ln in range(start, stop):
+        for tok in lines[ln].split():
+            yield tok, ln + 1
+
+
+def _float(tok: str, path: Path, line: int, what: str) -> float:
+    try:
+        v = float(tok)
+    except ValueError:
+        raise MotioncError(f"expected a number for {what}, found '{tok[:40]}'", path, line) from None
+    if not np.isfinite(v):
+        raise MotioncError(f"{what} is not finite ('{tok[:40]}')", path, line)
+    return v
+
+
+def read_bvh(path: str | Path) -> Clip:
+    """Parse a BVH file. Raises MotioncError (file and line) on anything malformed."""
+    path = Path(path)
+    try:
+        raw = path.read_bytes()
+    except FileNotFoundError:
+        raise MotioncError("file not found", path) from None
+    except IsADirectoryError:
+        raise MotioncError("is a directory, not a BVH file", path) from None
+    except OSError as exc:
+        raise MotioncError(f"cannot read: {exc.strerror}", path) from None
+    sha = hashlib.sha256(raw).hexdigest()
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError:
+        text = raw.decode("latin-1")
+    if "\x00" in text[:65536]:
+        raise MotioncError("not a text file (NUL bytes)", path)
+    lines = text.replace("\r\n", "\n").replace("\r", "\n").split("\n")
+
+    motion_ln = None
+    for i, line in enumerate(lines):
+        if line.strip().upper().startswith("MOTION"):
+            motion_ln = i
+            break
+    if motion_ln is None:
+        raise MotioncError("no MOTION section (not a BVH file?)", path)
+
+    names: list[str] = []
+    parents: list[int] = []
+    offsets: list[tuple[float, float, float]] = []
+    channels: list[tuple[str, ...]] = []
+    it = _tokens(lines, 0, motion_ln)
+
+    def nxt(expect: str) -> tuple[str, int]:
+        try:
+            return next(it)
+        except StopIteration:
+            raise MotioncError(f"unexpected end of HIERARCHY, expected {expect}", path, motion_ln + 1) from None
+
+    tok, ln = nxt("HIERARCHY")
+    if tok.upper() != "HIERARCHY":
+        raise MotioncError(f"expected HIERARCHY, found '{tok[:40]}'", path, ln)
+    stack: list[int] = []
+    pending_parent = -1
+    seen_root = False
+    while True:
+        try:
+            tok, ln = next(it)
+        except StopIteration:
+            break
+        up = tok.upper()
+        if up in ("ROOT", "JOINT"):
+            if up == "ROOT" and (seen_root or stack):
+                raise MotioncError("more than one ROOT (only one skeleton per file is supported)", path, ln)
+            if up == "JOINT" and not stack:
+                raise MotioncError("JOINT outside of ROOT", path, ln)
+            seen_root = True
+            name, _ = nxt("a joint name")
+            if name == "{":
+                raise MotioncError(f"{tok} without a name", path, ln)
+            if name in names:
+                raise MotioncError(f"duplicate joint name '{name}'", path, ln)
+            names.append(name)
+            parents.append(stack[-1] if stack else -1)
+            offsets.append((0.0, 0.0, 0.0))
+            channels.append(())
+            pending_parent = len(names) - 1
+            b, bln = nxt("{")
+            if b != "{":
+                raise MotioncError(f"expected '{{' after {tok} {name}, found '{b[:40]}'", path, bln)
+            stack.append(pending_parent)
+        elif up == "END":
+            site, sln = nxt("Site")
+            if site.upper() != "SITE":
+                raise MotioncError(f"expected 'End Site', found 'End {site[:40]}'", path, sln)
+            if not stack:
+                raise MotioncError("End Site outside of a joint", path, ln)
+            base = names[stack[-1]] + ".end"
+            name = base
+            k = 1
+            while name in names:
+                k += 1
+                name = f"{base}{k}"
+            names.append(name)
+            parents.append(stack[-1])
+            offsets.append((0.0, 0.0, 0.0))
+            channels.append(())
+            b, bln = nxt("{")
+            if b != "{":
+                raise MotioncError(f"expected '{{' after End Site, found '{b[:40]}'", path, bln)
+            stack.append(len(names) - 1)
+        elif up == "OFFSET":
+            if not stack:
+                raise MotioncError("OFFSET outside of a joint", path, ln)
+            vals = []
+            for _ in range(3):
+                vt, vln = nxt("a number")
+                vals.append(_float(vt, path, vln, "OFFSET"))
+            offsets[stack[-1]] = (vals[0], vals[1], vals[2])
+        elif up == "CHANNELS":
+            if not stack:
+                raise MotioncError("CHANNELS outside of a joint", path, ln)
+            if names[stack[-1]].endswith(".end") and parents[stack[-1]] >= 0 and not channels[stack[-1]]:
+                pass
+            ntok, nln = nxt("a channel count")
+            try:
+                n = int(ntok)
+            except ValueError:
+                raise MotioncError(f"expected a channel count, found '{ntok[:40]}'", path, nln) from None
+            if not 0 <= n <= 6:
+                raise MotioncError(f"channel count must be 0..6, found {n}", path, nln)
+            chans = []
+            for _ in range(n):
+                c, cln = nxt("a channel name")
+                canon = c[0].upper() + c[1:].lower() if c else c
+                if canon not in _CHANNELS:
+                    raise MotioncError(f"unknown channel '{c[:40]}'", path, cln)
+                if canon in chans:
+                    raise MotioncError(f"channel '{c}' listed twice", path, cln)
+                chans.append(canon)
+            channels[stack[-1]] = tuple(chans)
+        elif tok == "}":
+            if not stack:
+                raise MotioncError("unbalanced '}'", path, ln)
+            stack.pop()
+        else:
+            raise MotioncError(f"unexpected '{tok[:40]}' in HIERARCHY", path, ln)
+        if len(names) > MAX_JOINTS:
+            raise MotioncError(f"more than {MAX_JOINTS} joints", path, ln)
+    if stack:
+        raise MotioncError("HIERARCHY ends with an unclosed '{'", path, motion_ln + 1)
+    if not names:
+        raise MotioncError("HIERARCHY has no ROOT", path, motion_ln + 1)
+
+    # MOTION header: "Frames: N" and "Frame Time: t", tolerant of spacing.
+    hdr = _tokens(lines, motion_ln + 1, len(lines))
+    n_frames = frame_time = None
+    data_ln = motion_ln + 1
+    want = ["FRAMES:", "FRAME", "TIME:"]
+    got: list[tuple[str, int]] = []
+    for tok, ln in hdr:
+        got.append((tok, ln))
+        if len(got) == 2:
+            break
+    if len(got) < 2 or got[0][0].upper() != "FRAMES:":
+        raise MotioncError("expected 'Frames: N' after MOTION", path, got[0][1] if got else motion_ln + 2)
+    try:
+        n_frames = int(got[0 + 1][0])
+    except ValueError:
+        raise MotioncError(f"bad frame count '{got[1][0][:40]}'", path, got[1][1]) from None
+    ft_line = got[1][1]
+    rest = []
+    for tok, ln in hdr:
+        rest.append((tok, ln))
+        if len(rest) == 3:
+            break
+    if len(rest) < 3 or [t.upper() for t, _ in rest[:2]] != want[1:]:
+        raise MotioncError("expected 'Frame Time: t' after 'Frames:'", path, ft_line + 1)
+    frame_time = _float(rest[2][0], path, rest[2][1], "Frame Time")
+    if frame_time <= 0:
+        raise MotioncError(f"Frame Time must be positive, found {frame_time}", path, rest[2][1])
+    if n_frames < 0 or n_frames > MAX_FRAMES:
+        raise MotioncError(f"frame count {n_frames} out of range", path, got[1][1])
+    data_ln = rest[2][1]  # numbers start after this token's line (possibly on it: handled below)
+
+    n_ch = sum(len(c) for c in channels)
+    tail_first = lines[data_ln - 1].split()
+    # tokens after the Frame Time value on its own line (rare, but legal whitespace-wise)
+    idx = [t.upper() for t in tail_first].index("TIME:") + 2 if "TIME:" in [t.upper() for t in tail_first] else 0
+    body = " ".join(tail_first[idx:]) + "\n" + "\n".join(lines[data_ln:])
+    toks = body.split()
+    expected = n_frames * n_ch
+    if len(toks) < expected:
+        have = len(toks) // n_ch if n_ch else 0
+        raise MotioncError(
+            f"motion section truncated: header says {n_frames} frames of {n_ch} channels, "
+            f"found {len(toks)} values ({have} complete frames)", path, data_ln + 1)
+    if len(toks) > expected:
+        raise MotioncError(f"motion section has {len(toks) - expected} values more than "
+                           f"{n_frames} frames x {n_ch} channels", path, _row_line(lines, data_ln, toks, expected))
+    try:
+        motion = np.array(toks, dtype=np.float64).reshape(n_frames, n_ch)
+    except ValueError:
+        bad_i = next(i for i, t in enumerate(toks) if not _is_float(t))
+        row = bad_i // n_ch if n_ch else 0
+        raise MotioncError(f"non-numeric value '{toks[bad_i][:40]}' in motion frame {row}",
+                           path, _row_line(lines, data_ln, toks, bad_i)) from None
+    if not np.all(np.isfinite(motion)):
+        bad_i = int(np.flatnonzero(~np.isfinite(motion.ravel()))[0])
+        row = bad_i // n_ch
+        raise MotioncError(f"non-finite value ({motion.ravel()[bad_i]}) in motion frame {row}, channel "
+                           f"{bad_i % n_ch}", path, _row_line(lines, data_ln, toks, bad_i))
+
+    starts = np.cumsum([0] + [len(c) for c in channels])[:-1]
+    skel = Skeleton(tuple(names), np.array(parents, dtype=int), np.array(offsets, dtype=float),
+                    tuple(channels), starts.astype(int))
+    return Clip(path=path, sha256=sha, skeleton=skel, motion=motion, frame_time=frame_time,
+                motion_line=data_ln + 1)
+
+
+def _is_float(t: str) -> bool:
+    try:
+        float(t)
+        return True
+    except ValueError:
+        return False
+
+
+def _row_line(lines: list[str], data_ln: int, toks: list[str], index: int) -> int:
+    """1-based line number holding token `index` of the motion body (counted lazily, errors only)."""
+    count = 0
+    for ln in range(data_ln - 1, len(lines)):
+        count += len(lines[ln].split()) if ln >= data_ln else 0
+        if count > index:
+            return ln + 1
+    return len(lines)
+
+
+def local_transforms(clip: Clip, scale: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
+    """Per-joint local rotations (F, J, 3, 3) and translations (F, J, 3) in metres (file units x scale)."""
+    sk, m = clip.skeleton, clip.motion
+    F, J = m.shape[0], len(sk.names)
+    R = np.broadcast_to(np.eye(3), (F, J, 3, 3)).copy()
+    t = np.broadcast_to(sk.offsets * scale, (F, J, 3)).copy()
+    for j, chans in enumerate(sk.channels):
+        if not chans:
+            continue
+        c0 = sk.channel_start[j]
+        pos_cols = [(c0 + k, _AXES[c[0]]) for k, c in enumerate(chans) if c.endswith("position")]
+        if pos_cols:
+            pos = np.zeros((F, 3))
+            for col, ax in pos_cols:
+                pos[:, ax] = m[:, col] * scale
+            if sk.parents[j] < 0 and F > 0:
+                off = sk.offsets[j] * scale
+                absolute = np.linalg.norm(pos[0] - off) < np.linalg.norm(pos[0])
+                t[:, j] = pos if absolute else off + pos
+            else:
+                t[:, j] += pos
+        Rj = None
+        for k, c in enumerate(chans):
+            if c.endswith("rotation"):
+                Rk = axis_rotation(_AXES[c[0]], np.deg2rad(m[:, c0 + k]))
+                Rj = Rk if Rj is None else Rj @ Rk
+        if Rj is not None:
+            R[:, j] = Rj
+    return R, t
+
+
+def forward_kinematics(clip: Clip, scale: float = 1.0) -> GlobalPoses:
+    """World rotation and position (metres) of every joint on every frame, vectorised over frames."""
+    R_loc, t_loc = local_transforms(clip, scale)
+    parents = clip.skeleton.parents
+    R = np.empty_like(R_loc)
+    p = np.empty_like(t_loc)
+    for j, par in enumerate(parents):
+        if par < 0:
+            R[:, j] = R_loc[:, j]
+            p[:, j] = t_loc[:, j]
+        else:
+            R[:, j] = R[:, par] @ R_loc[:, j]
+            p[:, j] = p[:, par] + np.einsum("fab,fb->fa", R[:, par], t_loc[:, j])
+    return GlobalPoses(R=R, p=p)
+
+
+def rest_positions(skeleton: Skeleton, scale: float = 1.0) -> np.ndarray:
+    """(J, 3) joint positions of the rest pose (all channels zero, OFFSETs only)."""
+    p = np.zeros((len(skeleton.names), 3))
+    for j, par in enumerate(skeleton.parents):
+        p[j] = skeleton.offsets[j] * scale + (p[par] if par >= 0 else 0.0)
+    return p
+
+
+def format_bvh(skeleton: Skeleton, motion: np.ndarray, frame_time: float, precision: int = 17) -> str:
+    """BVH text of a skeleton and motion (End Sites are the joints named `<parent>.end`)."""
+    sk = skeleton
+    kids: dict[int, list[int]] = {i: [] for i in range(len(sk.names))}
+    for j, p in enumerate(sk.parents):
+        if p >= 0:
+            kids[int(p)].append(j)
+    fmt = f"{{:.{precision}g}}"
+    lines = ["HIERARCHY"]
+
+    def emit(j: int, depth: int) -> None:
+        ind = "  " * depth
+        off = " ".join(fmt.format(v) for v in sk.offsets[j])
+        if sk.names[j].endswith(".end") and not sk.channels[j] and not kids[j]:
+            lines.extend([f"{ind}End Site", f"{ind}{{", f"{ind}  OFFSET {off}", f"{ind}}}"])
+            return
+        lines.append(f"{ind}{'ROOT' if sk.parents[j] < 0 else 'JOINT'} {sk.names[j]}")
+        lines.append(f"{ind}{{")
+        lines.append(f"{ind}  OFFSET {off}")
+        lines.append(f"{ind}  CHANNELS {len(sk.channels[j])} {' '.join(sk.channels[j])}".rstrip())
+        for k in kids[j]:
+            emit(k, depth + 1)
+        lines.append(f"{ind}}}")
+
+    emit(0, 0)
+    lines.extend(["MOTION", f"Frames: {motion.shape[0]}", f"Frame Time: {fmt.format(frame_time)}"])
+    lines.extend(" ".join(fmt.format(v) for v in row) for row in motion)
+    return "\n".join(lines) + "\n"

@@ -1,0 +1,160 @@
+"""The `motionc` command line."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import click
+
+from . import __version__
+from .errors import MotioncError
+from .hqp import QP_BACKENDS, SOLVERS
+
+MAX_LINE = 300
+
+
+def _fail(exc: BaseException) -> None:
+    msg = str(exc).splitlines()[0] if str(exc) else exc.__class__.__name__
+    click.echo(f"motionc: error: {msg[:MAX_LINE]}", err=True)
+    sys.exit(2)
+
+
+class _Group(click.Group):
+    """Turns MotioncError into one line and exit code 2; Ctrl-C into exit code 130."""
+
+    def invoke(self, ctx):
+        try:
+            return super().invoke(ctx)
+        except MotioncError as exc:
+            _fail(exc)
+        except KeyboardInterrupt:
+            click.echo("motionc: interrupted", err=True)
+            sys.exit(130)
+
+
+@click.group(cls=_Group, context_settings={"help_option_names": ["-h", "--help"]})
+@click.version_option(__version__, prog_name="motionc")
+def main() -> None:
+    """motionc - compile human motion capture into humanoid robot joint trajectories."""
+
+
+@main.command()
+@click.argument("clip", type=click.Path(path_type=Path))
+@click.option("--robot", "robot_spec", default="ruina", show_default=True,
+              help="Bundled robot name, a robot folder, or a robot TOML file.")
+@click.option("-o", "--output", type=click.Path(path_type=Path), default=None,
+              help="Output .h5 file [default: outputs/<clip>.<robot>.h5].")
+@click.option("--solver", type=click.Choice(SOLVERS), default=None,
+              help="Solver formulation [default: robot config, else hqp-nullspace].")
+@click.option("--qp", "qpsol", type=click.Choice(QP_BACKENDS), default=None,
+              help="QP solver inside each level [default: daqp].")
+@click.option("--frames", default=None, metavar="A:B", help="Compile only frames A..B-1 of the clip.")
+@click.option("--units", default=None, metavar="UNIT",
+              help="Length unit of the clip: m, cm, mm, inch, cmu, or metres per unit [default: inferred].")
+@click.option("--joint-map", type=click.Path(path_type=Path), default=None,
+              help="TOML joint map for a skeleton convention motionc does not know.")
+@click.option("--force", is_flag=True, help="Overwrite an existing output file.")
+def compile(clip, robot_spec, output, solver, qpsol, frames, units, joint_map, force):  # noqa: A001
+    """Compile CLIP (a BVH file) into a joint trajectory for a robot."""
+    from .hqp import SolverOptions
+    from .pipeline import compile_clip, to_trajectory
+    from .robot import load_robot
+    from .trajectory import write_trajectory
+
+    robot = load_robot(robot_spec)
+    if output is None:
+        output = Path("outputs") / f"{Path(clip).stem}.{robot.name}.h5"
+        output.parent.mkdir(parents=True, exist_ok=True)
+    if output.exists() and not force:
+        raise MotioncError("output exists (use --force to overwrite)", output)
+    if not output.parent.is_dir():
+        raise MotioncError("output folder does not exist", output.parent)
+    opts = SolverOptions.from_robot(robot, solver=solver, qpsol=qpsol)
+    bar = {}
+
+    def on_start(n):
+        if n >= 1000:
+            bar["b"] = click.progressbar(length=n, label="solving", file=sys.stderr)
+            bar["b"].__enter__()
+
+    def progress(m):
+        if "b" in bar:
+            bar["b"].update(m)
+
+    try:
+        c = compile_clip(clip, robot, opts, frames=frames, units=units, joint_map=joint_map,
+                         progress=progress, on_start=on_start)
+    finally:
+        if "b" in bar:
+            bar["b"].__exit__(None, None, None)
+    write_trajectory(output, to_trajectory(c))
+    s = c.summary
+    for note in c.notes:
+        click.echo(f"note: {note}")
+    rows = [
+        ("clip", f"{c.clip.path.name} ({c.joint_map.name}, {c.units}, {c.clip.fps:.4g} fps)"),
+        ("robot / solver", f"{robot.name} / {opts.solver} ({opts.qpsol})"),
+        ("frames", f"{s['frames']}"),
+        ("wrist error mean / max", f"{s['wrist_pos_err_mean'] * 1e3:.2f} / {s['wrist_pos_err_max'] * 1e3:.2f} mm"),
+        ("wrist orientation mean / max",
+         f"{s['wrist_rot_err_mean'] * 57.29578:.2f} / {s['wrist_rot_err_max'] * 57.29578:.2f} deg"),
+        ("elbow error mean / max", f"{s['elbow_pos_err_mean'] * 1e3:.1f} / {s['elbow_pos_err_max'] * 1e3:.1f} mm"),
+        ("frames clamped", f"{s['frames_clamped']}"),
+        ("frames at a joint limit", f"{s['frames_at_limit']}"),
+        ("time", f"{c.timings['total_s']:.2f} s ({s['frames'] / c.timings['total_s']:.0f} frames/s; "
+                 f"solve {s['solve_time_per_frame_s'] * 1e6:.0f} us/frame)"),
+        ("output", str(output)),
+    ]
+    w = max(len(k) for k, _ in rows)
+    for k, v in rows:
+        click.echo(f"  {k:<{w}}  {v}")
+
+
+@main.command()
+@click.argument("file", type=click.Path(path_type=Path))
+def inspect(file):
+    """Show what a trajectory FILE holds."""
+    from .trajectory import read_trajectory
+
+    t = read_trajectory(file)
+    a = t.attrs
+    click.echo(f"{file}: {a.get('format')} v{a.get('format_version')} (motionc {a.get('motionc_version')})")
+    for k in ("robot", "model_file", "root_frame", "clip", "clip_fps", "joint_map", "units", "solver", "qp_solver"):
+        click.echo(f"  {k:<16} {a.get(k)}")
+    click.echo(f"  {'locked joints':<16} {a.get('locked_joints')}")
+    time = t["time"]
+    if len(time) > 1:
+        click.echo(f"  {'duration':<16} {time[-1] - time[0]:.3f} s, {len(time)} samples "
+                   f"({(len(time) - 1) / (time[-1] - time[0]):.1f} Hz)")
+    click.echo("  datasets:")
+    for k, v in t.datasets.items():
+        click.echo(f"    /{k:<28} {v.dtype} {tuple(v.shape)}")
+    click.echo("  summary:")
+    for k, v in t.summary.items():
+        click.echo(f"    {k:<28} {v:.6g}" if isinstance(v, float) else f"    {k:<28} {v}")
+
+
+@main.command()
+def robots():
+    """List the bundled robots."""
+    from .robot import bundled_robots, load_robot
+
+    for name in bundled_robots():
+        r = load_robot(name)
+        click.echo(f"{name:<10} {r.nq} active joints, {r.control_rate:g} Hz  {r.config.get('description', '')}")
+
+
+@main.command("samples")
+@click.option("-o", "--output", type=click.Path(path_type=Path), default=Path("mocap"), show_default=True)
+@click.option("--fps", type=float, default=60.0, show_default=True)
+def samples(output, fps):
+    """Write motionc's own sample clips (box lift, ellipse) as BVH."""
+    from .mocapgen import write_samples
+
+    for p in write_samples(output, fps):
+        click.echo(str(p))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,48 @@
+"""Tracking metrics of a joint solution against its targets (root frame)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from . import so3
+from .hqp import TaskModel
+from .retarget import RobotTargets
+from .robot import SIDES, Robot
+
+
+def achieved_poses(tasks: TaskModel, q: np.ndarray) -> dict[str, np.ndarray]:
+    """Wrist/elbow poses in the root frame for each row of q (N, n)."""
+    N = q.shape[0]
+    out = [np.asarray(o) for o in tasks.fk.map(N)(q.T)]
+    res = {}
+    for i, s in enumerate(SIDES):
+        res[f"{s}_wrist_pos"] = out[i].T
+        res[f"{s}_wrist_rot"] = out[2 + i].reshape(3, N, 3).transpose(1, 0, 2)  # (3, 3N) -> (N, 3, 3)
+        res[f"{s}_elbow_pos"] = out[4 + i].T
+    return res
+
+
+def tracking_errors(achieved: dict, targets: RobotTargets) -> dict[str, np.ndarray]:
+    """Per-frame errors: positions in m, orientations in rad, per side."""
+    e = {}
+    for s in SIDES:
+        e[f"{s}_wrist_pos"] = np.linalg.norm(achieved[f"{s}_wrist_pos"] - targets.wrist_pos[s], axis=1)
+        e[f"{s}_wrist_rot"] = so3.angle_between(achieved[f"{s}_wrist_rot"], targets.wrist_rot[s])
+        e[f"{s}_elbow_pos"] = np.linalg.norm(achieved[f"{s}_elbow_pos"] - targets.elbow_pos[s], axis=1)
+    return e
+
+
+def summarise(errors: dict, q: np.ndarray, robot: Robot, tol: float = 1e-6) -> dict[str, float]:
+    """Summary figures (SI units: m, rad) over both arms."""
+    w = np.concatenate([errors[f"{s}_wrist_pos"] for s in SIDES])
+    o = np.concatenate([errors[f"{s}_wrist_rot"] for s in SIDES])
+    el = np.concatenate([errors[f"{s}_elbow_pos"] for s in SIDES])
+    at_lim = (q <= robot.limits.lower + tol) | (q >= robot.limits.upper - tol)
+    return {
+        "wrist_pos_err_mean": float(w.mean()), "wrist_pos_err_p99": float(np.percentile(w, 99)),
+        "wrist_pos_err_max": float(w.max()),
+        "wrist_rot_err_mean": float(o.mean()), "wrist_rot_err_max": float(o.max()),
+        "elbow_pos_err_mean": float(el.mean()), "elbow_pos_err_max": float(el.max()),
+        "frames_at_limit": int(at_lim.any(axis=1).sum()),
+        "limit_hits": int(at_lim.sum()),
+    }

@@ -1,0 +1,239 @@
+"""Generator of motionc's own sample BVH clips: a plausible operator performing the paper's motions.
+
+Two motions (METHOD.md): `box_lift` - both hands take a box in front of the hips and lift it to the
+chest with the elbows flared out, then put it down - and `ellipse` - the right hand draws an ellipse
+in a plane in front of the body while the left arm hangs. Hand paths are smooth (minimum-jerk
+blends), elbows come from analytic two-link IK with a swivel direction, the pelvis sways a little.
+
+The skeleton (convention "motionc", joint map `motionc/skeletons/motionc.toml`) is Y-up, facing +Z,
+left = +X, in centimetres, with its rest pose standing with the arms hanging. Rotation channels are
+written in the order `Zrotation Xrotation Yrotation` (pelvis, arms) and `Zrotation Yrotation
+Xrotation` (the rest), so the reader's per-joint orders are exercised.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from .so3 import euler
+
+# name, parent, offset (cm, Y-up, facing +Z, left = +X), channel order ("" = End Site only)
+_SKELETON = [
+    ("pelvis", None, (0.0, 95.0, 0.0), "ZXY"),
+    ("l_thigh", "pelvis", (9.0, -6.0, 0.0), "ZYX"),
+    ("l_shin", "l_thigh", (0.0, -42.0, 0.0), "ZYX"),
+    ("l_foot", "l_shin", (0.0, -41.0, 0.0), "ZYX"),
+    ("r_thigh", "pelvis", (-9.0, -6.0, 0.0), "ZYX"),
+    ("r_shin", "r_thigh", (0.0, -42.0, 0.0), "ZYX"),
+    ("r_foot", "r_shin", (0.0, -41.0, 0.0), "ZYX"),
+    ("spine", "pelvis", (0.0, 10.0, 0.0), "ZYX"),
+    ("chest", "spine", (0.0, 22.0, 0.0), "ZYX"),
+    ("neck", "chest", (0.0, 20.0, 0.0), "ZYX"),
+    ("head", "neck", (0.0, 9.0, 0.0), "ZYX"),
+    ("l_clavicle", "chest", (3.0, 15.0, 0.0), "ZYX"),
+    ("l_upperarm", "l_clavicle", (15.0, 0.0, 0.0), "ZXY"),
+    ("l_forearm", "l_upperarm", (0.0, -28.5, 0.0), "ZXY"),
+    ("l_hand", "l_forearm", (0.0, -25.0, 0.0), "ZXY"),
+    ("l_hand_tip", "l_hand", (0.0, -8.0, 0.0), "ZXY"),
+    ("l_thumb", "l_hand", (0.0, -3.0, 3.5), "ZXY"),
+    ("r_clavicle", "chest", (-3.0, 15.0, 0.0), "ZYX"),
+    ("r_upperarm", "r_clavicle", (-15.0, 0.0, 0.0), "ZXY"),
+    ("r_forearm", "r_upperarm", (0.0, -28.0, 0.0), "ZXY"),
+    ("r_hand", "r_forearm", (0.0, -25.5, 0.0), "ZXY"),
+    ("r_hand_tip", "r_hand", (0.0, -8.0, 0.0), "ZXY"),
+    ("r_thumb", "r_hand", (0.0, -3.0, 3.5), "ZXY"),
+]
+_END = {"l_foot": (0, -5, 12), "r_foot": (0, -5, 12), "head": (0, 15, 0), "l_hand_tip": (0, -8, 0),
+        "r_hand_tip": (0, -8, 0), "l_thumb": (0, -3, 2), "r_thumb": (0, -3, 2)}
+
+MOTIONS = ("box_lift", "ellipse")
+
+
+@dataclass(frozen=True)
+class ArmPath:
+    """World (BVH frame, cm) targets of one arm per frame."""
+
+    wrist: np.ndarray  # (F, 3)
+    swivel: np.ndarray  # (F, 3) direction the elbow points to
+    hand_x: np.ndarray  # (F, 3) direction wrist -> fingers
+    hand_y: np.ndarray  # (F, 3) direction to the thumb side
+
+
+def _unit(v):
+    return v / np.linalg.norm(v, axis=-1, keepdims=True)
+
+
+def _smooth(s):
+    s = np.clip(s, 0.0, 1.0)
+    return s**3 * (10 - 15 * s + 6 * s**2)  # minimum-jerk blend
+
+
+def _frame(x, y_hint):
+    x = _unit(x)
+    y = _unit(y_hint - np.sum(y_hint * x, -1, keepdims=True) * x)
+    return np.stack([x, y, np.cross(x, y)], axis=-1)
+
+
+def _bone_rotation(rest_dir, d, twist_hint, rest_hint):
+    """World rotation taking a bone's rest direction to d, its rest side axis towards twist_hint."""
+    A = _frame(np.broadcast_to(rest_dir, d.shape), np.broadcast_to(rest_hint, d.shape))
+    B = _frame(d, twist_hint)
+    return B @ np.swapaxes(A, -1, -2)
+
+
+def _two_link_elbow(S, W, L1, L2, swivel):
+    v = W - S
+    d = np.linalg.norm(v, axis=-1, keepdims=True)
+    d = np.clip(d, abs(L1 - L2) + 1e-3, 0.985 * (L1 + L2))
+    u = _unit(v)
+    W = S + u * d
+    a = (L1**2 - L2**2 + d**2) / (2 * d)
+    rc = np.sqrt(np.maximum(L1**2 - a**2, 0.0))
+    h = _unit(swivel - np.sum(swivel * u, -1, keepdims=True) * u)
+    return S + u * a + h * rc, W
+
+
+def _paths(motion: str, t: np.ndarray, shoulder: dict) -> dict[str, ArmPath]:
+    F = t.size
+    down = np.array([0.0, -1.0, 0.0])
+    fwd = np.array([0.0, 0.0, 1.0])
+    out = {}
+    if motion == "box_lift":
+        # phases (s): hang 0-1, reach 1-2.5, lift 2.5-4.5, hold 4.5-5.5, lower 5.5-7.5, release 7.5-9
+        reach = _smooth((t - 1.0) / 1.5) - _smooth((t - 7.5) / 1.5)
+        lift = _smooth((t - 2.5) / 2.0) - _smooth((t - 5.5) / 2.0)
+        for side, sx in (("left", 1.0), ("right", -1.0)):
+            S = shoulder[side]
+            hang = S + np.array([0.0, -52.0, 3.0])
+            grip = np.array([sx * 19.0, S[1] - 45.0, 38.0])  # box sides, in front of the hips
+            top = np.array([sx * 19.0, S[1] - 12.0, 34.0])  # at the chest
+            box = grip[None] + lift[:, None] * (top - grip)[None]
+            wrist = hang[None] + reach[:, None] * (box - hang[None])
+            swivel = _unit(np.array([sx * 1.0, -0.35, -0.25]))  # elbows flared out
+            swivel = np.broadcast_to(swivel, (F, 3)) * reach[:, None] + down * (1 - reach[:, None])
+            hand_x = _unit(fwd * reach[:, None] + down * (1 - reach[:, None]) + np.array([-sx * 0.25, 0, 0]))
+            hand_y = np.broadcast_to(fwd * (1 - reach[:, None]) + np.array([0.0, 1.0, 0.0]) * reach[:, None], (F, 3))
+            out[side] = ArmPath(wrist, _unit(swivel), hand_x, hand_y)
+    elif motion == "ellipse":
+        raise_ = _smooth((t - 0.5) / 1.5) - _smooth((t - (t[-1] - 1.5)) / 1.2)
+        for side, sx in (("left", 1.0), ("right", -1.0)):
+            S = shoulder[side]
+            hang = S + np.array([0.0, -52.0, 3.0])
+            if side == "right":
+                phase = 2 * np.pi * 0.4 * np.clip(t - 2.0, 0.0, None)
+                centre = np.array([S[0] + 4.0, S[1] - 12.0, 40.0])
+                # 36 cm wide, 22 cm tall, in a frontal plane; the hand is raised onto its top point
+                ell = centre[None] + np.stack([-18.0 * np.sin(phase), 11.0 * np.cos(phase), np.zeros(F)], -1)
+                wrist = hang[None] + raise_[:, None] * (ell - hang[None])
+                swivel = _unit(np.broadcast_to(np.array([sx * 0.9, -1.0, -0.2]), (F, 3)))
+                hand_x = _unit(fwd * raise_[:, None] + down * (1 - raise_[:, None]) + np.array([0, 0.15, 0]))
+                hand_y = np.array([0.0, 1.0, 0.2]) * raise_[:, None] + fwd * (1 - raise_[:, None])
+            else:
+                sway = 2.0 * np.sin(2 * np.pi * 0.25 * t)
+                wrist = np.broadcast_to(hang, (F, 3)) + np.stack([np.zeros(F), np.zeros(F), sway], -1)
+                swivel = np.broadcast_to(np.array([0.3, 0.0, -1.0]), (F, 3))
+                hand_x = np.broadcast_to(down, (F, 3))
+                hand_y = np.broadcast_to(fwd, (F, 3))
+            out[side] = ArmPath(wrist, _unit(swivel), hand_x, hand_y)
+    else:
+        raise ValueError(f"unknown motion {motion!r} (one of {', '.join(MOTIONS)})")
+    return out
+
+
+def generate(motion: str, fps: float = 60.0, duration: float | None = None) -> str:
+    """BVH text of a sample clip."""
+    duration = duration or {"box_lift": 9.0, "ellipse": 10.0}[motion]
+    F = int(round(duration * fps))
+    t = np.arange(F) / fps
+    names = [s[0] for s in _SKELETON]
+    parent = {s[0]: s[1] for s in _SKELETON}
+    offset = {s[0]: np.array(s[2]) for s in _SKELETON}
+    rest = {}
+    for n in names:
+        rest[n] = offset[n] + (rest[parent[n]] if parent[n] else 0.0)
+    # Pelvis: a slow sway (translation and a few degrees of yaw), spine fixed.
+    yaw = np.radians(3.0) * np.sin(2 * np.pi * 0.15 * t)
+    R_world = {n: np.broadcast_to(np.eye(3), (F, 3, 3)).copy() for n in names}
+    c, s = np.cos(yaw), np.sin(yaw)
+    R_world["pelvis"][:, 0, 0], R_world["pelvis"][:, 0, 2] = c, s
+    R_world["pelvis"][:, 2, 0], R_world["pelvis"][:, 2, 2] = -s, c
+    for n in ("l_thigh", "l_shin", "l_foot", "r_thigh", "r_shin", "r_foot", "spine", "chest", "neck", "head",
+              "l_clavicle", "r_clavicle"):
+        R_world[n] = R_world["pelvis"].copy()
+    root_pos = rest["pelvis"][None] + np.stack([1.5 * np.sin(2 * np.pi * 0.1 * t), 0.8 * np.sin(2 * np.pi * 0.2 * t),
+                                                np.zeros(F)], -1)
+    # Arm paths are authored in the (yawing) pelvis frame, then rotated into the world.
+    shoulder = {"left": rest["l_upperarm"] - rest["pelvis"], "right": rest["r_upperarm"] - rest["pelvis"]}
+    paths = _paths(motion, t, shoulder)
+    Rp = R_world["pelvis"]
+    to_world = lambda v: np.einsum("fab,fb->fa", Rp, v)  # noqa: E731
+    down = np.array([0.0, -1.0, 0.0])
+    side_axis = np.array([0.0, 0.0, 1.0])
+    for side, p in (("left", "l"), ("right", "r")):
+        a = paths[side]
+        S = shoulder[side][None]
+        L1 = -offset[f"{p}_forearm"][1]
+        L2 = -offset[f"{p}_hand"][1]
+        E, W = _two_link_elbow(S, a.wrist, L1, L2, a.swivel)
+        d_up, d_fore = to_world(_unit(E - S)), to_world(_unit(W - E))
+        # upper arm: its rest x axis along the elbow's hinge axis (fallback: forward, arm straight)
+        hinge = np.cross(_unit(E - S), _unit(W - E)) + 1e-3 * np.array([1.0, 0.0, 0.0])
+        R_world[f"{p}_upperarm"] = _bone_rotation(down, d_up, to_world(hinge), np.array([1.0, 0.0, 0.0]))
+        R_world[f"{p}_forearm"] = _bone_rotation(down, d_fore, to_world(a.hand_y), side_axis)
+        R_world[f"{p}_hand"] = _bone_rotation(down, to_world(_unit(a.hand_x)), to_world(a.hand_y), side_axis)
+        R_world[f"{p}_hand_tip"] = R_world[f"{p}_hand"].copy()
+        R_world[f"{p}_thumb"] = R_world[f"{p}_hand"].copy()
+    # Local rotations and channels.
+    cols = [root_pos]
+    order = {s[0]: s[3] for s in _SKELETON}
+    for n in names:
+        Rl = R_world[n] if parent[n] is None else np.swapaxes(R_world[parent[n]], -1, -2) @ R_world[n]
+        cols.append(euler(Rl, order[n]))
+    motion_m = np.concatenate(cols, axis=1)
+
+    lines = ["HIERARCHY"]
+
+    def emit(n, depth):
+        ind = "\t" * depth
+        kw = "ROOT" if parent[n] is None else "JOINT"
+        lines.append(f"{ind}{kw} {n}")
+        lines.append(f"{ind}{{")
+        lines.append(f"{ind}\tOFFSET {offset[n][0]:.6f} {offset[n][1]:.6f} {offset[n][2]:.6f}")
+        rot = " ".join(f"{c}rotation" for c in order[n])
+        pos = "Xposition Yposition Zposition " if parent[n] is None else ""
+        lines.append(f"{ind}\tCHANNELS {6 if parent[n] is None else 3} {pos}{rot}")
+        kids = [m for m in names if parent[m] == n]
+        for k in kids:
+            emit(k, depth + 1)
+        if not kids:
+            e = _END[n]
+            lines.extend([f"{ind}\tEnd Site", f"{ind}\t{{", f"{ind}\t\tOFFSET {e[0]:.6f} {e[1]:.6f} {e[2]:.6f}",
+                          f"{ind}\t}}"])
+        lines.append(f"{ind}}}")
+
+    emit("pelvis", 0)
+    lines.extend(["MOTION", f"Frames: {F}", f"Frame Time: {1.0 / fps:.9f}"])
+    lines.extend(" ".join(f"{v:.5f}" for v in row) for row in motion_m)
+    return "\n".join(lines) + "\n"
+
+
+def write_samples(folder: str | Path, fps: float = 60.0) -> list[Path]:
+    """Write every sample motion as `<folder>/<motion>.bvh`."""
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    out = []
+    for m in MOTIONS:
+        p = folder / f"{m}.bvh"
+        p.write_text(generate(m, fps))
+        out.append(p)
+    return out
+
+
+if __name__ == "__main__":
+    import sys
+
+    for p in write_samples(sys.argv[1] if len(sys.argv) > 1 else "mocap"):
+        print(p)

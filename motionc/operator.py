@@ -1,0 +1,223 @@
+"""Operator keypoints: skeleton conventions as data (joint maps), units, anatomical frames.
+
+A joint map (TOML) names the joints that matter: pelvis, hips and neck (for the pelvis frame),
+shoulders, elbows, wrists, for each hand the joint whose rotation carries the palm (`*_hand`), and
+three points that define the hand's geometry in the rest pose: a distal point (`*_hand_tip`), a
+thumb-side point (`*_hand_radial`) and optionally a little-finger-side point (`*_hand_ulnar`, default:
+the wrist). Finger and thumb joints of real clips are barely tracked (CMU's thumb swings 50 degrees
+about the hand), so the hand's points are read off the rest pose and carried by the `*_hand` joint as
+virtual markers rigidly attached to the palm.
+
+Frames are built from world geometry after forward kinematics, never from raw local rotations, so
+the same physical motion in two conventions gives the same keypoints:
+- pelvis frame: attached to the pelvis joint; its axes are those of an anatomical frame built on the
+  rest pose (y from right hip to left hip, z up the spine towards the neck, x = y x z forward);
+- hand frame: x from the wrist to the hand tip, y towards the thumb side, z = x x y (the virtual
+  markers' geometry, i.e. the `*_hand` joint's world rotation times the rest-pose hand axes).
+Everything is expressed in the pelvis frame: `T_root_e = inv(T_world_pelvis) @ T_world_e`.
+"""
+
+from __future__ import annotations
+
+import tomllib
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from .bvh import Clip, forward_kinematics, rest_positions
+from .errors import MotioncError
+
+SKELETON_DIR = Path(__file__).resolve().parent / "skeletons"
+SIDES = ("left", "right")
+REQUIRED = ["pelvis", "left_hip", "right_hip", "neck"] + [
+    f"{s}_{k}" for s in SIDES for k in ("shoulder", "elbow", "wrist", "hand", "hand_tip", "hand_radial")]
+OPTIONAL = [f"{s}_hand_ulnar" for s in SIDES]
+
+# Length units, metres per file unit. CMU's unit: (1/0.45) inch.
+UNITS = {"m": 1.0, "cm": 0.01, "mm": 0.001, "inch": 0.0254, "cmu": 0.0254 / 0.45}
+TYPICAL_ARM_M = 0.55  # shoulder-to-wrist length of an adult arm, for unit inference
+
+
+@dataclass(frozen=True)
+class JointMap:
+    name: str
+    joints: dict[str, str]  # role -> BVH joint name
+    detect: tuple[str, ...]
+    source: str
+
+
+@dataclass(frozen=True)
+class OperatorKeypoints:
+    """Operator keypoints in the operator's pelvis frame (x forward, y left, z up), metres.
+
+    All arrays are indexed by side ("left"/"right") then frame.
+    """
+
+    frames: np.ndarray  # (N,) indices into the clip's frames
+    time: np.ndarray  # (N,) s from the first kept frame
+    wrist_pos: dict[str, np.ndarray]  # (N, 3)
+    wrist_rot: dict[str, np.ndarray]  # (N, 3, 3) anatomical hand frame
+    elbow_pos: dict[str, np.ndarray]  # (N, 3)
+    shoulder_pos: dict[str, np.ndarray]  # (N, 3)
+    upper_arm: dict[str, float]  # m, from the rest pose
+    forearm: dict[str, float]  # m
+
+
+def _parse_map(data: dict, source: str) -> JointMap:
+    joints = data.get("joints")
+    if not isinstance(joints, dict):
+        raise MotioncError("joint map needs a [joints] table", source)
+    missing = [r for r in REQUIRED if r not in joints]
+    if missing:
+        raise MotioncError(f"joint map lacks {', '.join(missing)}", source)
+    unknown = [r for r in joints if r not in REQUIRED + OPTIONAL]
+    if unknown:
+        raise MotioncError(f"joint map has unknown roles {', '.join(unknown)}", source)
+    return JointMap(name=str(data.get("name", Path(source).stem)), joints={k: str(v) for k, v in joints.items()},
+                    detect=tuple(data.get("detect", ())), source=source)
+
+
+def load_joint_map(path: str | Path) -> JointMap:
+    path = Path(path)
+    try:
+        data = tomllib.loads(path.read_text())
+    except FileNotFoundError:
+        raise MotioncError("joint map not found", path) from None
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
+        raise MotioncError(f"malformed TOML: {exc}", path) from None
+    return _parse_map(data, str(path))
+
+
+def builtin_joint_maps() -> list[JointMap]:
+    return [load_joint_map(p) for p in sorted(SKELETON_DIR.glob("*.toml"))]
+
+
+def detect_joint_map(clip: Clip) -> JointMap:
+    """The built-in map whose joints all exist in the clip, preferring the most `detect` names."""
+    names = set(clip.skeleton.names)
+    fits = [m for m in builtin_joint_maps() if all(v in names for v in m.joints.values())]
+    if not fits:
+        arms = [r for r in ("left_shoulder", "left_elbow", "left_wrist")]
+        raise MotioncError(
+            f"unknown skeleton convention ({len(names)} joints; no built-in joint map fits: need e.g. "
+            f"{', '.join(arms)}); pass --joint-map FILE", clip.path)
+    fits.sort(key=lambda m: -sum(d in names for d in m.detect))
+    return fits[0]
+
+
+def check_joint_map(clip: Clip, jmap: JointMap) -> None:
+    names = set(clip.skeleton.names)
+    missing = [f"{r}={v}" for r, v in jmap.joints.items() if v not in names]
+    if missing:
+        raise MotioncError(f"skeleton lacks joints of map '{jmap.name}': {', '.join(missing)}", clip.path)
+
+
+def infer_scale(clip: Clip, jmap: JointMap, units: str | float | None = None) -> tuple[float, str]:
+    """Metres per file unit, and its name. `units` forces it: a name in UNITS or metres per unit."""
+    if units is not None:
+        if isinstance(units, str) and units in UNITS:
+            return UNITS[units], units
+        try:
+            v = float(units)
+        except (TypeError, ValueError):
+            raise MotioncError(f"unknown unit '{units}' (use {', '.join(UNITS)} or metres per unit)",
+                               "--units") from None
+        if not (np.isfinite(v) and v > 0):
+            raise MotioncError(f"units must be a positive number of metres, got {units}", "--units")
+        return v, f"{v:g} m"
+    rest = rest_positions(clip.skeleton)
+    j = clip.skeleton.index
+    lengths = []
+    for s in SIDES:
+        sh, el, wr = (rest[j(jmap.joints[f"{s}_{k}"])] for k in ("shoulder", "elbow", "wrist"))
+        lengths.append(np.linalg.norm(el - sh) + np.linalg.norm(wr - el))
+    arm = float(np.mean(lengths))
+    if not (np.isfinite(arm) and arm > 0):
+        raise MotioncError("arm length is zero in the rest pose: cannot infer units (pass --units)", clip.path)
+    name = min(UNITS, key=lambda u: abs(np.log(arm * UNITS[u] / TYPICAL_ARM_M)))
+    implied = arm * UNITS[name]
+    if not 0.25 <= implied <= 1.2:
+        raise MotioncError(f"cannot infer units: arm length {arm:g} file units fits no unit (pass --units)",
+                           clip.path)
+    return UNITS[name], name
+
+
+def _unit(v: np.ndarray, what: str, source) -> np.ndarray:
+    n = np.linalg.norm(v, axis=-1, keepdims=True)
+    if np.any(n < 1e-9):
+        raise MotioncError(f"degenerate geometry: {what} has zero length", source)
+    return v / n
+
+
+def _frame_from_axes(x: np.ndarray, y_hint: np.ndarray, what: str, source) -> np.ndarray:
+    """Right-handed rotation with x along `x` and y in the (x, y_hint) plane; columns are axes."""
+    x = _unit(x, what, source)
+    y = y_hint - np.sum(y_hint * x, axis=-1, keepdims=True) * x
+    y = _unit(y, what + " (side direction parallel to it)", source)
+    z = np.cross(x, y)
+    return np.stack([x, y, z], axis=-1)
+
+
+def pelvis_rest_axes(clip: Clip, jmap: JointMap) -> np.ndarray:
+    """Anatomical pelvis axes in the rest pose (world), as a rotation matrix (columns x, y, z)."""
+    rest = rest_positions(clip.skeleton)
+    j = clip.skeleton.index
+    y = rest[j(jmap.joints["left_hip"])] - rest[j(jmap.joints["right_hip"])]
+    up = rest[j(jmap.joints["neck"])] - rest[j(jmap.joints["pelvis"])]
+    R = _frame_from_axes(y, up, "rest-pose hip line", clip.path)  # columns: y_anat, z_anat, x_anat
+    y_a, z_a = R[:, 0], R[:, 1]
+    x_a = np.cross(y_a, z_a)
+    return np.stack([x_a, y_a, z_a], axis=-1)
+
+
+def operator_keypoints(clip: Clip, jmap: JointMap, scale: float, drop_rest_frame: bool = True
+                       ) -> tuple[OperatorKeypoints, list[str]]:
+    """Keypoints of every frame in the pelvis frame, and notes on what was done (for the summary).
+
+    If the first frame is a discontinuity (a converter-added rest pose, as in CMU conversions: the
+    arms jump by more than 5 cm and 10x the largest later per-frame step), it is dropped.
+    """
+    check_joint_map(clip, jmap)
+    if clip.n_frames < 1:
+        raise MotioncError("clip has no frames", clip.path)
+    g = forward_kinematics(clip, scale)
+    j = clip.skeleton.index
+    J = {role: j(name) for role, name in jmap.joints.items()}
+    R_wp = g.R[:, J["pelvis"]] @ pelvis_rest_axes(clip, jmap)  # (F, 3, 3) world <- pelvis
+    p_wp = g.p[:, J["pelvis"]]
+
+    def to_root(p_world: np.ndarray) -> np.ndarray:
+        return np.einsum("fba,fb->fa", R_wp, p_world - p_wp)
+
+    wrist_pos, wrist_rot, elbow_pos, shoulder_pos, upper, fore = {}, {}, {}, {}, {}, {}
+    rest = rest_positions(clip.skeleton, scale)
+    for s in SIDES:
+        wr = g.p[:, J[f"{s}_wrist"]]
+        r_wr, r_tip, r_rad = rest[J[f"{s}_wrist"]], rest[J[f"{s}_hand_tip"]], rest[J[f"{s}_hand_radial"]]
+        r_uln = rest[J[f"{s}_hand_ulnar"]] if f"{s}_hand_ulnar" in J else r_wr
+        R_rest = _frame_from_axes(r_tip - r_wr, r_rad - r_uln, f"{s} hand (wrist to hand tip)", clip.path)
+        R_wh = g.R[:, J[f"{s}_hand"]] @ R_rest
+        wrist_rot[s] = np.einsum("fba,fbc->fac", R_wp, R_wh)
+        wrist_pos[s] = to_root(wr)
+        elbow_pos[s] = to_root(g.p[:, J[f"{s}_elbow"]])
+        shoulder_pos[s] = to_root(g.p[:, J[f"{s}_shoulder"]])
+        upper[s] = float(np.linalg.norm(rest[J[f"{s}_elbow"]] - rest[J[f"{s}_shoulder"]]))
+        fore[s] = float(np.linalg.norm(rest[J[f"{s}_wrist"]] - rest[J[f"{s}_elbow"]]))
+        if upper[s] < 1e-6 or fore[s] < 1e-6:
+            raise MotioncError(f"{s} arm has a zero-length segment in the rest pose", clip.path)
+
+    frames = np.arange(clip.n_frames)
+    notes: list[str] = []
+    if drop_rest_frame and clip.n_frames >= 3:
+        pts = np.concatenate([wrist_pos[s] for s in SIDES] + [elbow_pos[s] for s in SIDES], axis=1)
+        steps = np.linalg.norm(np.diff(pts.reshape(len(frames), -1, 3), axis=0), axis=2).max(axis=1)
+        if steps[0] > 0.05 and steps[0] > 10 * steps[1:].max():
+            frames = frames[1:]
+            notes.append(f"dropped frame 0: a rest pose added by the converter (arms jump {steps[0]*100:.0f} cm)")
+    sel = lambda d: {s: d[s][frames] for s in SIDES}  # noqa: E731
+    kp = OperatorKeypoints(
+        frames=frames, time=(frames - frames[0]) * clip.frame_time,
+        wrist_pos=sel(wrist_pos), wrist_rot=sel(wrist_rot), elbow_pos=sel(elbow_pos),
+        shoulder_pos=sel(shoulder_pos), upper_arm=upper, forearm=fore)
+    return kp, notes

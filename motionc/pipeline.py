@@ -1,0 +1,168 @@
+"""`compile_clip`: clip file -> keypoints -> targets -> HQP joint solution -> Trajectory.
+
+Each arrow is a module: bvh (parse, FK), operator (keypoints in the pelvis frame), retarget
+(workspace mapping), hqp + solve (per-frame HQP), metrics, trajectory (file).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+
+import numpy as np
+
+from . import __version__
+from .bvh import Clip, read_bvh
+from .errors import MotioncError
+from .hqp import HQP, SolverOptions, TaskModel, pack_targets
+from .metrics import achieved_poses, summarise, tracking_errors
+from .operator import (
+    SIDES,
+    JointMap,
+    OperatorKeypoints,
+    detect_joint_map,
+    infer_scale,
+    load_joint_map,
+    operator_keypoints,
+)
+from .retarget import RobotTargets, retarget, robot_workspace
+from .robot import Robot
+from .solve import IKSolution, solve_clip
+from .trajectory import FORMAT, FORMAT_VERSION, Trajectory
+
+
+@dataclass
+class Compiled:
+    clip: Clip
+    robot: Robot
+    options: SolverOptions
+    joint_map: JointMap
+    scale: float  # m per file unit
+    units: str
+    keypoints: OperatorKeypoints
+    targets: RobotTargets
+    solution: IKSolution
+    achieved: dict
+    errors: dict
+    summary: dict
+    notes: list[str] = field(default_factory=list)
+    timings: dict = field(default_factory=dict)
+
+
+def parse_frames(spec: str | None, n: int) -> slice:
+    """'A:B' (Python slice semantics, either side optional) -> slice over n frames."""
+    if spec is None:
+        return slice(0, n)
+    parts = spec.split(":")
+    if len(parts) != 2:
+        raise MotioncError(f"expected A:B, got '{spec}'", "--frames")
+    try:
+        a = int(parts[0]) if parts[0].strip() else None
+        b = int(parts[1]) if parts[1].strip() else None
+    except ValueError:
+        raise MotioncError(f"expected integers A:B, got '{spec}'", "--frames") from None
+    s = slice(a, b)
+    idx = range(n)[s]
+    if len(idx) < 1:
+        raise MotioncError(f"'{spec}' selects no frames of the clip's {n}", "--frames")
+    return slice(idx.start, idx.stop)
+
+
+def load_clip(path: str | Path) -> Clip:
+    p = Path(path)
+    if p.suffix.lower() == ".c3d":
+        raise MotioncError("C3D marker files are not supported yet (BVH only)", p)
+    return read_bvh(p)
+
+
+def compile_clip(clip_path: str | Path, robot: Robot, options: SolverOptions, frames: str | None = None,
+                 units: str | None = None, joint_map: str | Path | None = None,
+                 progress: Callable[[int], None] | None = None, on_start: Callable[[int], None] | None = None
+                 ) -> Compiled:
+    t0 = time.perf_counter()
+    clip = load_clip(clip_path)
+    if clip.n_frames < 2:
+        raise MotioncError(f"clip has {clip.n_frames} frame(s); at least 2 are needed", clip.path)
+    jmap = load_joint_map(joint_map) if joint_map else detect_joint_map(clip)
+    scale, unit_name = infer_scale(clip, jmap, units)
+    sl = parse_frames(frames, clip.n_frames)
+    sub = replace(clip, motion=clip.motion[sl])
+    kp, notes = operator_keypoints(sub, jmap, scale, drop_rest_frame=(sl.start == 0))
+    kp = replace(kp, frames=kp.frames + sl.start)
+    if len(kp.frames) < 2:
+        raise MotioncError("fewer than 2 frames left to compile", clip.path)
+    t_parse = time.perf_counter()
+    ws = robot_workspace(robot)
+    targets = retarget(kp, robot, ws)
+    t_ret = time.perf_counter()
+    hqp = HQP(robot, options)
+    T = pack_targets(targets.wrist_pos, targets.wrist_rot, targets.elbow_pos)
+    t_build = time.perf_counter()
+    if on_start:
+        on_start(T.shape[0])
+    sol = solve_clip(hqp, T, clip.frame_time, progress)
+    t_solve = time.perf_counter()
+    if not np.all(np.isfinite(sol.q)):
+        raise MotioncError("solver produced non-finite joint positions", clip.path)
+    ach = achieved_poses(hqp.tasks, sol.q)
+    err = tracking_errors(ach, targets)
+    summ = summarise(err, sol.q, robot)
+    n = len(kp.frames)
+    summ.update({
+        "frames": n, "frames_clamped": int(targets.clamped.sum()),
+        "solve_time_s": t_solve - t_build, "solve_time_per_frame_s": (t_solve - t_build) / n,
+    })
+    t_end = time.perf_counter()
+    timings = {"parse_s": t_parse - t0, "retarget_s": t_ret - t_parse, "build_s": t_build - t_ret,
+               "solve_s": t_solve - t_build, "metrics_s": t_end - t_solve, "total_s": t_end - t0}
+    summ["total_time_s"] = timings["total_s"]
+    return Compiled(clip, robot, options, jmap, scale, unit_name, kp, targets, sol, ach, err, summ, notes, timings)
+
+
+def to_trajectory(c: Compiled) -> Trajectory:
+    """The file image of a compiled clip (docs/trajectory-format.md)."""
+    r = c.robot
+    t_ik = c.keypoints.time
+    d: dict[str, np.ndarray] = {
+        "joint_names": np.array(r.joint_names, dtype=object),
+        "time": t_ik, "q": c.solution.q,
+        "ik/time": t_ik, "ik/q": c.solution.q, "ik/frames": c.keypoints.frames.astype(np.int64),
+        "ik/q_start": c.solution.q_start,
+        "limits/lower": r.limits.lower, "limits/upper": r.limits.upper, "limits/velocity": r.limits.velocity,
+        "limits/acceleration": r.limits.acceleration, "limits/jerk": r.limits.jerk,
+    }
+    for s in SIDES:
+        d[f"targets/{s}_wrist_pos"] = c.targets.wrist_pos[s]
+        d[f"targets/{s}_wrist_rot"] = c.targets.wrist_rot[s]
+        d[f"targets/{s}_elbow_pos"] = c.targets.elbow_pos[s]
+        for k in ("wrist_pos", "wrist_rot", "elbow_pos"):
+            d[f"ik/errors/{s}_{k}"] = c.errors[f"{s}_{k}"]
+    d["targets/clamped"] = c.targets.clamped
+    attrs = {
+        "format": FORMAT, "format_version": FORMAT_VERSION, "motionc_version": __version__,
+        "robot": r.name, "model_file": str(r.model_file),
+        "model_sha256": hashlib.sha256(r.model_file.read_bytes()).hexdigest(),
+        "robot_config": str(r.config_file), "root_frame": r.root_frame,
+        "clip": str(c.clip.path), "clip_sha256": c.clip.sha256, "clip_fps": c.clip.fps,
+        "clip_frames": c.clip.n_frames, "joint_map": c.joint_map.name, "units": c.units,
+        "metres_per_unit": c.scale, "solver": c.options.solver, "qp_solver": c.options.qpsol,
+        "solver_options": {k: v for k, v in c.options.__dict__.items()},
+        "locked_joints": r.locked, "locked_q_full": r.q_locked_full.tolist(),
+        "notes": c.notes,
+    }
+    for s in SIDES:
+        a = r.arms[s]
+        attrs[f"{s}_wrist_frame"] = a.wrist_frame
+        attrs[f"{s}_elbow_frame"] = a.elbow_frame
+        attrs[f"{s}_shoulder_frame"] = a.shoulder_frame
+    return Trajectory(attrs=attrs, datasets=d, summary=dict(c.summary))
+
+
+def tasks_for(robot: Robot) -> TaskModel:
+    return TaskModel(robot)
+
+
+__all__ = ["Compiled", "compile_clip", "to_trajectory", "parse_frames", "HQP"]

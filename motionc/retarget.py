@@ -1,0 +1,183 @@
+"""Task-space retargeting (METHOD.md eqs. 1-4): operator keypoints -> robot targets in the root frame.
+
+Workspaces: the robot's by Monte Carlo over the joint limits (seeded, cached per robot); the operator's
+from the clip. Positions map per axis, absolutely (eq. 2), around start positions with a separate
+scale on each side of the start (eq. 3 for the upper side, its mirror for the lower side), so motion
+below H_s stays inside U_min. Where we differ from the paper, and why:
+- H_s is the operator's wrist (elbow) with the arm hanging straight down from the mean shoulder
+  position; U_s is the robot's wrist (elbow) in its calibration pose (arms hanging), i.e. the pose
+  that corresponds to H_s by construction. Eq. (1) interpolates U_s inside the robot's box instead,
+  which puts it far from the robot's real hanging wrist whenever the clip's box and the robot's
+  sampled box differ in shape (a clip where the arm moves little sideways maps the hanging
+  wrist across the body's midline).
+- An axis where the operator barely moves would get an absurd scale from the box ratio alone;
+  each scale is capped at `max_scale` times the ratio of robot to operator arm length (with the
+  default 1.0 and a robot box larger than the clip's, this is plain proportional scaling about
+  the shoulder, which keeps the operator's arm directions).
+Targets are then made reachable: clamped to the (shrunk) workspace box and to the shell of
+wrist-shoulder distances the robot can reach (`reach_margin` short of full extension, away from the
+elbow singularity); elbows are put at the robot's upper-arm distance from the shoulder. Frames
+whose wrist targets had to be clamped are counted.
+Orientation (eq. 4): R_U(t) = R_H(t) @ R_HU with R_HU = inv(R_H_cal) @ R_U_cal, where the
+calibration pose is arms hanging, palms facing the thighs (operator: the anatomical hand frame in
+that pose; robot: its `[calibration]` pose).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import io
+from dataclasses import dataclass
+
+import casadi as ca
+import numpy as np
+
+from .cache import atomic_write_bytes, cache_dir
+from .kinematics import SymbolicKinematics
+from .operator import SIDES, OperatorKeypoints
+from .robot import Robot
+
+# Anatomical hand frame (columns x: to the fingers, y: to the thumb, z = x cross y) of either hand
+# hanging at the side with the palm facing the thigh, in the pelvis frame (x fwd, y left, z up).
+R_HAND_HANGING = np.array([[0.0, 1.0, 0.0], [0.0, 0.0, -1.0], [-1.0, 0.0, 0.0]])
+
+
+@dataclass(frozen=True)
+class ArmWorkspace:
+    """Sampled reach of one arm in the root frame (metres)."""
+
+    wrist_min: np.ndarray  # (3,)
+    wrist_max: np.ndarray
+    elbow_min: np.ndarray
+    elbow_max: np.ndarray
+    reach_min: float  # shoulder-to-wrist distance, sampled min
+    reach_max: float
+    upper_arm: float  # shoulder-to-elbow distance (mean over samples)
+    shoulder: np.ndarray  # (3,) shoulder frame position at calibration
+    wrist_cal: np.ndarray  # (3,) wrist position in the calibration pose (U_s of the wrist)
+    elbow_cal: np.ndarray  # (3,) elbow position in the calibration pose (U_s of the elbow)
+
+
+@dataclass(frozen=True)
+class RobotTargets:
+    """What the solver tracks, in the robot's root frame: per side, per frame."""
+
+    wrist_pos: dict[str, np.ndarray]  # (N, 3) m
+    wrist_rot: dict[str, np.ndarray]  # (N, 3, 3)
+    elbow_pos: dict[str, np.ndarray]  # (N, 3) m
+    clamped: np.ndarray  # (N,) bool, a wrist target of this frame had to be clamped
+
+
+def _root_frame_function(robot: Robot) -> ca.Function:
+    """q -> per side (p_shoulder, p_elbow, p_wrist, R_wrist) in the root frame."""
+    k = SymbolicKinematics(robot.model)
+    root = k.frame(robot.root_frame)
+    outs = []
+    for s in SIDES:
+        a = robot.arms[s]
+        for f in (a.shoulder_frame, a.elbow_frame, a.wrist_frame):
+            fp = k.frame(f)
+            outs.append(ca.mtimes(root.R.T, fp.p - root.p))
+        outs.append(ca.mtimes(root.R.T, k.frame(a.wrist_frame).R))
+    return ca.Function("root_poses", [k.q], outs)
+
+
+def robot_workspace(robot: Robot, samples: int | None = None, seed: int | None = None
+                    ) -> dict[str, ArmWorkspace]:
+    """Monte Carlo workspace of both arms (cached under the user cache dir, keyed by robot and options)."""
+    ws = robot.workspace
+    samples = int(samples if samples is not None else ws.get("samples", 12000))
+    seed = int(seed if seed is not None else ws.get("seed", 0))
+    shrink = float(ws.get("shrink", 0.05))
+    key = hashlib.sha256(f"{robot.fingerprint()}|{samples}|{seed}|{shrink}|v2".encode()).hexdigest()[:24]
+    path = cache_dir("workspace") / f"{robot.name}-{key}.npz"
+    if path.is_file():
+        try:
+            d = np.load(path)
+            return {s: ArmWorkspace(*[d[f"{s}_{f}"] if d[f"{s}_{f}"].ndim else float(d[f"{s}_{f}"])
+                                      for f in ArmWorkspace.__dataclass_fields__]) for s in SIDES}
+        except Exception:
+            path.unlink(missing_ok=True)  # corrupt cache entry: recompute
+    rng = np.random.default_rng(seed)
+    lo, hi = robot.limits.lower, robot.limits.upper
+    Q = rng.uniform(lo, hi, size=(samples, robot.nq))
+    f = _root_frame_function(robot)
+    out = [np.asarray(o) for o in f.map(samples)(Q.T)]
+    cal = [np.asarray(o) for o in f(robot.q_calibration)]
+    result = {}
+    for i, s in enumerate(SIDES):
+        sh, el, wr = out[4 * i].T, out[4 * i + 1].T, out[4 * i + 2].T
+        def box(P):
+            a, b = P.min(axis=0), P.max(axis=0)
+            m = shrink * (b - a)
+            return a + m, b - m
+        wmin, wmax = box(wr)
+        emin, emax = box(el)
+        reach = np.linalg.norm(wr - sh, axis=1)
+        result[s] = ArmWorkspace(wmin, wmax, emin, emax, float(reach.min()), float(reach.max()),
+                                 float(np.linalg.norm(el - sh, axis=1).mean()), cal[4 * i].ravel(),
+                                 cal[4 * i + 2].ravel(), cal[4 * i + 1].ravel())
+    buf = io.BytesIO()
+    np.savez(buf, **{f"{s}_{k}": np.asarray(getattr(result[s], k)) for s in SIDES
+                     for k in ArmWorkspace.__dataclass_fields__})
+    atomic_write_bytes(path, buf.getvalue())
+    return result
+
+
+def calibration_wrist_rotations(robot: Robot) -> dict[str, np.ndarray]:
+    """Robot wrist rotations (root frame) in the calibration pose."""
+    out = _root_frame_function(robot)(robot.q_calibration)
+    return {s: np.asarray(out[4 * i + 3]) for i, s in enumerate(SIDES)}
+
+
+def map_axis(H: np.ndarray, H_s: np.ndarray, H_min: np.ndarray, H_max: np.ndarray,
+             U_s: np.ndarray, U_min: np.ndarray, U_max: np.ndarray, scale_cap: np.ndarray) -> np.ndarray:
+    """Absolute per-axis mapping (eqs. 2-3) with a scale per side of the start position. (N,3) -> (N,3)."""
+    up = (U_max - U_s) / np.maximum(H_max - H_s, 1e-9)  # eq. (3)
+    down = (U_s - U_min) / np.maximum(H_s - H_min, 1e-9)  # eq. (3), lower side
+    up, down = np.minimum(up, scale_cap), np.minimum(down, scale_cap)
+    d = H - H_s
+    return U_s + np.where(d >= 0, up, down) * d  # eq. (2)
+
+
+def _shell_clamp(p: np.ndarray, centre: np.ndarray, rmin: float, rmax: float) -> np.ndarray:
+    v = p - centre
+    r = np.linalg.norm(v, axis=1, keepdims=True)
+    rc = np.clip(r, rmin, rmax)
+    return centre + v * (rc / np.maximum(r, 1e-12))
+
+
+def retarget(kp: OperatorKeypoints, robot: Robot, workspace: dict[str, ArmWorkspace]) -> RobotTargets:
+    """Map operator keypoints (operator pelvis frame) to robot targets (robot root frame)."""
+    rcfg = robot.config.get("retarget", {})
+    max_scale = float(rcfg.get("max_scale", 1.0))
+    reach_margin = float(rcfg.get("reach_margin", 0.97))
+    R_cal = calibration_wrist_rotations(robot)
+    wrist_pos, wrist_rot, elbow_pos = {}, {}, {}
+    clamped = np.zeros(len(kp.frames), dtype=bool)
+    for s in SIDES:
+        ws = workspace[s]
+        arm_h = kp.upper_arm[s] + kp.forearm[s]
+        ratio = ws.reach_max / arm_h
+        # H_s: the operator's wrist/elbow with the arm hanging naturally, from the mean shoulder.
+        sh = kp.shoulder_pos[s].mean(axis=0)
+        H_s_w = sh + np.array([0.0, 0.0, -arm_h])
+        H_s_e = sh + np.array([0.0, 0.0, -kp.upper_arm[s]])
+        cap = np.full(3, max_scale * ratio)
+        for name, H, Hs, Us, Umin, Umax in (
+            ("wrist", kp.wrist_pos[s], H_s_w, ws.wrist_cal, ws.wrist_min, ws.wrist_max),
+            ("elbow", kp.elbow_pos[s], H_s_e, ws.elbow_cal, ws.elbow_min, ws.elbow_max),
+        ):
+            Hmin = np.minimum(H.min(axis=0), Hs)
+            Hmax = np.maximum(H.max(axis=0), Hs)
+            U = map_axis(H, Hs, Hmin, Hmax, Us, Umin, Umax, cap)
+            Uc = np.clip(U, Umin, Umax)
+            if name == "wrist":
+                Uc = _shell_clamp(Uc, ws.shoulder, ws.reach_min / reach_margin, ws.reach_max * reach_margin)
+                clamped |= np.linalg.norm(Uc - U, axis=1) > 1e-9
+                wrist_pos[s] = Uc
+            else:
+                elbow_pos[s] = _shell_clamp(Uc, ws.shoulder, ws.upper_arm, ws.upper_arm)
+        R_HU = R_HAND_HANGING.T @ R_cal[s]
+        wrist_rot[s] = kp.wrist_rot[s] @ R_HU
+    return RobotTargets(wrist_pos, wrist_rot, elbow_pos, clamped)

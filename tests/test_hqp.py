@@ -1,0 +1,107 @@
+"""HQP properties on random problems: strict priority and hard bounds."""
+
+from __future__ import annotations
+
+import casadi as ca
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from motionc.hqp import HQP, SolverOptions, null_space_basis, pack_targets
+from motionc.robot import SIDES
+
+
+@pytest.fixture(scope="module")
+def solvers(ruina):
+    one = dict(iterations=1)
+    return {
+        "qp": HQP(ruina, SolverOptions.from_robot(ruina, solver="qp", **one)),
+        "hqp-nullspace": HQP(ruina, SolverOptions.from_robot(ruina, solver="hqp-nullspace", **one)),
+        "hqp-nullspace-qrqp": HQP(ruina, SolverOptions.from_robot(ruina, solver="hqp-nullspace", qpsol="qrqp", **one)),
+        "hqp-original": HQP(ruina, SolverOptions.from_robot(ruina, solver="hqp-original", **one)),
+        "wqp": HQP(ruina, SolverOptions.from_robot(ruina, solver="wqp", **one)),
+    }
+
+
+def _problem(robot, solvers, seed: int, spread: float):
+    """A random start configuration and targets from another random configuration nearby."""
+    rng = np.random.default_rng(seed)
+    lo, hi = robot.limits.lower, robot.limits.upper
+    q = rng.uniform(lo, hi)
+    qt = np.clip(q + rng.normal(0, spread, q.size), lo, hi)
+    fk = solvers["qp"].tasks.fk(qt)
+    wp = {s: np.asarray(fk[i]).T for i, s in enumerate(SIDES)}
+    wr = {s: np.asarray(fk[2 + i])[None] for i, s in enumerate(SIDES)}
+    # elbows: deliberately off their reachable positions, so level 2 is never satisfied exactly
+    ep = {s: np.asarray(fk[4 + i]).T + rng.normal(0, 0.05, (1, 3)) for i, s in enumerate(SIDES)}
+    t = pack_targets(wp, wr, ep)[0]
+    dt = float(rng.uniform(1 / 240, 1 / 30))
+    return q, t, dt
+
+
+def _level1_residual(h: HQP, q, t, dq) -> float:
+    out = h.task_fun(q, t)
+    J1, e1 = np.asarray(out[0]), np.asarray(out[1]).ravel()
+    return float(np.linalg.norm(J1 @ dq - e1))
+
+
+@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(seed=st.integers(0, 2**31 - 1), spread=st.sampled_from([0.02, 0.2, 1.0]))
+def test_level2_does_not_degrade_level1(ruina, solvers, seed, spread):
+    q, t, dt = _problem(ruina, solvers, seed, spread)
+    vs = 1.0
+    dq1 = np.asarray(solvers["qp"].step(q, t, dt, vs)).ravel() - q
+    for name in ("hqp-nullspace", "hqp-original"):
+        dq = np.asarray(solvers[name].step(q, t, dt, vs)).ravel() - q
+        r1 = _level1_residual(solvers["qp"], q, t, dq1)
+        r = _level1_residual(solvers["qp"], q, t, dq)
+        assert r <= r1 + 1e-9, (name, r, r1)
+
+
+@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(seed=st.integers(0, 2**31 - 1), spread=st.sampled_from([0.02, 0.3, 2.0]),
+       vscale=st.sampled_from([0.2, 1.0, 50.0]))
+def test_bounds_never_violated(ruina, solvers, seed, spread, vscale):
+    q, t, dt = _problem(ruina, solvers, seed, spread)
+    lo, hi, v = ruina.limits.lower, ruina.limits.upper, ruina.limits.velocity
+    for name, h in solvers.items():
+        qn = np.asarray(h.step(q, t, dt, vscale)).ravel()
+        assert np.all(np.isfinite(qn)), name
+        assert np.all(qn >= lo - 1e-12) and np.all(qn <= hi + 1e-12), name
+        assert np.all(np.abs(qn - q) <= v * dt * vscale + 1e-12), name
+
+
+def test_level2_improves_the_elbow(ruina, solvers):
+    """Priority is not a no-op: on the same problems level 2 lowers the elbow error on average."""
+    worse = 0
+    gains = []
+    for seed in range(40):
+        q, t, dt = _problem(ruina, solvers, seed, 0.05)
+        fk = solvers["qp"].tasks.fk
+        e = []
+        for name in ("qp", "hqp-nullspace"):
+            qn = np.asarray(solvers[name].step(q, t, dt, 1.0)).ravel()
+            out = fk(qn)
+            e.append(sum(np.linalg.norm(np.asarray(out[4 + i]).ravel() - t[24 + 3 * i:27 + 3 * i]) for i in range(2)))
+        gains.append(e[0] - e[1])
+        worse += e[1] > e[0] + 1e-6
+    assert np.mean(gains) > 0
+    assert worse <= 4
+
+
+def test_null_space_basis_is_exact():
+    rng = np.random.default_rng(0)
+    A = ca.SX.sym("A", 12, 14)
+    f = ca.Function("N", [A], [null_space_basis(A)])
+    for _ in range(20):
+        a = rng.normal(size=(12, 14))
+        N = np.asarray(f(a))
+        assert N.shape == (14, 2)
+        assert np.abs(a @ N).max() < 1e-12
+        assert np.abs(N.T @ N - np.eye(2)).max() < 1e-12
+    # rank-deficient input: still inside the null space
+    a = rng.normal(size=(12, 14))
+    a[5] = a[4]
+    N = np.asarray(f(a))
+    assert np.abs(a @ N).max() < 1e-12

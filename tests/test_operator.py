@@ -1,0 +1,198 @@
+"""Keypoints: joint maps as data, units, convention independence, the CMU rest-pose frame."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from motionc import so3
+from motionc.bvh import Clip, Skeleton, format_bvh, forward_kinematics, read_bvh
+from motionc.errors import MotioncError
+from motionc.operator import SIDES, detect_joint_map, infer_scale, load_joint_map, operator_keypoints
+from motionc.retarget import retarget, robot_workspace
+
+from conftest import SHARED_CLIPS
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+@pytest.mark.parametrize("name, convention, unit", [
+    ("cmu_mb_01_01.bvh", "cmu-motionbuilder", "cmu"), ("cmu_max_131_03.bvh", "cmu-3dsmax", "cmu"),
+    ("cmu_iclone_006_15.bvh", "cc-base", "cm"),
+])
+def test_detects_convention_and_units(shared, name, convention, unit):
+    c = read_bvh(shared / "mocap" / name)
+    m = detect_joint_map(c)
+    assert m.name == convention
+    assert infer_scale(c, m)[1] == unit
+
+
+def test_sample_clip_convention():
+    c = read_bvh(ROOT / "mocap" / "box_lift.bvh")
+    m = detect_joint_map(c)
+    assert (m.name, infer_scale(c, m)[1]) == ("motionc", "cm")
+
+
+def _rewrite_scaled(clip: Clip, scale: float) -> tuple[Skeleton, np.ndarray]:
+    sk = clip.skeleton
+    motion = clip.motion.copy()
+    for j, ch in enumerate(sk.channels):
+        for k, c in enumerate(ch):
+            if c.endswith("position"):
+                motion[:, sk.channel_start[j] + k] *= scale
+    return replace(sk, offsets=sk.offsets * scale), motion
+
+
+@pytest.mark.parametrize("name", SHARED_CLIPS)
+def test_same_clip_in_metres_gives_same_targets(shared, ruina, tmp_path, name):
+    c = read_bvh(shared / "mocap" / name)
+    m = detect_joint_map(c)
+    scale, _ = infer_scale(c, m)
+    sk, motion = _rewrite_scaled(c, scale)
+    p = tmp_path / "metres.bvh"
+    p.write_text(format_bvh(sk, motion, c.frame_time))
+    c2 = read_bvh(p)
+    m2 = detect_joint_map(c2)
+    s2, unit2 = infer_scale(c2, m2)
+    assert unit2 == "m" and s2 == 1.0
+    ws = robot_workspace(ruina)
+    k1, _ = operator_keypoints(c, m, scale)
+    k2, _ = operator_keypoints(c2, m2, s2)
+    t1, t2 = retarget(k1, ruina, ws), retarget(k2, ruina, ws)
+    for s in SIDES:
+        assert np.abs(t1.wrist_pos[s] - t2.wrist_pos[s]).max() < 1e-6
+        assert np.abs(t1.elbow_pos[s] - t2.elbow_pos[s]).max() < 1e-6
+        assert np.abs(t1.wrist_rot[s] - t2.wrist_rot[s]).max() < 1e-6
+
+
+def _reexpress(clip: Clip, jmap, rng) -> tuple[Skeleton, np.ndarray]:
+    """The same physical motion in another convention: every joint gets new local axes (so a new
+    rest pose for the arms), new rotation orders, and the world is turned Y-up -> Z-up.
+
+    With a constant rotation C_j per joint, R'_world = R_world C_j, OFFSET'_j = C_parent^T OFFSET_j and
+    R'_local = C_parent^T R_local C_j keep every joint's world position. The torso chain shares one C
+    (a convention's rest pose stands upright), and so does each hand with its fingers (the hand's
+    rest geometry is rigid); upper arms, forearms and clavicles each get their own.
+    """
+    sk = clip.skeleton
+    g = forward_kinematics(clip)
+    J = len(sk.names)
+    names = sk.names
+    arm_roles = [f"{s}_{r}" for s in SIDES for r in ("shoulder", "elbow")]
+    arm_joints = {jmap.joints[r] for r in arm_roles}
+    hand_root = {jmap.joints[f"{s}_wrist"]: s for s in SIDES}
+
+    def rand_rot():
+        return so3.exp(rng.normal(size=3) * 1.2)
+
+    C_torso = rand_rot()
+    C = [C_torso] * J
+    hand_C = {s: rand_rot() for s in SIDES}
+    for j in range(J):
+        p = sk.parents[j]
+        if names[j] in hand_root:
+            C[j] = hand_C[hand_root[names[j]]]
+        elif p >= 0 and any(C[p] is hand_C[s] for s in SIDES):
+            C[j] = C[p]
+        elif names[j] in arm_joints or (p >= 0 and sk.parents[p] >= 0 and "Collar" in names[j]):
+            C[j] = rand_rot()
+        elif p >= 0 and C[p] is not C_torso and not names[j].endswith(".end"):
+            C[j] = C[p]
+    W = np.array([[1.0, 0, 0], [0, 0, -1.0], [0, 1.0, 0]])  # Y-up -> Z-up
+    offsets = sk.offsets.copy()
+    orders = ["XYZ", "YZX", "ZYX", "XZY", "YXZ", "ZXY"]
+    channels, cols = [], []
+    for j in range(J):
+        p = sk.parents[j]
+        offsets[j] = (C[p].T if p >= 0 else W) @ sk.offsets[j] if p >= 0 else np.zeros(3)
+        if names[j].endswith(".end"):
+            channels.append(())
+            continue
+        Rw = (W @ g.R[:, j]) @ C[j]
+        if p < 0:
+            Rl = Rw
+            order = orders[j % 6]
+            channels.append(("Xposition", "Yposition", "Zposition") + tuple(f"{a}rotation" for a in order))
+            cols += [(W @ g.p[:, j].T).T, so3.euler(Rl, order)]
+        else:
+            Rl = np.swapaxes((W @ g.R[:, p]) @ C[p], -1, -2) @ Rw
+            order = orders[j % 6]
+            channels.append(tuple(f"{a}rotation" for a in order))
+            cols.append(so3.euler(Rl, order))
+    starts = np.cumsum([0] + [len(c) for c in channels])[:-1]
+    return Skeleton(sk.names, sk.parents, offsets, tuple(channels), starts), np.concatenate(cols, axis=1)
+
+
+@pytest.mark.parametrize("name", ["cmu_mb_01_01.bvh", "cmu_iclone_006_15.bvh"])
+def test_same_motion_in_another_convention_gives_same_keypoints(shared, tmp_path, name):
+    c = read_bvh(shared / "mocap" / name)
+    c = replace(c, motion=c.motion[1:400])
+    m = detect_joint_map(c)
+    scale, _ = infer_scale(c, m)
+    sk2, motion2 = _reexpress(c, m, np.random.default_rng(7))
+    p = tmp_path / "other.bvh"
+    p.write_text(format_bvh(sk2, motion2, c.frame_time))
+    c2 = read_bvh(p)
+    # the re-expressed clip must really differ in its local data
+    assert np.abs(c2.motion[:, 6:] - c.motion[:, 6:]).max() > 10
+    k1, _ = operator_keypoints(c, m, scale)
+    k2, _ = operator_keypoints(c2, m, scale)
+    for s in SIDES:
+        for a, b in ((k1.wrist_pos[s], k2.wrist_pos[s]), (k1.elbow_pos[s], k2.elbow_pos[s]),
+                     (k1.wrist_rot[s], k2.wrist_rot[s])):
+            assert np.abs(a - b).max() < 1e-9
+
+
+def test_rest_pose_frame_is_dropped(shared):
+    c = read_bvh(shared / "mocap" / "cmu_mb_01_01.bvh")
+    m = detect_joint_map(c)
+    k, notes = operator_keypoints(c, m, infer_scale(c, m)[0])
+    assert k.frames[0] == 1 and len(k.frames) == c.n_frames - 1
+    assert any("frame 0" in n for n in notes)
+    # the 3dsMax-friendly conversion starts with captured data: nothing is dropped
+    c = read_bvh(shared / "mocap" / "cmu_max_131_03.bvh")
+    m = detect_joint_map(c)
+    k, notes = operator_keypoints(c, m, infer_scale(c, m)[0])
+    assert k.frames[0] == 0 and not notes
+
+
+def test_units_option():
+    c = read_bvh(ROOT / "mocap" / "box_lift.bvh")
+    m = detect_joint_map(c)
+    assert infer_scale(c, m, "mm") == (0.001, "mm")
+    assert infer_scale(c, m, "0.02")[0] == 0.02
+    for bad in ("furlong", "-1", "0", "nan"):
+        with pytest.raises(MotioncError):
+            infer_scale(c, m, bad)
+
+
+def test_skeleton_without_arms(tmp_path):
+    text = (ROOT / "mocap" / "box_lift.bvh").read_text()
+    text = text.replace("l_upperarm", "l_something").replace("r_upperarm", "r_something")
+    p = tmp_path / "noarms.bvh"
+    p.write_text(text)
+    c = read_bvh(p)
+    with pytest.raises(MotioncError, match="no built-in joint map fits"):
+        detect_joint_map(c)
+
+
+def test_user_joint_map(tmp_path):
+    text = (ROOT / "mocap" / "box_lift.bvh").read_text().replace("l_forearm", "LeftLowerArm")
+    p = tmp_path / "renamed.bvh"
+    p.write_text(text)
+    src = (ROOT / "motionc" / "skeletons" / "motionc.toml").read_text()
+    jm = tmp_path / "map.toml"
+    jm.write_text(src.replace('left_elbow = "l_forearm"', 'left_elbow = "LeftLowerArm"').replace("detect", "# detect"))
+    c = read_bvh(p)
+    m = load_joint_map(jm)
+    k, _ = operator_keypoints(c, m, 0.01)
+    ref = read_bvh(ROOT / "mocap" / "box_lift.bvh")
+    k0, _ = operator_keypoints(ref, detect_joint_map(ref), 0.01)
+    np.testing.assert_allclose(k.elbow_pos["left"], k0.elbow_pos["left"])
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[joints]\npelvis = 'x'\n")
+    with pytest.raises(MotioncError, match="lacks"):
+        load_joint_map(bad)
