@@ -209,6 +209,19 @@ class HQP:
             qk = qk + ca.fmin(ca.fmax(dq, lb), ub)
         self.step = ca.Function("motionc_step", [q, t, dt, vscale], [qk], ["q", "t", "dt", "vscale"], ["q_next"])
 
+    @staticmethod
+    def _feasible_step(base, delta, lb, ub):
+        """base + alpha * delta with the largest alpha in [0, 1] that keeps lb <= . <= ub.
+
+        A lower level's change is shrunk, never distorted, when its QP returns a point outside the
+        bounds (solver tolerance, or a failed solve on a degenerate problem): the higher levels'
+        optimum, which `base` holds and `delta` does not disturb, is kept exactly."""
+        big = 1e30
+        up = ca.if_else(delta > 1e-15, (ub - base) / ca.fmax(delta, 1e-15), big)
+        dn = ca.if_else(delta < -1e-15, (lb - base) / ca.fmin(delta, -1e-15), big)
+        alpha = ca.fmax(0.0, ca.fmin(1.0, ca.mmin(ca.fmin(up, dn))))
+        return base + alpha * delta
+
     def _solve(self, name, H, g, lb, ub, A=None, lba=None, uba=None):
         nx = H.shape[0]
         na = 0 if A is None else A.shape[0]
@@ -242,7 +255,7 @@ class HQP:
             g = ca.mtimes(JN.T, ca.mtimes(J, dq) - e) - lam * ca.mtimes(N.T, r - dq)
             u = self._solve(f"level{i + 2}", H, g, -ca.inf * ca.MX.ones(k), ca.inf * ca.MX.ones(k),
                             A=N, lba=lb - dq, uba=ub - dq)
-            dq = dq + ca.mtimes(N, u)
+            dq = self._feasible_step(dq, ca.mtimes(N, u), lb, ub)
         return dq
 
     def _original_levels(self, Jm, em, r, dq, lb, ub):
@@ -253,7 +266,12 @@ class HQP:
             J, e = Jm[i], em[i]
             H = ca.mtimes(J.T, J) + lam * ca.MX.eye(n)
             g = -ca.mtimes(J.T, e) - lam * r
-            dq = self._solve(f"orig{i + 1}", H, g, lb, ub, A=Aeq, lba=beq, uba=beq)
+            dq2 = self._solve(f"orig{i + 1}", H, g, lb, ub, A=Aeq, lba=beq, uba=beq)
+            # Keep the higher levels' optimum: a solve that broke the equality (daqp can, on
+            # degenerate active sets) is rejected and the level contributes nothing this iteration.
+            viol = ca.norm_inf(ca.mtimes(Aeq, dq2) - beq)
+            delta = ca.if_else(viol <= 1e-10 * (1 + ca.norm_inf(beq)), dq2 - dq, ca.MX.zeros(n))
+            dq = self._feasible_step(dq, delta, lb, ub)
             Aeq = ca.vertcat(Aeq, J)
             beq = ca.vertcat(beq, ca.mtimes(J, dq))
         return dq

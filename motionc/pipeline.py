@@ -30,7 +30,7 @@ from .operator import (
 )
 from .retarget import RobotTargets, retarget, robot_workspace
 from .robot import Robot
-from .solve import IKSolution, solve_clip
+from .solve import IKSolution, solve_clip, static_ik
 from .trajectory import FORMAT, FORMAT_VERSION, Trajectory
 
 
@@ -104,15 +104,49 @@ def compile_clip(clip_path: str | Path, robot: Robot, options: SolverOptions, fr
     if on_start:
         on_start(T.shape[0])
     sol = solve_clip(hqp, T, clip.frame_time, progress)
+    ach = achieved_poses(hqp.tasks, sol.q)
+    err = tracking_errors(ach, targets)
+    # Reachability: frames tracked worse than `reach_tol` get a static IK (no velocity limits) from
+    # where the tracker was; if even that cannot reach the wrist targets, the robot cannot, and those
+    # targets are replaced by the nearest pose it reaches (clamped), and the clip is tracked again.
+    tol = float(robot.config.get("retarget", {}).get("reach_tol", 1e-3))
+    bad = np.flatnonzero(np.max([err[f"{s}_wrist_pos"] for s in SIDES], axis=0) > tol)
+    n_unreachable = 0
+    if bad.size:
+        Qs = static_ik(hqp, T[bad], sol.q[bad])
+        ach_s = achieved_poses(hqp.tasks, Qs)
+        sub = replace(targets, wrist_pos={s: targets.wrist_pos[s][bad] for s in SIDES},
+                      wrist_rot={s: targets.wrist_rot[s][bad] for s in SIDES},
+                      elbow_pos={s: targets.elbow_pos[s][bad] for s in SIDES})
+        err_s = tracking_errors(ach_s, sub)
+        unreachable = np.max([err_s[f"{s}_wrist_pos"] for s in SIDES], axis=0) > tol
+        if np.any(unreachable):
+            idx = bad[unreachable]
+            wp = {s: targets.wrist_pos[s].copy() for s in SIDES}
+            wr = {s: targets.wrist_rot[s].copy() for s in SIDES}
+            for s in SIDES:
+                wp[s][idx] = ach_s[f"{s}_wrist_pos"][unreachable]
+                wr[s][idx] = ach_s[f"{s}_wrist_rot"][unreachable]
+            clamped = targets.clamped.copy()
+            clamped[idx] = True
+            targets = replace(targets, wrist_pos=wp, wrist_rot=wr, clamped=clamped)
+            n_unreachable = int(idx.size)
+            T = pack_targets(targets.wrist_pos, targets.wrist_rot, targets.elbow_pos)
+            sol = solve_clip(hqp, T, clip.frame_time, None)
+            ach = achieved_poses(hqp.tasks, sol.q)
+            err = tracking_errors(ach, targets)
+            notes.append(f"{n_unreachable} frame(s) had wrist targets the robot could not reach from its "
+                         "tracked configuration, even without velocity limits; clamped to the nearest pose reached")
     t_solve = time.perf_counter()
     if not np.all(np.isfinite(sol.q)):
         raise MotioncError("solver produced non-finite joint positions", clip.path)
-    ach = achieved_poses(hqp.tasks, sol.q)
-    err = tracking_errors(ach, targets)
     summ = summarise(err, sol.q, robot)
     n = len(kp.frames)
     summ.update({
         "frames": n, "frames_clamped": int(targets.clamped.sum()),
+        "frames_rate_limited": int(targets.rate_limited.sum()),
+        "frames_bend_limited": int(targets.bend_limited.sum()),
+        "frames_unreachable": n_unreachable,
         "solve_time_s": t_solve - t_build, "solve_time_per_frame_s": (t_solve - t_build) / n,
     })
     t_end = time.perf_counter()
@@ -141,6 +175,8 @@ def to_trajectory(c: Compiled) -> Trajectory:
         for k in ("wrist_pos", "wrist_rot", "elbow_pos"):
             d[f"ik/errors/{s}_{k}"] = c.errors[f"{s}_{k}"]
     d["targets/clamped"] = c.targets.clamped
+    d["targets/rate_limited"] = c.targets.rate_limited
+    d["targets/bend_limited"] = c.targets.bend_limited
     attrs = {
         "format": FORMAT, "format_version": FORMAT_VERSION, "motionc_version": __version__,
         "robot": r.name, "model_file": str(r.model_file),

@@ -20,7 +20,13 @@ elbow singularity); elbows are put at the robot's upper-arm distance from the sh
 whose wrist targets had to be clamped are counted.
 Orientation (eq. 4): R_U(t) = R_H(t) @ R_HU with R_HU = inv(R_H_cal) @ R_U_cal, where the
 calibration pose is arms hanging, palms facing the thighs (operator: the anatomical hand frame in
-that pose; robot: its `[calibration]` pose).
+that pose; robot: its `[calibration]` pose). Hand orientations of real clips carry glitches (a 177
+degree flip for one frame in CMU 006_15, a hand spinning at 90 rad/s in 131_03) that no wrist can
+follow, and bend the hand 125 degrees against the forearm (006_15's last frames), which no wrist
+can do: first the hand's direction is held within `max_wrist_bend` (deg) of the operator's forearm
+direction (the hand frame is swung towards the forearm, its twist kept), then the target
+orientation is rate-limited to `max_hand_angular_speed` (rad/s). Frames where either acted are
+counted (`frames_rate_limited`, `frames_bend_limited`).
 """
 
 from __future__ import annotations
@@ -32,6 +38,7 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
+from . import so3
 from .cache import atomic_write_bytes, cache_dir
 from .kinematics import SymbolicKinematics
 from .operator import SIDES, OperatorKeypoints
@@ -66,6 +73,8 @@ class RobotTargets:
     wrist_rot: dict[str, np.ndarray]  # (N, 3, 3)
     elbow_pos: dict[str, np.ndarray]  # (N, 3) m
     clamped: np.ndarray  # (N,) bool, a wrist target of this frame had to be clamped
+    rate_limited: np.ndarray  # (N,) bool, a wrist orientation of this frame was rate-limited
+    bend_limited: np.ndarray  # (N,) bool, a hand bent too far against the forearm was swung back
 
 
 def _root_frame_function(robot: Robot) -> ca.Function:
@@ -147,14 +156,56 @@ def _shell_clamp(p: np.ndarray, centre: np.ndarray, rmin: float, rmax: float) ->
     return centre + v * (rc / np.maximum(r, 1e-12))
 
 
+def limit_bend(R_hand: np.ndarray, forearm: np.ndarray, max_bend: float) -> tuple[np.ndarray, np.ndarray]:
+    """Swing hand frames (N, 3, 3; x along the fingers) so that x is within `max_bend` (rad) of the
+    forearm direction (N, 3). Returns the frames and which were changed."""
+    f = forearm / np.linalg.norm(forearm, axis=1, keepdims=True)
+    x = R_hand[:, :, 0]
+    bend = np.arccos(np.clip(np.sum(f * x, axis=1), -1.0, 1.0))
+    over = bend > max_bend
+    if not np.any(over):
+        return R_hand, over
+    n = np.cross(x[over], f[over])
+    n /= np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-12)
+    out = R_hand.copy()
+    out[over] = so3.exp(n * (bend[over] - max_bend)[:, None]) @ R_hand[over]
+    return out, over
+
+
+def rate_limit_rotations(R: np.ndarray, max_step: float) -> tuple[np.ndarray, np.ndarray]:
+    """Rotations (N, 3, 3) whose frame-to-frame angle is at most `max_step` (rad), following R as
+    closely as that allows (causal). Returns the limited rotations and which frames were changed."""
+    step = so3.angle_between(R[:-1], R[1:])
+    out = R.copy()
+    changed = np.zeros(len(R), dtype=bool)
+    if not np.any(step > max_step):
+        return out, changed
+    for k in range(int(np.argmax(step > max_step)) + 1, len(R)):
+        w = so3.log(out[k - 1].T @ R[k])
+        a = float(np.linalg.norm(w))
+        if a > max_step:
+            out[k] = out[k - 1] @ so3.exp(w * (max_step / a))
+            changed[k] = True
+        else:
+            out[k] = R[k]
+            if not changed[k - 1] and not np.any(step[k:] > max_step):
+                break
+    return out, changed
+
+
 def retarget(kp: OperatorKeypoints, robot: Robot, workspace: dict[str, ArmWorkspace]) -> RobotTargets:
     """Map operator keypoints (operator pelvis frame) to robot targets (robot root frame)."""
     rcfg = robot.config.get("retarget", {})
     max_scale = float(rcfg.get("max_scale", 1.0))
     reach_margin = float(rcfg.get("reach_margin", 0.97))
+    max_w = float(rcfg.get("max_hand_angular_speed", 12.0))
+    max_bend = np.radians(float(rcfg.get("max_wrist_bend", 85.0)))
+    dt = float(np.median(np.diff(kp.time))) if len(kp.time) > 1 else 1.0
     R_cal = calibration_wrist_rotations(robot)
     wrist_pos, wrist_rot, elbow_pos = {}, {}, {}
     clamped = np.zeros(len(kp.frames), dtype=bool)
+    rate_limited = np.zeros(len(kp.frames), dtype=bool)
+    bend_limited = np.zeros(len(kp.frames), dtype=bool)
     for s in SIDES:
         ws = workspace[s]
         arm_h = kp.upper_arm[s] + kp.forearm[s]
@@ -179,5 +230,8 @@ def retarget(kp: OperatorKeypoints, robot: Robot, workspace: dict[str, ArmWorksp
             else:
                 elbow_pos[s] = _shell_clamp(Uc, ws.shoulder, ws.upper_arm, ws.upper_arm)
         R_HU = R_HAND_HANGING.T @ R_cal[s]
-        wrist_rot[s] = kp.wrist_rot[s] @ R_HU
-    return RobotTargets(wrist_pos, wrist_rot, elbow_pos, clamped)
+        R_h, bent = limit_bend(kp.wrist_rot[s], kp.wrist_pos[s] - kp.elbow_pos[s], max_bend)
+        wrist_rot[s], changed = rate_limit_rotations(R_h @ R_HU, max_w * dt)
+        rate_limited |= changed
+        bend_limited |= bent
+    return RobotTargets(wrist_pos, wrist_rot, elbow_pos, clamped, rate_limited, bend_limited)

@@ -49,6 +49,17 @@ def start_pose(hqp: HQP, t0: np.ndarray, seed: int = 0) -> tuple[np.ndarray, flo
     return Q[best], float(err[best])
 
 
+def static_ik(hqp: HQP, targets: np.ndarray, q_init: np.ndarray, iterations: int = START_ITERATIONS
+              ) -> np.ndarray:
+    """Per-frame IK without velocity limits (position limits hard): (M, 30) targets from (M, n)
+    initial configurations -> (M, n). One call, vectorised over frames."""
+    M = targets.shape[0]
+    run = hqp.step.mapaccum(iterations).map(M)
+    T = np.repeat(targets.T, iterations, axis=1)  # frame-major blocks of `iterations` columns
+    Q = np.asarray(run(q_init.T, T, 1.0, 1e6)).reshape(hqp.n, M, iterations)[:, :, -1]
+    return Q.T
+
+
 def solve_clip(hqp: HQP, targets: np.ndarray, frame_time: float,
                progress: Callable[[int], None] | None = None) -> IKSolution:
     """Joint positions for every frame of `targets` (N, 30)."""

@@ -17,9 +17,11 @@ def solvers(ruina):
     one = dict(iterations=1)
     return {
         "qp": HQP(ruina, SolverOptions.from_robot(ruina, solver="qp", **one)),
+        "qp-qrqp": HQP(ruina, SolverOptions.from_robot(ruina, solver="qp", qpsol="qrqp", **one)),
         "hqp-nullspace": HQP(ruina, SolverOptions.from_robot(ruina, solver="hqp-nullspace", **one)),
         "hqp-nullspace-qrqp": HQP(ruina, SolverOptions.from_robot(ruina, solver="hqp-nullspace", qpsol="qrqp", **one)),
         "hqp-original": HQP(ruina, SolverOptions.from_robot(ruina, solver="hqp-original", **one)),
+        "hqp-original-qrqp": HQP(ruina, SolverOptions.from_robot(ruina, solver="hqp-original", qpsol="qrqp", **one)),
         "wqp": HQP(ruina, SolverOptions.from_robot(ruina, solver="wqp", **one)),
     }
 
@@ -46,17 +48,19 @@ def _level1_residual(h: HQP, q, t, dq) -> float:
     return float(np.linalg.norm(J1 @ dq - e1))
 
 
-@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@settings(max_examples=200, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(seed=st.integers(0, 2**31 - 1), spread=st.sampled_from([0.02, 0.2, 1.0]))
 def test_level2_does_not_degrade_level1(ruina, solvers, seed, spread):
+    """Level 1's task residual |J_w dq - e_w| after level 2 equals that of level 1 alone (same QP
+    solver), within 1e-9."""
     q, t, dt = _problem(ruina, solvers, seed, spread)
-    vs = 1.0
-    dq1 = np.asarray(solvers["qp"].step(q, t, dt, vs)).ravel() - q
-    for name in ("hqp-nullspace", "hqp-original"):
-        dq = np.asarray(solvers[name].step(q, t, dt, vs)).ravel() - q
+    for suffix in ("", "-qrqp"):
+        dq1 = np.asarray(solvers["qp" + suffix].step(q, t, dt, 1.0)).ravel() - q
         r1 = _level1_residual(solvers["qp"], q, t, dq1)
-        r = _level1_residual(solvers["qp"], q, t, dq)
-        assert r <= r1 + 1e-9, (name, r, r1)
+        for name in ("hqp-nullspace", "hqp-original"):
+            dq = np.asarray(solvers[name + suffix].step(q, t, dt, 1.0)).ravel() - q
+            r = _level1_residual(solvers["qp"], q, t, dq)
+            assert r <= r1 + 1e-9, (name + suffix, r, r1)
 
 
 @settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])

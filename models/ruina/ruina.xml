@@ -57,11 +57,15 @@
                 <geom name="chest_geom" fromto="0 -0.10 0.36 0 0.10 0.36" size="0.09"/>
                 <geom name="neck_geom" fromto="0 0 0.45 0 0 0.52" size="0.045"/>
                 <geom name="head_geom" type="sphere" pos="0 0 0.61" size="0.11"/>
-                <!-- left arm: shoulder centre 0.20 m left of the torso axis, 0.44 m above the waist -->
-                <body name="left_shoulder_pitch_link" pos="0 0.20 0.44">
+                <!-- left arm: shoulder centre 0.20 m left of the torso axis, 0.44 m above the waist.
+                     The shoulder pitch axis is tilted 45 degrees up-outward (as humanoids tilt it, e.g.
+                     H1 by 15 degrees): a pitch-roll-yaw shoulder is singular when the upper arm lies
+                     along the pitch axis, and human arms often point straight sideways but rarely
+                     45 degrees up-outward (or down-inward, through the torso). -->
+                <body name="left_shoulder_pitch_link" pos="0 0.20 0.44" quat="0.9238795 0.3826834 0 0">
                   <inertial pos="0 0 0" mass="0.8" diaginertia="0.001 0.001 0.001"/>
                   <joint name="left_shoulder_pitch" axis="0 1 0" range="-3.10 1.50"/>
-                  <body name="left_shoulder_roll_link" pos="0 0 0">
+                  <body name="left_shoulder_roll_link" pos="0 0 0" quat="0.9238795 -0.3826834 0 0">
                     <inertial pos="0 0 0" mass="0.6" diaginertia="0.001 0.001 0.001"/>
                     <joint name="left_shoulder_roll" axis="1 0 0" range="-0.50 3.00"/>
                     <body name="left_upper_arm" pos="0 0 0" childclass="arm">
@@ -90,10 +94,10 @@
                   </body>
                 </body>
                 <!-- right arm: the mirror image of the left -->
-                <body name="right_shoulder_pitch_link" pos="0 -0.20 0.44">
+                <body name="right_shoulder_pitch_link" pos="0 -0.20 0.44" quat="0.9238795 -0.3826834 0 0">
                   <inertial pos="0 0 0" mass="0.8" diaginertia="0.001 0.001 0.001"/>
                   <joint name="right_shoulder_pitch" axis="0 1 0" range="-3.10 1.50"/>
-                  <body name="right_shoulder_roll_link" pos="0 0 0">
+                  <body name="right_shoulder_roll_link" pos="0 0 0" quat="0.9238795 0.3826834 0 0">
                     <inertial pos="0 0 0" mass="0.6" diaginertia="0.001 0.001 0.001"/>
                     <joint name="right_shoulder_roll" axis="1 0 0" range="-3.00 0.50"/>
                     <body name="right_upper_arm" pos="0 0 0" childclass="arm">
