@@ -132,7 +132,12 @@ def _qp(name: str, opts: SolverOptions, nx: int, na: int) -> ca.Function:
 
 
 class HQP:
-    """Builds `step(q, t, dt, vscale) -> q_next`: one mocap frame, `iterations` solver iterations."""
+    """Builds `step(q, t, dt, vscale) -> q_next`: one mocap frame, `iterations` solver iterations.
+
+    All dense linear algebra (Hessians, gradients, null-space bases, bounds) is written in SX, so
+    CasADi exploits the structure of the Jacobians (each arm's rows depend on its own joints only);
+    the MX graph only chains these SX functions and the QP solves.
+    """
 
     def __init__(self, robot: Robot, opts: SolverOptions, tasks: TaskModel | None = None):
         if opts.solver not in SOLVERS:
@@ -167,47 +172,21 @@ class HQP:
         if opts.posture and opts.solver in ("hqp-nullspace", "hqp-original"):
             levels.append((ca.SX.eye(n), opts.gain * (q_cal - q)))
         r = opts.posture_gain * (q_cal - q)
+        self.levels = levels
         self.task_fun = ca.Function("tasks", [q, t], [x for lv in levels for x in lv] + [r])
         self.levels_rows = [int(lv[0].shape[0]) for lv in levels]
-        self._build()
+        self._qps: dict = {}
+        self._build(q, t, r)
 
-    def _build(self) -> None:
-        o, n = self.opts, self.n
-        lam = o.damping
-        q = ca.MX.sym("q", n)
-        t = ca.MX.sym("t", N_TARGET)
-        dt = ca.MX.sym("dt")
-        vscale = ca.MX.sym("vscale")
+    # -- SX building blocks -------------------------------------------------------------------
+    def _bounds(self, q):
+        dt, vscale = ca.SX.sym("dt"), ca.SX.sym("vscale")
+        q0 = ca.SX.sym("q0", self.n)
         lo, hi = ca.DM(self.robot.limits.lower), ca.DM(self.robot.limits.upper)
         vmax = ca.DM(self.robot.limits.velocity)
-        q0 = q
-        qk = q
-        nl = len(self.levels_rows)
-        # SX helpers on numeric matrices (fast, code-generatable).
-        Js = [ca.SX.sym(f"J{i}", r, n) for i, r in enumerate(self.levels_rows)]
-        for _ in range(o.iterations):
-            outs = self.task_fun(qk, t)
-            Jm = [outs[2 * i] for i in range(nl)]
-            em = [outs[2 * i + 1] for i in range(nl)]
-            r = outs[2 * nl]
-            lb = ca.fmin(ca.fmax(lo - qk, q0 - vmax * dt * vscale - qk), 0)
-            ub = ca.fmax(ca.fmin(hi - qk, q0 + vmax * dt * vscale - qk), 0)
-            if o.solver == "wqp":
-                H = ca.mtimes(Jm[0].T, Jm[0]) + o.elbow_weight**2 * ca.mtimes(Jm[1].T, Jm[1]) + lam * ca.MX.eye(n)
-                g = -(ca.mtimes(Jm[0].T, em[0]) + o.elbow_weight**2 * ca.mtimes(Jm[1].T, em[1])) - lam * r
-                dq = self._solve("wqp", H, g, lb, ub)
-            else:
-                H = ca.mtimes(Jm[0].T, Jm[0]) + lam * ca.MX.eye(n)
-                g = -ca.mtimes(Jm[0].T, em[0]) - lam * r
-                dq = self._solve("level1", H, g, lb, ub)
-                if o.solver == "hqp-nullspace":
-                    dq = self._nullspace_levels(Js, Jm, em, r, dq, lb, ub)
-                elif o.solver == "hqp-original":
-                    dq = self._original_levels(Jm, em, r, dq, lb, ub)
-            # QP solvers meet bounds only to their tolerance (daqp's dual active set can overshoot
-            # by 1e-3 rad after a failed solve): project onto the box so the limits hold exactly.
-            qk = qk + ca.fmin(ca.fmax(dq, lb), ub)
-        self.step = ca.Function("motionc_step", [q, t, dt, vscale], [qk], ["q", "t", "dt", "vscale"], ["q_next"])
+        lb = ca.fmin(ca.fmax(lo - q, q0 - vmax * dt * vscale - q), 0)
+        ub = ca.fmax(ca.fmin(hi - q, q0 + vmax * dt * vscale - q), 0)
+        return [q0, dt, vscale], lb, ub
 
     @staticmethod
     def _feasible_step(base, delta, lb, ub):
@@ -222,56 +201,79 @@ class HQP:
         alpha = ca.fmax(0.0, ca.fmin(1.0, ca.mmin(ca.fmin(up, dn))))
         return base + alpha * delta
 
-    def _solve(self, name, H, g, lb, ub, A=None, lba=None, uba=None):
-        nx = H.shape[0]
-        na = 0 if A is None else A.shape[0]
+    def _qp(self, name, nx, na):
         key = (name, nx, na)
-        if not hasattr(self, "_qps"):
-            self._qps = {}
         if key not in self._qps:
             self._qps[key] = _qp(f"{name}_{nx}_{na}", self.opts, nx, na)
-        args = {"h": H, "g": g, "lbx": lb, "ubx": ub}
-        if A is not None:
-            args.update({"a": A, "lba": lba, "uba": uba})
-        return self._qps[key](**args)["x"]
+        return self._qps[key]
 
-    def _nullspace_levels(self, Js, Jm, em, r, dq, lb, ub):
-        n, lam = self.n, self.opts.damping
-        # Recursive null space: N_t = N_{t-1} null(J_t N_{t-1}).
-        Nsym = ca.SX.eye(n)
-        Nfuns = []
-        for i in range(len(Js) - 1):
-            A = ca.mtimes(Js[i], Nsym)
-            if A.shape[0] >= A.shape[1]:
-                break
-            Nsym = ca.mtimes(Nsym, null_space_basis(A))
-            Nfuns.append(ca.Function(f"null{i + 1}", Js[: i + 1], [Nsym]))
-        for i, Nf in enumerate(Nfuns):
-            N = Nf(*Jm[: i + 1])
-            J, e = Jm[i + 1], em[i + 1]
-            JN = ca.mtimes(J, N)
-            k = N.shape[1]
-            H = ca.mtimes(JN.T, JN) + lam * ca.MX.eye(k)
-            g = ca.mtimes(JN.T, ca.mtimes(J, dq) - e) - lam * ca.mtimes(N.T, r - dq)
-            u = self._solve(f"level{i + 2}", H, g, -ca.inf * ca.MX.ones(k), ca.inf * ca.MX.ones(k),
-                            A=N, lba=lb - dq, uba=ub - dq)
-            dq = self._feasible_step(dq, ca.mtimes(N, u), lb, ub)
-        return dq
+    def _build(self, q, t, r) -> None:
+        o, n, lam = self.opts, self.n, self.opts.damping
+        (J1, e1) = self.levels[0]
+        extra, lb, ub = self._bounds(q)
+        I = ca.SX.eye(n)  # noqa: E741
+        if o.solver == "wqp":
+            J2, e2 = self.levels[1]
+            w2 = o.elbow_weight**2
+            H = ca.mtimes(J1.T, J1) + w2 * ca.mtimes(J2.T, J2) + lam * I
+            g = -(ca.mtimes(J1.T, e1) + w2 * ca.mtimes(J2.T, e2)) - lam * r
+        else:
+            H = ca.mtimes(J1.T, J1) + lam * I
+            g = -ca.mtimes(J1.T, e1) - lam * r
+        pre_out = [H, g, lb, ub]
+        post_levels = []  # per lower level: the SX quantities its QP needs
+        if o.solver == "hqp-nullspace":
+            N = ca.SX.eye(n)
+            for Jl, el in self.levels[1:]:
+                A = ca.mtimes(self.levels[len(post_levels)][0], N)
+                if A.shape[0] >= A.shape[1]:
+                    break
+                N = ca.mtimes(N, null_space_basis(A))
+                B = ca.mtimes(Jl, N)
+                k = N.shape[1]
+                pre_out += [N, ca.mtimes(B.T, B) + lam * ca.SX.eye(k), ca.mtimes(B.T, Jl), ca.mtimes(B.T, el),
+                            ca.mtimes(N.T, r)]
+                post_levels.append(k)
+        elif o.solver == "hqp-original":
+            for Jl, el in self.levels[1:]:
+                pre_out += [ca.mtimes(Jl.T, Jl) + lam * I, -ca.mtimes(Jl.T, el) - lam * r, Jl]
+                post_levels.append(int(Jl.shape[0]))
+        self.pre = ca.Function("motionc_pre", [q, t] + extra, pre_out)
 
-    def _original_levels(self, Jm, em, r, dq, lb, ub):
-        n, lam = self.n, self.opts.damping
-        Aeq = Jm[0]
-        beq = ca.mtimes(Jm[0], dq)
-        for i in range(1, len(Jm)):
-            J, e = Jm[i], em[i]
-            H = ca.mtimes(J.T, J) + lam * ca.MX.eye(n)
-            g = -ca.mtimes(J.T, e) - lam * r
-            dq2 = self._solve(f"orig{i + 1}", H, g, lb, ub, A=Aeq, lba=beq, uba=beq)
-            # Keep the higher levels' optimum: a solve that broke the equality (daqp can, on
-            # degenerate active sets) is rejected and the level contributes nothing this iteration.
-            viol = ca.norm_inf(ca.mtimes(Aeq, dq2) - beq)
-            delta = ca.if_else(viol <= 1e-10 * (1 + ca.norm_inf(beq)), dq2 - dq, ca.MX.zeros(n))
-            dq = self._feasible_step(dq, delta, lb, ub)
-            Aeq = ca.vertcat(Aeq, J)
-            beq = ca.vertcat(beq, ca.mtimes(J, dq))
-        return dq
+        # MX glue: `iterations` x (pre, QP 1, lower levels), then project onto the box.
+        qm = ca.MX.sym("q", n)
+        tm = ca.MX.sym("t", N_TARGET)
+        dtm = ca.MX.sym("dt")
+        vsm = ca.MX.sym("vscale")
+        qk = qm
+        J1f = ca.Function("J1", [q, t], [self.levels[0][0]])
+        for _ in range(o.iterations):
+            out = self.pre(qk, tm, qm, dtm, vsm)
+            H, g, lbm, ubm = out[0], out[1], out[2], out[3]
+            dq = self._qp("level1" if o.solver != "wqp" else "wqp", n, 0)(h=H, g=g, lbx=lbm, ubx=ubm)["x"]
+            if o.solver == "hqp-nullspace":
+                for i, k in enumerate(post_levels):
+                    N, H2, BJ, Be, Nr = out[4 + 5 * i: 9 + 5 * i]
+                    g2 = ca.mtimes(BJ, dq) - Be - lam * (Nr - ca.mtimes(N.T, dq))
+                    inf = ca.inf * ca.DM.ones(k)
+                    u = self._qp(f"level{i + 2}", k, n)(h=H2, g=g2, lbx=-inf, ubx=inf, a=N,
+                                                         lba=lbm - dq, uba=ubm - dq)["x"]
+                    dq = self._feasible_step(dq, ca.mtimes(N, u), lbm, ubm)
+            elif o.solver == "hqp-original":
+                Aeq = J1f(qk, tm)
+                beq = ca.mtimes(Aeq, dq)
+                for i in range(len(post_levels)):
+                    H2, g2, Jl = out[4 + 3 * i: 7 + 3 * i]
+                    dq2 = self._qp(f"orig{i + 2}", n, int(Aeq.shape[0]))(h=H2, g=g2, lbx=lbm, ubx=ubm, a=Aeq,
+                                                                          lba=beq, uba=beq)["x"]
+                    # Keep the higher levels' optimum: a solve that broke the equality (daqp can, on
+                    # degenerate active sets) is rejected and the level contributes nothing this time.
+                    viol = ca.norm_inf(ca.mtimes(Aeq, dq2) - beq)
+                    delta = ca.if_else(viol <= 1e-10 * (1 + ca.norm_inf(beq)), dq2 - dq, ca.MX.zeros(n))
+                    dq = self._feasible_step(dq, delta, lbm, ubm)
+                    Aeq = ca.vertcat(Aeq, Jl)
+                    beq = ca.vertcat(beq, ca.mtimes(Jl, dq))
+            # QP solvers meet bounds only to their tolerance (daqp's dual active set can overshoot
+            # after a failed solve): project onto the box so the limits hold exactly.
+            qk = qk + ca.fmin(ca.fmax(dq, lbm), ubm)
+        self.step = ca.Function("motionc_step", [qm, tm, dtm, vsm], [qk], ["q", "t", "dt", "vscale"], ["q_next"])
