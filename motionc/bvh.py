@@ -66,10 +66,20 @@ class Clip:
 
 @dataclass(frozen=True)
 class GlobalPoses:
-    """World poses of every joint on every frame."""
+    """World poses of every joint on every frame, stored joint-major (each joint contiguous)."""
 
-    R: np.ndarray  # (F, J, 3, 3) world rotation
-    p: np.ndarray  # (F, J, 3) world position, metres (after scaling)
+    R_joint: np.ndarray  # (J, F, 3, 3) world rotation
+    p_joint: np.ndarray  # (J, F, 3) world position, metres (after scaling)
+
+    @property
+    def R(self) -> np.ndarray:
+        """(F, J, 3, 3) view."""
+        return np.swapaxes(self.R_joint, 0, 1)
+
+    @property
+    def p(self) -> np.ndarray:
+        """(F, J, 3) view."""
+        return np.swapaxes(self.p_joint, 0, 1)
 
 
 def _tokens(lines: list[str], start: int, stop: int):
@@ -259,34 +269,81 @@ def read_bvh(path: str | Path) -> Clip:
     # tokens after the Frame Time value on its own line (rare, but legal whitespace-wise)
     idx = [t.upper() for t in tail_first].index("TIME:") + 2 if "TIME:" in [t.upper() for t in tail_first] else 0
     body = " ".join(tail_first[idx:]) + "\n" + "\n".join(lines[data_ln:])
-    toks = body.split()
     expected = n_frames * n_ch
-    if len(toks) < expected:
-        have = len(toks) // n_ch if n_ch else 0
-        raise MotioncError(
-            f"motion section truncated: header says {n_frames} frames of {n_ch} channels, "
-            f"found {len(toks)} values ({have} complete frames)", path, data_ln + 1)
-    if len(toks) > expected:
-        raise MotioncError(f"motion section has {len(toks) - expected} values more than "
-                           f"{n_frames} frames x {n_ch} channels", path, _row_line(lines, data_ln, toks, expected))
-    try:
-        motion = np.array(toks, dtype=np.float64).reshape(n_frames, n_ch)
-    except ValueError:
-        bad_i = next(i for i, t in enumerate(toks) if not _is_float(t))
-        row = bad_i // n_ch if n_ch else 0
-        raise MotioncError(f"non-numeric value '{toks[bad_i][:40]}' in motion frame {row}",
-                           path, _row_line(lines, data_ln, toks, bad_i)) from None
-    if not np.all(np.isfinite(motion)):
-        bad_i = int(np.flatnonzero(~np.isfinite(motion.ravel()))[0])
-        row = bad_i // n_ch
-        raise MotioncError(f"non-finite value ({motion.ravel()[bad_i]}) in motion frame {row}, channel "
-                           f"{bad_i % n_ch}", path, _row_line(lines, data_ln, toks, bad_i))
+    motion = _fast_numbers(body, expected)
+    if motion is None or motion.size != expected or not np.all(np.isfinite(motion)):
+        _motion_error(path, lines, data_ln, body.split(), n_frames, n_ch)  # raises with file and line
+    motion = motion.reshape(n_frames, n_ch)
 
     starts = np.cumsum([0] + [len(c) for c in channels])[:-1]
     skel = Skeleton(tuple(names), np.array(parents, dtype=int), np.array(offsets, dtype=float),
                     tuple(channels), starts.astype(int))
     return Clip(path=path, sha256=sha, skeleton=skel, motion=motion, frame_time=frame_time,
                 motion_line=data_ln + 1)
+
+
+_PARSER = None
+
+
+def _c_parser():
+    """The C number parser (runtime/motionc_parse.c), built once into the cache; None without a C
+    compiler (numpy parses then)."""
+    global _PARSER
+    if _PARSER is None:
+        _PARSER = False
+        try:
+            import ctypes
+
+            from .codegen import build_helper
+
+            lib = ctypes.CDLL(str(build_helper("motionc_parse")))
+            f = lib.motionc_parse_doubles
+            f.argtypes = [ctypes.c_char_p, ctypes.c_long, ctypes.c_void_p, ctypes.c_long]
+            f.restype = ctypes.c_long
+            _PARSER = f
+        except Exception:  # no compiler, or a build failure: fall back to numpy
+            _PARSER = False
+    return _PARSER or None
+
+
+def _fast_numbers(body: str, expected: int) -> np.ndarray | None:
+    """All whitespace-separated numbers of the motion section; None if any token is not a number or
+    the count is not `expected` (the slow path then finds the fault and reports its line)."""
+    import warnings
+
+    if not body.strip():
+        return np.empty(0)
+    parse = _c_parser()
+    if parse is not None:
+        raw = body.encode("ascii", errors="replace")
+        out = np.empty(expected)
+        n = parse(raw, len(raw), out.ctypes.data, expected)
+        return out if n == expected else None
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        try:
+            return np.fromstring(body, dtype=np.float64, sep=" ")
+        except (ValueError, DeprecationWarning):
+            return None
+
+
+def _motion_error(path: Path, lines: list[str], data_ln: int, toks: list[str], n_frames: int, n_ch: int):
+    """Raise the MotioncError that describes what is wrong with the motion section."""
+    expected = n_frames * n_ch
+    for i, t in enumerate(toks[: expected + 1]):
+        if not _is_float(t):
+            raise MotioncError(f"non-numeric value '{t[:40]}' in motion frame {i // max(n_ch, 1)}",
+                               path, _row_line(lines, data_ln, toks, i))
+        if not np.isfinite(float(t)):
+            raise MotioncError(f"non-finite value ({t[:40]}) in motion frame {i // n_ch}, channel {i % n_ch}",
+                               path, _row_line(lines, data_ln, toks, i))
+    if len(toks) < expected:
+        have = len(toks) // n_ch if n_ch else 0
+        raise MotioncError(
+            f"motion section truncated: header says {n_frames} frames of {n_ch} channels, "
+            f"found {len(toks)} values ({have} complete frames)", path, data_ln + 1)
+    raise MotioncError(f"motion section has {len(toks) - expected} values more than "
+                       f"{n_frames} frames x {n_ch} channels", path, _row_line(lines, data_ln, toks, expected))
 
 
 def _is_float(t: str) -> bool:
@@ -307,51 +364,110 @@ def _row_line(lines: list[str], data_ln: int, toks: list[str], index: int) -> in
     return len(lines)
 
 
-def local_transforms(clip: Clip, scale: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
-    """Per-joint local rotations (F, J, 3, 3) and translations (F, J, 3) in metres (file units x scale)."""
+def _needed(parents: np.ndarray, joints) -> np.ndarray:
+    """Boolean mask of `joints` and all their ancestors."""
+    need = np.zeros(len(parents), dtype=bool)
+    for j in joints:
+        while j >= 0 and not need[j]:
+            need[j] = True
+            j = int(parents[j])
+    return need
+
+
+def _absolute(sk: Skeleton, m: np.ndarray, j: int, scale: float) -> bool:
+    """Root position channels replace the OFFSET when the first frame is nearer to it than to 0."""
+    if sk.parents[j] >= 0 or m.shape[0] == 0:
+        return False
+    pos = np.zeros(3)
+    for k, c in enumerate(sk.channels[j]):
+        if c.endswith("position"):
+            pos[_AXES[c[0]]] = m[0, sk.channel_start[j] + k] * scale
+    return bool(np.linalg.norm(pos - sk.offsets[j] * scale) < np.linalg.norm(pos))
+
+
+def forward_kinematics(clip: Clip, scale: float = 1.0, joints=None, use_c: bool = True) -> GlobalPoses:
+    """World rotation and position (metres) of every joint on every frame.
+
+    `joints` (indices) restricts the work to those joints and their ancestors; the others are left
+    as NaN. Rotation channels compose in the listed order; position channels: see the module
+    docstring. Runs in C (runtime/motionc_fk.c) when a compiler is available, else in numpy,
+    vectorised over frames; both give the same result (a test checks it)."""
     sk, m = clip.skeleton, clip.motion
     F, J = m.shape[0], len(sk.names)
-    R = np.broadcast_to(np.eye(3), (F, J, 3, 3)).copy()
-    t = np.broadcast_to(sk.offsets * scale, (F, J, 3)).copy()
-    for j, chans in enumerate(sk.channels):
-        if not chans:
-            continue
+    need = _needed(sk.parents, range(J) if joints is None else joints)
+    fk = _c_fk() if use_c else None
+    if fk is None or F == 0:
+        return _forward_kinematics_numpy(clip, scale, need)
+    R = np.full((J, F, 3, 3), np.nan)
+    p = np.full((J, F, 3), np.nan)
+    chans = [c for ch in sk.channels for c in ch]
+    i32 = lambda a: np.ascontiguousarray(a, dtype=np.int32)  # noqa: E731
+    args = [i32(sk.parents), np.ascontiguousarray(sk.offsets * scale), i32(need),
+            i32([_absolute(sk, m, j, scale) for j in range(J)]),
+            i32(np.r_[sk.channel_start, len(chans)]), i32([c.endswith("rotation") for c in chans]),
+            i32([_AXES[c[0]] for c in chans]), np.ascontiguousarray(m, dtype=np.float64)]
+    fk(J, F, m.shape[1], *[a.ctypes.data for a in args], scale, R.ctypes.data, p.ctypes.data)
+    return GlobalPoses(R_joint=R, p_joint=p)
+
+
+_FK = None
+
+
+def _c_fk():
+    global _FK
+    if _FK is None:
+        _FK = False
+        try:
+            import ctypes
+
+            from .codegen import build_helper
+
+            f = ctypes.CDLL(str(build_helper("motionc_fk"))).motionc_bvh_fk
+            f.argtypes = [ctypes.c_int] * 3 + [ctypes.c_void_p] * 8 + [ctypes.c_double] + [ctypes.c_void_p] * 2
+            f.restype = None
+            _FK = f
+        except Exception:  # no compiler, or a build failure: numpy computes FK
+            _FK = False
+    return _FK or None
+
+
+def _forward_kinematics_numpy(clip: Clip, scale: float, need: np.ndarray) -> GlobalPoses:
+    """numpy FK, vectorised over frames (a Python loop over joints only)."""
+    sk, m = clip.skeleton, clip.motion
+    F, J = m.shape[0], len(sk.names)
+    R = np.empty((J, F, 3, 3))
+    p = np.empty((J, F, 3))
+    R[~need] = np.nan
+    p[~need] = np.nan
+    for j in np.flatnonzero(need):
+        chans = sk.channels[j]
         c0 = sk.channel_start[j]
-        pos_cols = [(c0 + k, _AXES[c[0]]) for k, c in enumerate(chans) if c.endswith("position")]
-        if pos_cols:
-            pos = np.zeros((F, 3))
-            for col, ax in pos_cols:
-                pos[:, ax] = m[:, col] * scale
-            if sk.parents[j] < 0 and F > 0:
-                off = sk.offsets[j] * scale
-                absolute = np.linalg.norm(pos[0] - off) < np.linalg.norm(pos[0])
-                t[:, j] = pos if absolute else off + pos
-            else:
-                t[:, j] += pos
-        Rj = None
-        for k, c in enumerate(chans):
-            if c.endswith("rotation"):
-                Rk = axis_rotation(_AXES[c[0]], np.deg2rad(m[:, c0 + k]))
-                Rj = Rk if Rj is None else Rj @ Rk
-        if Rj is not None:
-            R[:, j] = Rj
-    return R, t
-
-
-def forward_kinematics(clip: Clip, scale: float = 1.0) -> GlobalPoses:
-    """World rotation and position (metres) of every joint on every frame, vectorised over frames."""
-    R_loc, t_loc = local_transforms(clip, scale)
-    parents = clip.skeleton.parents
-    R = np.empty_like(R_loc)
-    p = np.empty_like(t_loc)
-    for j, par in enumerate(parents):
+        off = sk.offsets[j] * scale
+        t = None
+        Rl = None
+        if chans:
+            pos_cols = [(c0 + k, _AXES[c[0]]) for k, c in enumerate(chans) if c.endswith("position")]
+            if pos_cols:
+                pos = np.zeros((F, 3))
+                for col, ax in pos_cols:
+                    pos[:, ax] = m[:, col] * scale
+                t = pos if _absolute(sk, m, j, scale) else off + pos
+            for k, c in enumerate(chans):
+                if c.endswith("rotation"):
+                    Rk = axis_rotation(_AXES[c[0]], np.deg2rad(m[:, c0 + k]))
+                    Rl = Rk if Rl is None else Rl @ Rk
+        par = sk.parents[j]
         if par < 0:
-            R[:, j] = R_loc[:, j]
-            p[:, j] = t_loc[:, j]
+            R[j] = np.eye(3) if Rl is None else Rl
+            p[j] = off if t is None else t
         else:
-            R[:, j] = R[:, par] @ R_loc[:, j]
-            p[:, j] = p[:, par] + np.einsum("fab,fb->fa", R[:, par], t_loc[:, j])
-    return GlobalPoses(R=R, p=p)
+            Rp = R[par]
+            if Rl is None:
+                R[j] = Rp
+            else:
+                np.matmul(Rp, Rl, out=R[j])
+            p[j] = p[par] + (Rp @ off if t is None else np.einsum("fab,fb->fa", Rp, t))
+    return GlobalPoses(R_joint=R, p_joint=p)
 
 
 def rest_positions(skeleton: Skeleton, scale: float = 1.0) -> np.ndarray:

@@ -54,8 +54,10 @@ def main() -> None:
               help="Length unit of the clip: m, cm, mm, inch, cmu, or metres per unit [default: inferred].")
 @click.option("--joint-map", type=click.Path(path_type=Path), default=None,
               help="TOML joint map for a skeleton convention motionc does not know.")
+@click.option("--backend", type=click.Choice(["compiled", "interpreted"]), default="compiled", show_default=True,
+              help="Run the HQP step as generated C code, or in CasADi's interpreter.")
 @click.option("--force", is_flag=True, help="Overwrite an existing output file.")
-def compile(clip, robot_spec, output, solver, qpsol, frames, units, joint_map, force):  # noqa: A001
+def compile(clip, robot_spec, output, solver, qpsol, frames, units, joint_map, backend, force):  # noqa: A001
     """Compile CLIP (a BVH file) into a joint trajectory for a robot."""
     from .hqp import SolverOptions
     from .pipeline import compile_clip, to_trajectory
@@ -84,17 +86,20 @@ def compile(clip, robot_spec, output, solver, qpsol, frames, units, joint_map, f
 
     try:
         c = compile_clip(clip, robot, opts, frames=frames, units=units, joint_map=joint_map,
-                         progress=progress, on_start=on_start)
+                         progress=progress, on_start=on_start, backend=backend)
     finally:
         if "b" in bar:
             bar["b"].__exit__(None, None, None)
     write_trajectory(output, to_trajectory(c))
     s = c.summary
+    if c.codegen.get("backend") == "compiled":
+        how = "cached build" if c.codegen["cached"] else "generated and compiled"
+        click.echo(f"compiled step: {how} {c.codegen['key'][:12]} ({c.codegen['codegen_s']:.2f} s)")
     for note in c.notes:
         click.echo(f"note: {note}")
     rows = [
         ("clip", f"{c.clip.path.name} ({c.joint_map.name}, {c.units}, {c.clip.fps:.4g} fps)"),
-        ("robot / solver", f"{robot.name} / {opts.solver} ({opts.qpsol})"),
+        ("robot / solver", f"{robot.name} / {opts.solver} ({opts.qpsol}, {backend})"),
         ("frames", f"{s['frames']}"),
         ("wrist error mean / max", f"{s['wrist_pos_err_mean'] * 1e3:.2f} / {s['wrist_pos_err_max'] * 1e3:.2f} mm"),
         ("wrist orientation mean / max",
@@ -109,6 +114,42 @@ def compile(clip, robot_spec, output, solver, qpsol, frames, units, joint_map, f
     w = max(len(k) for k, _ in rows)
     for k, v in rows:
         click.echo(f"  {k:<{w}}  {v}")
+
+
+@main.command()
+@click.option("--robot", "robot_spec", default="ruina", show_default=True,
+              help="Bundled robot name, a robot folder, or a robot TOML file.")
+@click.option("-o", "--output", type=click.Path(path_type=Path), required=True, help="Folder to write the bundle to.")
+@click.option("--solver", type=click.Choice(SOLVERS), default=None, help="Solver formulation.")
+@click.option("--qp", "qpsol", type=click.Choice(QP_BACKENDS), default=None,
+              help="QP solver: daqp (static library, x86-64 Linux) or qrqp (C sources only).")
+@click.option("--clip", type=click.Path(path_type=Path), default=None,
+              help="Also write this clip's targets.csv, q0.csv and expected_q.csv for the example.")
+@click.option("--force", is_flag=True, help="Write into a folder that is not empty.")
+def codegen(robot_spec, output, solver, qpsol, clip, force):
+    """Write an embeddable C library of the HQP step (sources, CMakeLists.txt, example, README)."""
+    from .codegen import TARGET_COLUMNS, write_bundle, write_csv
+    from .hqp import HQP, SolverOptions, pack_targets
+    from .robot import load_robot
+
+    robot = load_robot(robot_spec)
+    if output.exists() and (not output.is_dir() or (any(output.iterdir()) and not force)):
+        raise MotioncError("output exists and is not an empty folder (use --force)", output)
+    opts = SolverOptions.from_robot(robot, solver=solver, qpsol=qpsol)
+    hqp = HQP(robot, opts)
+    write_bundle(hqp, output)
+    click.echo(f"wrote {output}/ (robot {robot.name}, {opts.solver}, {opts.qpsol}); build it with:")
+    click.echo(f"  cmake -S {output} -B {output}/build && cmake --build {output}/build")
+    if clip is not None:
+        from .pipeline import compile_clip
+
+        c = compile_clip(clip, robot, opts)
+        T = pack_targets(c.targets.wrist_pos, c.targets.wrist_rot, c.targets.elbow_pos)
+        write_csv(output / "targets.csv", TARGET_COLUMNS, T)
+        write_csv(output / "q0.csv", list(robot.joint_names), c.solution.q_start)
+        write_csv(output / "expected_q.csv", list(robot.joint_names), c.solution.q)
+        click.echo(f"  {output}/build/motionc_example {output}/targets.csv {output}/q0.csv "
+                   f"{c.clip.frame_time!r} out.csv")
 
 
 @main.command()

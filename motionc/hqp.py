@@ -207,6 +207,47 @@ class HQP:
             self._qps[key] = _qp(f"{name}_{nx}_{na}", self.opts, nx, na)
         return self._qps[key]
 
+    def _box_qp(self, name, H, g, lb, ub):
+        """A QP with only bounds, split into the independent blocks of its Hessian's structure (with the
+        torso locked, one per arm): the same optimum, at a fraction of the dense solver's O(n^3) cost."""
+        n = self.n
+        blocks = self._blocks
+        if len(blocks) == 1:
+            return self._qp(name, n, 0)(h=H, g=g, lbx=lb, ubx=ub)["x"]
+        parts = [None] * n
+        for b, idx in enumerate(blocks):
+            k = len(idx)
+            x = self._qp(f"{name}_b{b}", k, 0)(h=H[idx, idx], g=g[idx], lbx=lb[idx], ubx=ub[idx])["x"]
+            for i, j in enumerate(idx):
+                parts[j] = x[i]
+        return ca.vertcat(*parts)
+
+    @staticmethod
+    def _components(H: ca.SX) -> list[list[int]]:
+        """Connected components of the structural sparsity graph of a symmetric matrix."""
+        n = H.shape[0]
+        sp = H.sparsity()
+        adj = [set() for _ in range(n)]
+        for i, j in zip(*sp.get_triplet(), strict=True):
+            if not (H[i, j].is_zero()):
+                adj[i].add(j)
+                adj[j].add(i)
+        seen, comps = [False] * n, []
+        for s0 in range(n):
+            if seen[s0]:
+                continue
+            stack, comp = [s0], []
+            seen[s0] = True
+            while stack:
+                v = stack.pop()
+                comp.append(v)
+                for w in adj[v]:
+                    if not seen[w]:
+                        seen[w] = True
+                        stack.append(w)
+            comps.append(sorted(comp))
+        return comps
+
     def _build(self, q, t, r) -> None:
         o, n, lam = self.opts, self.n, self.opts.damping
         (J1, e1) = self.levels[0]
@@ -221,6 +262,7 @@ class HQP:
             H = ca.mtimes(J1.T, J1) + lam * I
             g = -ca.mtimes(J1.T, e1) - lam * r
         pre_out = [H, g, lb, ub]
+        self._blocks = self._components(H)
         post_levels = []  # per lower level: the SX quantities its QP needs
         if o.solver == "hqp-nullspace":
             N = ca.SX.eye(n)
@@ -250,14 +292,16 @@ class HQP:
         for _ in range(o.iterations):
             out = self.pre(qk, tm, qm, dtm, vsm)
             H, g, lbm, ubm = out[0], out[1], out[2], out[3]
-            dq = self._qp("level1" if o.solver != "wqp" else "wqp", n, 0)(h=H, g=g, lbx=lbm, ubx=ubm)["x"]
+            dq = self._box_qp("level1" if o.solver != "wqp" else "wqp", H, g, lbm, ubm)
             if o.solver == "hqp-nullspace":
                 for i, k in enumerate(post_levels):
                     N, H2, BJ, Be, Nr = out[4 + 5 * i: 9 + 5 * i]
                     g2 = ca.mtimes(BJ, dq) - Be - lam * (Nr - ca.mtimes(N.T, dq))
                     inf = ca.inf * ca.DM.ones(k)
+                    # u = 0 must stay feasible although dq meets its bounds only to the solver's
+                    # tolerance (daqp reports "infeasible" for a 1e-16 overshoot otherwise)
                     u = self._qp(f"level{i + 2}", k, n)(h=H2, g=g2, lbx=-inf, ubx=inf, a=N,
-                                                         lba=lbm - dq, uba=ubm - dq)["x"]
+                                                         lba=ca.fmin(lbm - dq, 0), uba=ca.fmax(ubm - dq, 0))["x"]
                     dq = self._feasible_step(dq, ca.mtimes(N, u), lbm, ubm)
             elif o.solver == "hqp-original":
                 Aeq = J1f(qk, tm)

@@ -5,15 +5,15 @@ from __future__ import annotations
 import numpy as np
 
 from . import so3
-from .hqp import TaskModel
 from .retarget import RobotTargets
 from .robot import SIDES, Robot
 
 
-def achieved_poses(tasks: TaskModel, q: np.ndarray) -> dict[str, np.ndarray]:
-    """Wrist/elbow poses in the root frame for each row of q (N, n)."""
+def achieved_poses(fk, q: np.ndarray) -> dict[str, np.ndarray]:
+    """Wrist/elbow poses in the root frame for each row of q (N, n). `fk` is `TaskModel.fk` (a CasADi
+    Function) or a stepper (whose `poses` may run in C)."""
     N = q.shape[0]
-    out = [np.asarray(o) for o in tasks.fk.map(N)(q.T)]
+    out = fk.poses(q) if hasattr(fk, "poses") else [np.asarray(o) for o in fk.map(N)(q.T)]
     res = {}
     for i, s in enumerate(SIDES):
         res[f"{s}_wrist_pos"] = out[i].T

@@ -181,11 +181,11 @@ def operator_keypoints(clip: Clip, jmap: JointMap, scale: float, drop_rest_frame
     check_joint_map(clip, jmap)
     if clip.n_frames < 1:
         raise MotioncError("clip has no frames", clip.path)
-    g = forward_kinematics(clip, scale)
     j = clip.skeleton.index
     J = {role: j(name) for role, name in jmap.joints.items()}
-    R_wp = g.R[:, J["pelvis"]] @ pelvis_rest_axes(clip, jmap)  # (F, 3, 3) world <- pelvis
-    p_wp = g.p[:, J["pelvis"]]
+    g = forward_kinematics(clip, scale, joints=list(J.values()))
+    R_wp = g.R_joint[J["pelvis"]] @ pelvis_rest_axes(clip, jmap)  # (F, 3, 3) world <- pelvis
+    p_wp = g.p_joint[J["pelvis"]]
 
     def to_root(p_world: np.ndarray) -> np.ndarray:
         return np.einsum("fba,fb->fa", R_wp, p_world - p_wp)
@@ -193,15 +193,15 @@ def operator_keypoints(clip: Clip, jmap: JointMap, scale: float, drop_rest_frame
     wrist_pos, wrist_rot, elbow_pos, shoulder_pos, upper, fore = {}, {}, {}, {}, {}, {}
     rest = rest_positions(clip.skeleton, scale)
     for s in SIDES:
-        wr = g.p[:, J[f"{s}_wrist"]]
+        wr = g.p_joint[J[f"{s}_wrist"]]
         r_wr, r_tip, r_rad = rest[J[f"{s}_wrist"]], rest[J[f"{s}_hand_tip"]], rest[J[f"{s}_hand_radial"]]
         r_uln = rest[J[f"{s}_hand_ulnar"]] if f"{s}_hand_ulnar" in J else r_wr
         R_rest = _frame_from_axes(r_tip - r_wr, r_rad - r_uln, f"{s} hand (wrist to hand tip)", clip.path)
-        R_wh = g.R[:, J[f"{s}_hand"]] @ R_rest
+        R_wh = g.R_joint[J[f"{s}_hand"]] @ R_rest
         wrist_rot[s] = np.einsum("fba,fbc->fac", R_wp, R_wh)
         wrist_pos[s] = to_root(wr)
-        elbow_pos[s] = to_root(g.p[:, J[f"{s}_elbow"]])
-        shoulder_pos[s] = to_root(g.p[:, J[f"{s}_shoulder"]])
+        elbow_pos[s] = to_root(g.p_joint[J[f"{s}_elbow"]])
+        shoulder_pos[s] = to_root(g.p_joint[J[f"{s}_shoulder"]])
         upper[s] = float(np.linalg.norm(rest[J[f"{s}_elbow"]] - rest[J[f"{s}_shoulder"]]))
         fore[s] = float(np.linalg.norm(rest[J[f"{s}_wrist"]] - rest[J[f"{s}_elbow"]]))
         if upper[s] < 1e-6 or fore[s] < 1e-6:

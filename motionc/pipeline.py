@@ -16,8 +16,9 @@ import numpy as np
 
 from . import __version__
 from .bvh import Clip, read_bvh
+from .codegen import stepper
 from .errors import MotioncError
-from .hqp import HQP, SolverOptions, TaskModel, pack_targets
+from .hqp import HQP, SolverOptions, pack_targets
 from .metrics import achieved_poses, summarise, tracking_errors
 from .operator import (
     SIDES,
@@ -50,6 +51,7 @@ class Compiled:
     summary: dict
     notes: list[str] = field(default_factory=list)
     timings: dict = field(default_factory=dict)
+    codegen: dict = field(default_factory=dict)  # backend, and for "compiled": cached, codegen_s, key
 
 
 def parse_frames(spec: str | None, n: int) -> slice:
@@ -80,8 +82,8 @@ def load_clip(path: str | Path) -> Clip:
 
 def compile_clip(clip_path: str | Path, robot: Robot, options: SolverOptions, frames: str | None = None,
                  units: str | None = None, joint_map: str | Path | None = None,
-                 progress: Callable[[int], None] | None = None, on_start: Callable[[int], None] | None = None
-                 ) -> Compiled:
+                 progress: Callable[[int], None] | None = None, on_start: Callable[[int], None] | None = None,
+                 backend: str = "compiled") -> Compiled:
     t0 = time.perf_counter()
     clip = load_clip(clip_path)
     if clip.n_frames < 2:
@@ -98,13 +100,13 @@ def compile_clip(clip_path: str | Path, robot: Robot, options: SolverOptions, fr
     ws = robot_workspace(robot)
     targets = retarget(kp, robot, ws)
     t_ret = time.perf_counter()
-    hqp = HQP(robot, options)
+    st = stepper(robot, options, backend)
     T = pack_targets(targets.wrist_pos, targets.wrist_rot, targets.elbow_pos)
     t_build = time.perf_counter()
     if on_start:
         on_start(T.shape[0])
-    sol = solve_clip(hqp, T, clip.frame_time, progress)
-    ach = achieved_poses(hqp.tasks, sol.q)
+    sol = solve_clip(st, T, clip.frame_time, progress)
+    ach = achieved_poses(st, sol.q)
     err = tracking_errors(ach, targets)
     # Reachability: frames tracked worse than `reach_tol` get a static IK (no velocity limits) from
     # where the tracker was; if even that cannot reach the wrist targets, the robot cannot, and those
@@ -113,8 +115,8 @@ def compile_clip(clip_path: str | Path, robot: Robot, options: SolverOptions, fr
     bad = np.flatnonzero(np.max([err[f"{s}_wrist_pos"] for s in SIDES], axis=0) > tol)
     n_unreachable = 0
     if bad.size:
-        Qs = static_ik(hqp, T[bad], sol.q[bad])
-        ach_s = achieved_poses(hqp.tasks, Qs)
+        Qs = static_ik(st, T[bad], sol.q[bad])
+        ach_s = achieved_poses(st, Qs)
         sub = replace(targets, wrist_pos={s: targets.wrist_pos[s][bad] for s in SIDES},
                       wrist_rot={s: targets.wrist_rot[s][bad] for s in SIDES},
                       elbow_pos={s: targets.elbow_pos[s][bad] for s in SIDES})
@@ -132,8 +134,8 @@ def compile_clip(clip_path: str | Path, robot: Robot, options: SolverOptions, fr
             targets = replace(targets, wrist_pos=wp, wrist_rot=wr, clamped=clamped)
             n_unreachable = int(idx.size)
             T = pack_targets(targets.wrist_pos, targets.wrist_rot, targets.elbow_pos)
-            sol = solve_clip(hqp, T, clip.frame_time, None)
-            ach = achieved_poses(hqp.tasks, sol.q)
+            sol = solve_clip(st, T, clip.frame_time, None)
+            ach = achieved_poses(st, sol.q)
             err = tracking_errors(ach, targets)
             notes.append(f"{n_unreachable} frame(s) had wrist targets the robot could not reach from its "
                          "tracked configuration, even without velocity limits; clamped to the nearest pose reached")
@@ -150,10 +152,15 @@ def compile_clip(clip_path: str | Path, robot: Robot, options: SolverOptions, fr
         "solve_time_s": t_solve - t_build, "solve_time_per_frame_s": (t_solve - t_build) / n,
     })
     t_end = time.perf_counter()
+    b = getattr(st, "build", None)
+    codegen_info = {"backend": st.backend}
+    if b is not None:
+        codegen_info.update({"cached": b.cached, "codegen_s": b.seconds, "key": b.key, "library": str(b.library)})
     timings = {"parse_s": t_parse - t0, "retarget_s": t_ret - t_parse, "build_s": t_build - t_ret,
                "solve_s": t_solve - t_build, "metrics_s": t_end - t_solve, "total_s": t_end - t0}
     summ["total_time_s"] = timings["total_s"]
-    return Compiled(clip, robot, options, jmap, scale, unit_name, kp, targets, sol, ach, err, summ, notes, timings)
+    return Compiled(clip, robot, options, jmap, scale, unit_name, kp, targets, sol, ach, err, summ, notes, timings,
+                    codegen_info)
 
 
 def to_trajectory(c: Compiled) -> Trajectory:
@@ -185,6 +192,7 @@ def to_trajectory(c: Compiled) -> Trajectory:
         "clip": str(c.clip.path), "clip_sha256": c.clip.sha256, "clip_fps": c.clip.fps,
         "clip_frames": c.clip.n_frames, "joint_map": c.joint_map.name, "units": c.units,
         "metres_per_unit": c.scale, "solver": c.options.solver, "qp_solver": c.options.qpsol,
+        "backend": c.codegen.get("backend", ""),
         "solver_options": {k: v for k, v in c.options.__dict__.items()},
         "locked_joints": r.locked, "locked_q_full": r.q_locked_full.tolist(),
         "notes": c.notes,
@@ -195,10 +203,6 @@ def to_trajectory(c: Compiled) -> Trajectory:
         attrs[f"{s}_elbow_frame"] = a.elbow_frame
         attrs[f"{s}_shoulder_frame"] = a.shoulder_frame
     return Trajectory(attrs=attrs, datasets=d, summary=dict(c.summary))
-
-
-def tasks_for(robot: Robot) -> TaskModel:
-    return TaskModel(robot)
 
 
 __all__ = ["Compiled", "compile_clip", "to_trajectory", "parse_frames", "HQP"]

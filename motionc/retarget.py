@@ -33,6 +33,7 @@ from __future__ import annotations
 
 import hashlib
 import io
+import math
 from dataclasses import dataclass
 
 import casadi as ca
@@ -63,6 +64,7 @@ class ArmWorkspace:
     shoulder: np.ndarray  # (3,) shoulder frame position at calibration
     wrist_cal: np.ndarray  # (3,) wrist position in the calibration pose (U_s of the wrist)
     elbow_cal: np.ndarray  # (3,) elbow position in the calibration pose (U_s of the elbow)
+    wrist_rot_cal: np.ndarray  # (3, 3) wrist rotation in the calibration pose (R_U_cal of eq. 4)
 
 
 @dataclass(frozen=True)
@@ -98,7 +100,7 @@ def robot_workspace(robot: Robot, samples: int | None = None, seed: int | None =
     samples = int(samples if samples is not None else ws.get("samples", 12000))
     seed = int(seed if seed is not None else ws.get("seed", 0))
     shrink = float(ws.get("shrink", 0.05))
-    key = hashlib.sha256(f"{robot.fingerprint()}|{samples}|{seed}|{shrink}|v2".encode()).hexdigest()[:24]
+    key = hashlib.sha256(f"{robot.fingerprint()}|{samples}|{seed}|{shrink}|v3".encode()).hexdigest()[:24]
     path = cache_dir("workspace") / f"{robot.name}-{key}.npz"
     if path.is_file():
         try:
@@ -125,18 +127,12 @@ def robot_workspace(robot: Robot, samples: int | None = None, seed: int | None =
         reach = np.linalg.norm(wr - sh, axis=1)
         result[s] = ArmWorkspace(wmin, wmax, emin, emax, float(reach.min()), float(reach.max()),
                                  float(np.linalg.norm(el - sh, axis=1).mean()), cal[4 * i].ravel(),
-                                 cal[4 * i + 2].ravel(), cal[4 * i + 1].ravel())
+                                 cal[4 * i + 2].ravel(), cal[4 * i + 1].ravel(), cal[4 * i + 3])
     buf = io.BytesIO()
     np.savez(buf, **{f"{s}_{k}": np.asarray(getattr(result[s], k)) for s in SIDES
                      for k in ArmWorkspace.__dataclass_fields__})
     atomic_write_bytes(path, buf.getvalue())
     return result
-
-
-def calibration_wrist_rotations(robot: Robot) -> dict[str, np.ndarray]:
-    """Robot wrist rotations (root frame) in the calibration pose."""
-    out = _root_frame_function(robot)(robot.q_calibration)
-    return {s: np.asarray(out[4 * i + 3]) for i, s in enumerate(SIDES)}
 
 
 def map_axis(H: np.ndarray, H_s: np.ndarray, H_min: np.ndarray, H_max: np.ndarray,
@@ -174,23 +170,49 @@ def limit_bend(R_hand: np.ndarray, forearm: np.ndarray, max_bend: float) -> tupl
 
 def rate_limit_rotations(R: np.ndarray, max_step: float) -> tuple[np.ndarray, np.ndarray]:
     """Rotations (N, 3, 3) whose frame-to-frame angle is at most `max_step` (rad), following R as
-    closely as that allows (causal). Returns the limited rotations and which frames were changed."""
+    closely as that allows (causal). Returns the limited rotations and which frames were changed.
+
+    Sequential by nature, but only where the limiter is active: elsewhere the output is R itself."""
     step = so3.angle_between(R[:-1], R[1:])
     out = R.copy()
     changed = np.zeros(len(R), dtype=bool)
-    if not np.any(step > max_step):
-        return out, changed
-    for k in range(int(np.argmax(step > max_step)) + 1, len(R)):
-        w = so3.log(out[k - 1].T @ R[k])
-        a = float(np.linalg.norm(w))
-        if a > max_step:
-            out[k] = out[k - 1] @ so3.exp(w * (max_step / a))
-            changed[k] = True
-        else:
-            out[k] = R[k]
-            if not changed[k - 1] and not np.any(step[k:] > max_step):
+    k = 0
+    for v in np.flatnonzero(step > max_step) + 1:  # frames whose raw step is too large
+        if v <= k:
+            continue
+        k = int(v)
+        while k < len(R):  # limit until the output has caught up with R
+            E = out[k - 1].T @ R[k]
+            w = _log3(E)
+            a = math.sqrt(w[0] * w[0] + w[1] * w[1] + w[2] * w[2])
+            if a <= max_step:
                 break
+            out[k] = out[k - 1] @ _exp3([x * (max_step / a) for x in w])
+            changed[k] = True
+            k += 1
     return out, changed
+
+
+def _log3(E: np.ndarray) -> list[float]:
+    """Rotation vector of one rotation matrix (plain floats: this runs in a sequential loop)."""
+    e = E.tolist()
+    s = [0.5 * (e[2][1] - e[1][2]), 0.5 * (e[0][2] - e[2][0]), 0.5 * (e[1][0] - e[0][1])]
+    n = math.sqrt(s[0] * s[0] + s[1] * s[1] + s[2] * s[2])
+    th = math.atan2(n, 0.5 * (e[0][0] + e[1][1] + e[2][2] - 1.0))
+    f = th / n if n > 1e-12 else 1.0
+    return [x * f for x in s]
+
+
+def _exp3(w: list[float]) -> np.ndarray:
+    th = math.sqrt(w[0] * w[0] + w[1] * w[1] + w[2] * w[2])
+    if th < 1e-12:
+        return np.eye(3)
+    x, y, z = (c / th for c in w)
+    c, s = math.cos(th), math.sin(th)
+    C = 1.0 - c
+    return np.array([[c + x * x * C, x * y * C - z * s, x * z * C + y * s],
+                     [y * x * C + z * s, c + y * y * C, y * z * C - x * s],
+                     [z * x * C - y * s, z * y * C + x * s, c + z * z * C]])
 
 
 def retarget(kp: OperatorKeypoints, robot: Robot, workspace: dict[str, ArmWorkspace]) -> RobotTargets:
@@ -201,7 +223,6 @@ def retarget(kp: OperatorKeypoints, robot: Robot, workspace: dict[str, ArmWorksp
     max_w = float(rcfg.get("max_hand_angular_speed", 12.0))
     max_bend = np.radians(float(rcfg.get("max_wrist_bend", 85.0)))
     dt = float(np.median(np.diff(kp.time))) if len(kp.time) > 1 else 1.0
-    R_cal = calibration_wrist_rotations(robot)
     wrist_pos, wrist_rot, elbow_pos = {}, {}, {}
     clamped = np.zeros(len(kp.frames), dtype=bool)
     rate_limited = np.zeros(len(kp.frames), dtype=bool)
@@ -229,7 +250,7 @@ def retarget(kp: OperatorKeypoints, robot: Robot, workspace: dict[str, ArmWorksp
                 wrist_pos[s] = Uc
             else:
                 elbow_pos[s] = _shell_clamp(Uc, ws.shoulder, ws.upper_arm, ws.upper_arm)
-        R_HU = R_HAND_HANGING.T @ R_cal[s]
+        R_HU = R_HAND_HANGING.T @ ws.wrist_rot_cal
         R_h, bent = limit_bend(kp.wrist_rot[s], kp.wrist_pos[s] - kp.elbow_pos[s], max_bend)
         wrist_rot[s], changed = rate_limit_rotations(R_h @ R_HU, max_w * dt)
         rate_limited |= changed

@@ -1,7 +1,7 @@
-"""Run the per-frame HQP over a whole clip: start-pose search, then one compiled-graph call per chunk.
+"""Run the per-frame HQP over a whole clip: start-pose search, then the frame loop.
 
-The frame loop runs inside CasADi (`Function.mapaccum`), so Python calls the solver once per chunk of
-frames (for the progress bar), never once per frame.
+The frame loop never runs in Python: the interpreted backend chains frames with `mapaccum` (one
+call per 512-frame chunk, for the progress bar), the compiled backend loops in C (one call per clip).
 """
 
 from __future__ import annotations
@@ -11,12 +11,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .hqp import HQP
+from .codegen import InterpretedStepper
 from .robot import SIDES
 
-CHUNK = 512
-START_CANDIDATES = 32
-START_ITERATIONS = 60
+START_CANDIDATES = 12
+START_ITERATIONS = 40
 
 
 @dataclass(frozen=True)
@@ -26,19 +25,17 @@ class IKSolution:
     start_error: float  # m, summed wrist position error of the start pose on frame 0
 
 
-def start_pose(hqp: HQP, t0: np.ndarray, seed: int = 0) -> tuple[np.ndarray, float]:
+def start_pose(stepper: InterpretedStepper, t0: np.ndarray, seed: int = 0) -> tuple[np.ndarray, float]:
     """A start configuration for frame 0's targets: multi-start (calibration pose plus seeded random
     configurations), each converged without velocity limits; the lowest wrist error wins, ties broken
     by distance from the calibration pose (normalised by joint range)."""
-    r = hqp.robot
+    r = stepper.robot
     rng = np.random.default_rng(seed)
     lo, hi = r.limits.lower, r.limits.upper
     cands = np.vstack([r.q_calibration, rng.uniform(lo, hi, (START_CANDIDATES - 1, r.nq))])
-    K = START_ITERATIONS
-    run = hqp.step.mapaccum(K).map(START_CANDIDATES)
-    T = np.tile(np.repeat(t0[:, None], K, axis=1), START_CANDIDATES)
-    Q = np.asarray(run(cands.T, T, 1.0, 1e6)).reshape(r.nq, START_CANDIDATES, K)[:, :, -1].T
-    out = hqp.tasks.fk.map(START_CANDIDATES)(Q.T)
+    T = np.broadcast_to(t0, (START_CANDIDATES, START_ITERATIONS, t0.size))
+    Q = stepper.run_last(cands, np.ascontiguousarray(T), 1.0, 1e6)
+    out = stepper.poses(Q)
     err = np.zeros(START_CANDIDATES)
     off = 0
     for i in range(len(SIDES)):
@@ -49,34 +46,17 @@ def start_pose(hqp: HQP, t0: np.ndarray, seed: int = 0) -> tuple[np.ndarray, flo
     return Q[best], float(err[best])
 
 
-def static_ik(hqp: HQP, targets: np.ndarray, q_init: np.ndarray, iterations: int = START_ITERATIONS
-              ) -> np.ndarray:
+def static_ik(stepper: InterpretedStepper, targets: np.ndarray, q_init: np.ndarray,
+              iterations: int = START_ITERATIONS) -> np.ndarray:
     """Per-frame IK without velocity limits (position limits hard): (M, 30) targets from (M, n)
-    initial configurations -> (M, n). One call, vectorised over frames."""
-    M = targets.shape[0]
-    run = hqp.step.mapaccum(iterations).map(M)
-    T = np.repeat(targets.T, iterations, axis=1)  # frame-major blocks of `iterations` columns
-    Q = np.asarray(run(q_init.T, T, 1.0, 1e6)).reshape(hqp.n, M, iterations)[:, :, -1]
-    return Q.T
+    initial configurations -> (M, n)."""
+    T = np.repeat(targets[:, None, :], iterations, axis=1)
+    return stepper.run_last(q_init, T, 1.0, 1e6)
 
 
-def solve_clip(hqp: HQP, targets: np.ndarray, frame_time: float,
+def solve_clip(stepper: InterpretedStepper, targets: np.ndarray, frame_time: float,
                progress: Callable[[int], None] | None = None) -> IKSolution:
     """Joint positions for every frame of `targets` (N, 30)."""
-    N = targets.shape[0]
-    q0, e0 = start_pose(hqp, targets[0])
-    chunk = min(CHUNK, N)
-    full = hqp.step.mapaccum(chunk)
-    Q = np.empty((N, hqp.n))
-    q = q0
-    i = 0
-    while i < N:
-        m = min(chunk, N - i)
-        f = full if m == chunk else hqp.step.mapaccum(m)
-        out = np.asarray(f(q, targets[i:i + m].T, frame_time, 1.0)).T
-        Q[i:i + m] = out
-        q = out[-1]
-        i += m
-        if progress:
-            progress(m)
+    q0, e0 = start_pose(stepper, targets[0])
+    Q = stepper.run(q0, targets, frame_time, 1.0, progress)
     return IKSolution(q=Q, q_start=q0, start_error=e0)

@@ -1,0 +1,106 @@
+/* motionc runtime: see motionc_clip.h. Links with the generated motionc_step.c. */
+#include <stdlib.h>
+#include <string.h>
+
+#include "motionc_clip.h"
+#include "motionc_step.h"
+
+struct motionc_workspace {
+  const casadi_real** arg;
+  casadi_real** res;
+  casadi_int* iw;
+  casadi_real* w;
+  int mem;
+};
+
+int motionc_nq(void) {
+  const casadi_int* sp = motionc_step_sparsity_in(0);
+  return (int)sp[0];
+}
+
+motionc_workspace* motionc_alloc(void) {
+  casadi_int sz_arg, sz_res, sz_iw, sz_w;
+  motionc_workspace* ws;
+  if (motionc_step_work(&sz_arg, &sz_res, &sz_iw, &sz_w)) return NULL;
+  ws = (motionc_workspace*)calloc(1, sizeof(motionc_workspace));
+  if (!ws) return NULL;
+  ws->arg = (const casadi_real**)calloc((size_t)sz_arg + 1, sizeof(casadi_real*));
+  ws->res = (casadi_real**)calloc((size_t)sz_res + 1, sizeof(casadi_real*));
+  ws->iw = (casadi_int*)calloc((size_t)sz_iw + 1, sizeof(casadi_int));
+  ws->w = (casadi_real*)calloc((size_t)sz_w + 1, sizeof(casadi_real));
+  if (!ws->arg || !ws->res || !ws->iw || !ws->w) {
+    motionc_free(ws);
+    return NULL;
+  }
+  motionc_step_incref();
+  ws->mem = motionc_step_checkout();
+  return ws;
+}
+
+void motionc_free(motionc_workspace* ws) {
+  if (!ws) return;
+  if (ws->arg && ws->res && ws->iw && ws->w) {
+    motionc_step_release(ws->mem);
+    motionc_step_decref();
+  }
+  free(ws->arg);
+  free(ws->res);
+  free(ws->iw);
+  free(ws->w);
+  free(ws);
+}
+
+int motionc_solve_frame(motionc_workspace* ws, const double* q, const double* target, double dt,
+                        double vscale, double* q_next) {
+  ws->arg[0] = q;
+  ws->arg[1] = target;
+  ws->arg[2] = &dt;
+  ws->arg[3] = &vscale;
+  ws->res[0] = q_next;
+  return motionc_step(ws->arg, ws->res, ws->iw, ws->w, ws->mem);
+}
+
+int motionc_run_clip(int n_frames, double dt, double vscale, const double* q0, const double* targets,
+                     double* q_out) {
+  int k, failed = 0, nq = motionc_nq();
+  const double* q = q0;
+  motionc_workspace* ws = motionc_alloc();
+  if (!ws) return -1;
+  for (k = 0; k < n_frames; ++k) {
+    double* qn = q_out + (size_t)k * nq;
+    if (motionc_solve_frame(ws, q, targets + (size_t)k * MOTIONC_TARGET_SIZE, dt, vscale, qn)) {
+      memcpy(qn, q, sizeof(double) * (size_t)nq); /* a failed step holds the configuration */
+      ++failed;
+    }
+    q = qn;
+  }
+  motionc_free(ws);
+  return failed;
+}
+
+int motionc_fk_frames(int n_frames, const double* q, double* out) {
+  /* Root-frame poses per frame: p_wl(3) p_wr(3) R_wl(9) R_wr(9) p_el(3) p_er(3), column-major R. */
+  casadi_int sz_arg, sz_res, sz_iw, sz_w;
+  const casadi_real* arg[16];
+  casadi_real* res[16];
+  casadi_int* iw;
+  casadi_real* w;
+  int k, i, mem, flag = 0, nq = motionc_nq();
+  static const int offs[6] = {0, 3, 6, 15, 24, 27};
+  if (fk_root_work(&sz_arg, &sz_res, &sz_iw, &sz_w) || sz_arg > 16 || sz_res > 16) return -1;
+  iw = (casadi_int*)calloc((size_t)sz_iw + 1, sizeof(casadi_int));
+  w = (casadi_real*)calloc((size_t)sz_w + 1, sizeof(casadi_real));
+  if (!iw || !w) { free(iw); free(w); return -1; }
+  fk_root_incref();
+  mem = fk_root_checkout();
+  for (k = 0; k < n_frames; ++k) {
+    arg[0] = q + (size_t)k * nq;
+    for (i = 0; i < 6; ++i) res[i] = out + (size_t)k * MOTIONC_TARGET_SIZE + offs[i];
+    if (fk_root(arg, res, iw, w, mem)) flag = 1;
+  }
+  fk_root_release(mem);
+  fk_root_decref();
+  free(iw);
+  free(w);
+  return flag;
+}

@@ -1,0 +1,50 @@
+/* motionc runtime: runs the generated per-frame HQP step (motionc_step.c) over mocap frames.
+ *
+ * Units and frames: joint positions in rad, in the order of the robot's active joints (see the
+ * bundle README); targets in the robot's root (pelvis) frame, metres; dt in seconds.
+ * A target row has 30 values: left wrist position (3), left wrist rotation (9, column-major),
+ * right wrist position (3), right wrist rotation (9, column-major), left elbow position (3),
+ * right elbow position (3).
+ */
+#ifndef MOTIONC_CLIP_H
+#define MOTIONC_CLIP_H
+
+#ifdef __cplusplus
+extern "C" {
+#endif
+
+#define MOTIONC_TARGET_SIZE 30
+
+typedef struct motionc_workspace motionc_workspace;
+
+/* Number of active joints the step solves for. */
+int motionc_nq(void);
+
+/* Allocate the work memory of one solver instance (call before the control loop, not in it).
+ * Returns NULL when out of memory. One workspace per thread: a workspace is not thread-safe, and
+ * allocating workspaces is not thread-safe either (allocate them all before starting threads). */
+motionc_workspace* motionc_alloc(void);
+void motionc_free(motionc_workspace* ws);
+
+/* One mocap frame: from q (the configuration at the start of the frame) towards `target`, with
+ * joint limits and velocity limits |q_next - q| <= vmax * dt * vscale held exactly. No allocation.
+ * Returns 0 on success; nonzero if a QP solver could not be set up (q_next is then undefined). */
+int motionc_solve_frame(motionc_workspace* ws, const double* q, const double* target, double dt,
+                        double vscale, double* q_next);
+
+/* A whole clip: q_out[k*nq ..] = configuration after frame k, starting from q0.
+ * targets has n_frames rows of MOTIONC_TARGET_SIZE values. A frame whose step fails (a QP solver
+ * setup failure) holds the previous configuration. Returns the number of such frames, or -1 when
+ * out of memory. */
+int motionc_run_clip(int n_frames, double dt, double vscale, const double* q0, const double* targets,
+                     double* q_out);
+
+/* Root-frame poses of n_frames configurations q (n_frames x nq): per frame 30 values, left wrist
+ * position (3), right wrist position (3), left wrist rotation (9), right wrist rotation (9, both
+ * column-major), left elbow position (3), right elbow position (3). Returns 0 on success. */
+int motionc_fk_frames(int n_frames, const double* q, double* out);
+
+#ifdef __cplusplus
+}
+#endif
+#endif

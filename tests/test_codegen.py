@@ -1,0 +1,132 @@
+"""Generated code: same answers as the interpreter, a safe cache, an embeddable bundle that builds."""
+
+from __future__ import annotations
+
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from conftest import SHARED_CLIPS
+from motionc.codegen import CompiledStepper, InterpretedStepper, build_key, cached_build
+from motionc.hqp import SolverOptions
+from motionc.pipeline import compile_clip
+from motionc.robot import load_robot
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", SHARED_CLIPS)
+def test_compiled_equals_interpreted_on_shared_clips(shared, ruina, name):
+    opts = SolverOptions.from_robot(ruina)
+    a = compile_clip(shared / "mocap" / name, ruina, opts, backend="interpreted")
+    b = compile_clip(shared / "mocap" / name, ruina, opts, backend="compiled")
+    assert b.codegen["backend"] == "compiled"
+    assert np.abs(a.solution.q - b.solution.q).max() < 1e-9  # every frame, every joint
+    for s in ("left", "right"):
+        assert np.abs(a.targets.wrist_pos[s] - b.targets.wrist_pos[s]).max() < 1e-9
+
+
+@pytest.mark.slow
+def test_compiled_equals_interpreted_h1_2(shared):
+    robot = load_robot(ROOT / "tests" / "robots" / "unitree_h1_2_mjcf.toml")
+    opts = SolverOptions.from_robot(robot)
+    a = compile_clip(shared / "mocap" / "cmu_max_131_03.bvh", robot, opts, backend="interpreted")
+    b = compile_clip(shared / "mocap" / "cmu_max_131_03.bvh", robot, opts, backend="compiled")
+    assert np.abs(a.solution.q - b.solution.q).max() < 1e-9
+
+
+def test_step_and_fk_match(ruina):
+    opts = SolverOptions.from_robot(ruina)
+    i, c = InterpretedStepper(ruina, opts), CompiledStepper(ruina, opts)
+    rng = np.random.default_rng(3)
+    for _ in range(20):
+        q = rng.uniform(ruina.limits.lower, ruina.limits.upper)
+        for x, y in zip(i.fk(q), c.fk(q), strict=True):
+            assert np.abs(np.asarray(x) - np.asarray(y)).max() < 1e-12
+        fk = i.fk(rng.uniform(ruina.limits.lower, ruina.limits.upper))
+        t = np.concatenate([np.asarray(fk[0]).ravel(), np.asarray(fk[2]).T.ravel(), np.asarray(fk[1]).ravel(),
+                            np.asarray(fk[3]).T.ravel(), np.asarray(fk[4]).ravel(), np.asarray(fk[5]).ravel()])
+        a = np.asarray(i.step(q, t, 0.01, 1.0)).ravel()
+        b = np.asarray(c.step(q, t, 0.01, 1.0)).ravel()
+        assert np.abs(a - b).max() < 1e-9
+
+
+def test_cache_key_and_reuse(ruina, tmp_path, monkeypatch):
+    monkeypatch.setenv("MOTIONC_CACHE", str(tmp_path))
+    opts = SolverOptions.from_robot(ruina)
+    assert cached_build(ruina, opts) is None
+    s1 = CompiledStepper(ruina, opts)
+    assert not s1.build.cached
+    s2 = CompiledStepper(ruina, opts)
+    assert s2.build.cached and s2.build.library == s1.build.library
+    assert build_key(ruina, SolverOptions.from_robot(ruina, gain=0.9)) != s1.build.key
+    assert build_key(ruina, SolverOptions.from_robot(ruina, qpsol="qrqp")) != s1.build.key
+    entries = [p for p in (tmp_path / "codegen").iterdir()]
+    assert [p.name for p in entries] == [s1.build.key]
+
+
+def test_concurrent_builds_do_not_corrupt_the_cache(tmp_path):
+    code = ("from motionc.robot import load_robot; from motionc.hqp import SolverOptions; "
+            "from motionc.codegen import CompiledStepper; import numpy as np; r = load_robot('ruina'); "
+            "s = CompiledStepper(r, SolverOptions.from_robot(r, gain=0.95)); "
+            "print(s.build.key, s.build.cached, float(np.asarray(s.fk(r.q_calibration)[0])[2, 0]))")
+    env = {**os.environ, "MOTIONC_CACHE": str(tmp_path)}
+    procs = [subprocess.Popen([sys.executable, "-c", code], cwd=ROOT, env=env, stdout=subprocess.PIPE,
+                              stderr=subprocess.PIPE, text=True) for _ in range(3)]
+    outs = [p.communicate(timeout=300) for p in procs]
+    assert all(p.returncode == 0 for p in procs), [o[1] for o in outs]
+    lines = [o[0].split() for o in outs]
+    assert len({ln[0] for ln in lines}) == 1 and len({ln[2] for ln in lines}) == 1
+    entries = sorted(p.name for p in (tmp_path / "codegen").iterdir())
+    assert entries == [lines[0][0]]  # one entry, no leftover temporary folders
+
+
+def test_compile_reports_the_build(tmp_path):
+    env = {**os.environ, "MOTIONC_CACHE": str(tmp_path / "cache")}
+    args = [sys.executable, "-m", "motionc.cli", "compile", str(ROOT / "mocap" / "ellipse.bvh"), "--frames", "0:50",
+            "-o", str(tmp_path / "o.h5"), "--force"]
+    r1 = subprocess.run(args, capture_output=True, text=True, env=env, cwd=ROOT)
+    r2 = subprocess.run(args, capture_output=True, text=True, env=env, cwd=ROOT)
+    assert "generated and compiled" in r1.stdout, r1.stdout + r1.stderr
+    assert "cached build" in r2.stdout
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(shutil.which("cmake") is None, reason="cmake is not installed")
+@pytest.mark.parametrize("qp", ["daqp", "qrqp"])
+def test_bundle_builds_with_cmake_and_matches_python(tmp_path, qp):
+    clip = ROOT / "mocap" / "box_lift.bvh"
+    out = tmp_path / "bundle"
+    r = subprocess.run([sys.executable, "-m", "motionc.cli", "codegen", "--robot", "ruina", "--qp", qp, "-o", str(out),
+                        "--clip", str(clip)], capture_output=True, text=True, cwd=ROOT)
+    assert r.returncode == 0, r.stderr
+    for f in ("motionc_step.c", "motionc_step.h", "motionc_clip.c", "motionc_clip.h", "example.c",
+              "CMakeLists.txt", "README.md"):
+        assert (out / f).is_file(), f
+    if qp == "daqp":
+        assert (out / "third_party" / "daqp" / "LICENSE").is_file()
+    build = tmp_path / "build"  # built outside the bundle, with no Python on the path
+    env = {"PATH": "/usr/bin:/bin", "HOME": str(tmp_path)}
+    subprocess.run(["cmake", "-S", str(out), "-B", str(build)], check=True, capture_output=True, env=env)
+    subprocess.run(["cmake", "--build", str(build)], check=True, capture_output=True, env=env)
+    from motionc.bvh import read_bvh
+
+    dt = read_bvh(clip).frame_time
+    res = subprocess.run([str(build / "motionc_example"), str(out / "targets.csv"), str(out / "q0.csv"), repr(dt),
+                          str(tmp_path / "q.csv"), "3"], capture_output=True, text=True, env=env)
+    assert res.returncode == 0, res.stderr
+    assert "time per frame" in res.stderr
+    q_c = np.loadtxt(tmp_path / "q.csv", delimiter=",", skiprows=1)
+    q_py = np.loadtxt(out / "expected_q.csv", delimiter=",", skiprows=1)
+    assert q_c.shape == q_py.shape == (540, 14)
+    assert np.abs(q_c - q_py).max() < 1e-9
+    # and the Python path's interpreted backend agrees too
+    robot = load_robot("ruina")
+    c = compile_clip(clip, robot, SolverOptions.from_robot(robot, qpsol=qp), backend="interpreted")
+    assert np.abs(c.solution.q - q_c).max() < 1e-9
