@@ -11,11 +11,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from conftest import SHARED_CLIPS
 from motionc.codegen import CompiledStepper, InterpretedStepper, build_key, cached_build
 from motionc.hqp import SolverOptions
 from motionc.pipeline import compile_clip
 from motionc.robot import load_robot
+
+from conftest import SHARED_CLIPS
 
 ROOT = Path(__file__).resolve().parent.parent
 
