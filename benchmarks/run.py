@@ -1,6 +1,10 @@
 """`make bench`: speed of the whole compile and of the per-frame HQP step. Medians over repeats.
 
-Runs pinned to one core. Writes outputs/bench/bench.json and prints a Markdown table.
+Runs pinned to one core. Writes outputs/bench/bench.json and prints Markdown tables:
+1. whole `compile_clip` + write (parse, retarget, solve, write) per clip, compiled (cached build)
+   and interpreted backends;
+2. the HQP step timed in C over a whole clip (the embeddable bundle's example program);
+3. one-off generation plus compilation of the step (fresh cache).
 """
 
 from __future__ import annotations
@@ -8,8 +12,11 @@ from __future__ import annotations
 import json
 import os
 import platform
+import shutil
 import statistics
+import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -21,7 +28,7 @@ from motionc.pipeline import compile_clip, to_trajectory  # noqa: E402
 from motionc.robot import load_robot  # noqa: E402
 from motionc.trajectory import write_trajectory  # noqa: E402
 
-REPEATS = int(os.environ.get("MOTIONC_BENCH_REPEATS", "5"))
+REPEATS = int(os.environ.get("MOTIONC_BENCH_REPEATS", "7"))
 
 
 def machine() -> dict:
@@ -42,21 +49,55 @@ def shared_dir() -> Path | None:
     return p if p.is_dir() else None
 
 
-def bench_compile(robot, clip: Path, out_dir: Path) -> dict:
+def bench_compile(robot, clip: Path, out_dir: Path, backend: str) -> dict:
     opts = SolverOptions.from_robot(robot)
-    compile_clip(clip, robot, opts)  # warm-up: workspace cache, imports
+    compile_clip(clip, robot, opts, backend=backend)  # warm-up: caches (workspace, build), imports
     totals, solves, n = [], [], 0
     for _ in range(REPEATS):
         t0 = time.perf_counter()
-        c = compile_clip(clip, robot, opts)
+        c = compile_clip(clip, robot, opts, backend=backend)
         write_trajectory(out_dir / f"{clip.stem}.h5", to_trajectory(c))
         totals.append(time.perf_counter() - t0)
         solves.append(c.timings["solve_s"])
         n = c.summary["frames"]
     med = statistics.median(totals)
-    return {"clip": clip.name, "frames": n, "repeats": REPEATS, "total_s_median": med,
-            "frames_per_s": n / med, "solve_us_per_frame_median": statistics.median(solves) / n * 1e6,
-            "total_s_all": totals}
+    return {"clip": clip.name, "backend": backend, "frames": n, "repeats": REPEATS, "total_s_median": med,
+            "frames_per_s": n / med, "solve_s_median": statistics.median(solves), "total_s_all": totals}
+
+
+def bench_c_step(clip: Path, work: Path) -> dict | None:
+    """The bundle's example: median over whole-clip runs, timed inside C."""
+    if shutil.which("cmake") is None:
+        return None
+    b = work / "bundle"
+    subprocess.run([sys.executable, "-m", "motionc.cli", "codegen", "-o", str(b), "--clip", str(clip), "--force"],
+                   check=True, capture_output=True, cwd=ROOT)
+    subprocess.run(["cmake", "-S", str(b), "-B", str(work / "build")], check=True, capture_output=True)
+    subprocess.run(["cmake", "--build", str(work / "build")], check=True, capture_output=True)
+    from motionc.bvh import read_bvh
+
+    dt = read_bvh(clip).frame_time
+    r = subprocess.run([str(work / "build" / "motionc_example"), str(b / "targets.csv"), str(b / "q0.csv"), repr(dt),
+                        str(work / "q.csv"), str(max(REPEATS, 9))], capture_output=True, text=True, check=True)
+    us = float(r.stderr.split("time per frame")[1].split("us")[0])
+    frames = int(r.stderr.split("frames")[1].split()[0])
+    return {"clip": clip.name, "frames": frames, "us_per_frame_median": us, "runs": max(REPEATS, 9)}
+
+
+def bench_codegen(robot) -> dict:
+    """Generation plus compilation into an empty cache, median of 3."""
+    from motionc.codegen import CompiledStepper
+
+    times = []
+    for _ in range(3):
+        with tempfile.TemporaryDirectory() as d:
+            os.environ["MOTIONC_CACHE"] = d
+            t0 = time.perf_counter()
+            s = CompiledStepper(robot, SolverOptions.from_robot(robot))
+            times.append(time.perf_counter() - t0)
+            assert not s.build.cached
+    os.environ.pop("MOTIONC_CACHE", None)
+    return {"seconds_median": statistics.median(times), "seconds_all": times}
 
 
 def main() -> int:
@@ -72,20 +113,29 @@ def main() -> int:
                  sh / "mocap" / "cmu_iclone_006_15.bvh"] + clips
     else:
         print("note: ../shared not found (set MOTIONC_SHARED): benchmarking the bundled clips only")
-    results = {"machine": machine(), "backend": "interpreted (CasADi VM, mapaccum over frames)", "compile": []}
-    for clip in clips:
-        results["compile"].append(bench_compile(robot, clip, out))
-    (out / "bench.json").write_text(json.dumps(results, indent=2))
-    m = results["machine"]
-    print(f"machine: {m['cpu']}, {m['cores_online']} cores online, pinned to one core; Python {m['python']}")
-    print(f"whole `motionc compile` (parse, retarget, solve, write), median of {REPEATS} runs, backend: "
-          f"{results['backend']}")
-    print()
-    print("| clip | frames | total s (median) | frames/s | HQP solve us/frame |")
-    print("| --- | ---: | ---: | ---: | ---: |")
-    for r in results["compile"]:
-        print(f"| {r['clip']} | {r['frames']} | {r['total_s_median']:.3f} | {r['frames_per_s']:.0f} | "
-              f"{r['solve_us_per_frame_median']:.0f} |")
+    res = {"machine": machine(), "compile": [], "c_step": None, "codegen": None}
+    for backend in ("compiled", "interpreted"):
+        for clip in clips:
+            res["compile"].append(bench_compile(robot, clip, out, backend))
+    with tempfile.TemporaryDirectory() as d:
+        res["c_step"] = bench_c_step(clips[0], Path(d))
+    res["codegen"] = bench_codegen(robot)
+    (out / "bench.json").write_text(json.dumps(res, indent=2))
+
+    m = res["machine"]
+    print(f"machine: {m['cpu']}, {m['cores_online']} cores online, benchmark pinned to one core; "
+          f"Python {m['python']}\n")
+    print(f"Whole compile (parse, retarget, solve, write; in-process, warm caches), median of {REPEATS} runs:\n")
+    print("| clip | frames | backend | total s | frames/s | solve s |")
+    print("| --- | ---: | --- | ---: | ---: | ---: |")
+    for r in res["compile"]:
+        print(f"| {r['clip']} | {r['frames']} | {r['backend']} | {r['total_s_median']:.3f} | "
+              f"{r['frames_per_s']:.0f} | {r['solve_s_median']:.3f} |")
+    if res["c_step"]:
+        c = res["c_step"]
+        print(f"\nHQP step in C (bundle example, {c['clip']}, {c['frames']} frames): "
+              f"{c['us_per_frame_median']:.2f} us/frame (median of {c['runs']} whole-clip runs)")
+    print(f"One-off generation + compilation of the step: {res['codegen']['seconds_median']:.2f} s (median of 3)")
     print(f"\nwritten: {out / 'bench.json'}")
     return 0
 

@@ -16,6 +16,7 @@ Position channels on non-root joints are added to the OFFSET.
 from __future__ import annotations
 
 import hashlib
+import re
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -116,15 +117,13 @@ def read_bvh(path: str | Path) -> Clip:
         text = raw.decode("latin-1")
     if "\x00" in text[:65536]:
         raise MotioncError("not a text file (NUL bytes)", path)
-    lines = text.replace("\r\n", "\n").replace("\r", "\n").split("\n")
-
-    motion_ln = None
-    for i, line in enumerate(lines):
-        if line.strip().upper().startswith("MOTION"):
-            motion_ln = i
-            break
-    if motion_ln is None:
+    text_is_raw = "\r" not in text and raw.isascii()  # then offsets into text are offsets into raw
+    text = text.replace("\r\n", "\n").replace("\r", "\n")
+    mm = re.search(r"(?im)^[ \t]*MOTION\b", text)
+    if mm is None:
         raise MotioncError("no MOTION section (not a BVH file?)", path)
+    lines = text[: mm.start()].split("\n")  # the hierarchy; the motion body is never split into lines
+    motion_ln = len(lines) - 1  # 0-based line of MOTION
 
     names: list[str] = []
     parents: list[int] = []
@@ -234,45 +233,32 @@ def read_bvh(path: str | Path) -> Clip:
         raise MotioncError("HIERARCHY has no ROOT", path, motion_ln + 1)
 
     # MOTION header: "Frames: N" and "Frame Time: t", tolerant of spacing.
-    hdr = _tokens(lines, motion_ln + 1, len(lines))
-    n_frames = frame_time = None
-    data_ln = motion_ln + 1
-    want = ["FRAMES:", "FRAME", "TIME:"]
-    got: list[tuple[str, int]] = []
-    for tok, ln in hdr:
-        got.append((tok, ln))
-        if len(got) == 2:
+    tail = text[mm.end():]
+    hdr = []
+    for t in re.finditer(r"\S+", tail):
+        hdr.append((t.group(), motion_ln + 1 + tail.count("\n", 0, t.start()), t.end()))
+        if len(hdr) == 5:
             break
-    if len(got) < 2 or got[0][0].upper() != "FRAMES:":
-        raise MotioncError("expected 'Frames: N' after MOTION", path, got[0][1] if got else motion_ln + 2)
+    if len(hdr) < 2 or hdr[0][0].upper() != "FRAMES:":
+        raise MotioncError("expected 'Frames: N' after MOTION", path, hdr[0][1] if hdr else motion_ln + 2)
     try:
-        n_frames = int(got[0 + 1][0])
+        n_frames = int(hdr[1][0])
     except ValueError:
-        raise MotioncError(f"bad frame count '{got[1][0][:40]}'", path, got[1][1]) from None
-    ft_line = got[1][1]
-    rest = []
-    for tok, ln in hdr:
-        rest.append((tok, ln))
-        if len(rest) == 3:
-            break
-    if len(rest) < 3 or [t.upper() for t, _ in rest[:2]] != want[1:]:
-        raise MotioncError("expected 'Frame Time: t' after 'Frames:'", path, ft_line + 1)
-    frame_time = _float(rest[2][0], path, rest[2][1], "Frame Time")
+        raise MotioncError(f"bad frame count '{hdr[1][0][:40]}'", path, hdr[1][1]) from None
+    if len(hdr) < 5 or [t[0].upper() for t in hdr[2:4]] != ["FRAME", "TIME:"]:
+        raise MotioncError("expected 'Frame Time: t' after 'Frames:'", path, hdr[1][1] + 1)
+    frame_time = _float(hdr[4][0], path, hdr[4][1], "Frame Time")
     if frame_time <= 0:
-        raise MotioncError(f"Frame Time must be positive, found {frame_time}", path, rest[2][1])
+        raise MotioncError(f"Frame Time must be positive, found {frame_time}", path, hdr[4][1])
     if n_frames < 0 or n_frames > MAX_FRAMES:
-        raise MotioncError(f"frame count {n_frames} out of range", path, got[1][1])
-    data_ln = rest[2][1]  # numbers start after this token's line (possibly on it: handled below)
-
+        raise MotioncError(f"frame count {n_frames} out of range", path, hdr[1][1])
+    data_ln = hdr[4][1]  # 1-based line of the Frame Time value; the numbers follow it
+    body = tail[hdr[4][2]:]
     n_ch = sum(len(c) for c in channels)
-    tail_first = lines[data_ln - 1].split()
-    # tokens after the Frame Time value on its own line (rare, but legal whitespace-wise)
-    idx = [t.upper() for t in tail_first].index("TIME:") + 2 if "TIME:" in [t.upper() for t in tail_first] else 0
-    body = " ".join(tail_first[idx:]) + "\n" + "\n".join(lines[data_ln:])
     expected = n_frames * n_ch
-    motion = _fast_numbers(body, expected)
+    motion = _fast_numbers(body, expected, raw if text_is_raw else None)
     if motion is None or motion.size != expected or not np.all(np.isfinite(motion)):
-        _motion_error(path, lines, data_ln, body.split(), n_frames, n_ch)  # raises with file and line
+        _motion_error(path, body, data_ln, n_frames, n_ch)  # raises with file and line
     motion = motion.reshape(n_frames, n_ch)
 
     starts = np.cumsum([0] + [len(c) for c in channels])[:-1]
@@ -306,7 +292,7 @@ def _c_parser():
     return _PARSER or None
 
 
-def _fast_numbers(body: str, expected: int) -> np.ndarray | None:
+def _fast_numbers(body: str, expected: int, raw: bytes | None = None) -> np.ndarray | None:
     """All whitespace-separated numbers of the motion section; None if any token is not a number or
     the count is not `expected` (the slow path then finds the fault and reports its line)."""
     import warnings
@@ -315,9 +301,10 @@ def _fast_numbers(body: str, expected: int) -> np.ndarray | None:
         return np.empty(0)
     parse = _c_parser()
     if parse is not None:
-        raw = body.encode("ascii", errors="replace")
+        # the body is the end of the file: parse the file's own bytes when they are plain ASCII
+        data = raw[len(raw) - len(body):] if raw is not None else body.encode("ascii", errors="replace")
         out = np.empty(expected)
-        n = parse(raw, len(raw), out.ctypes.data, expected)
+        n = parse(data, len(data), out.ctypes.data, expected)
         return out if n == expected else None
     with warnings.catch_warnings():
         warnings.simplefilter("error")
@@ -327,23 +314,31 @@ def _fast_numbers(body: str, expected: int) -> np.ndarray | None:
             return None
 
 
-def _motion_error(path: Path, lines: list[str], data_ln: int, toks: list[str], n_frames: int, n_ch: int):
-    """Raise the MotioncError that describes what is wrong with the motion section."""
+def _motion_error(path: Path, body: str, data_ln: int, n_frames: int, n_ch: int):
+    """Raise the MotioncError that describes what is wrong with the motion section. `body` is the
+    text after the Frame Time value, which stands on line `data_ln`."""
     expected = n_frames * n_ch
+    toks, tok_lines = [], []
+    for ln, line in enumerate(body.split("\n")):
+        for t in line.split():
+            toks.append(t)
+            tok_lines.append(data_ln + ln)
+        if len(toks) > expected:
+            break
     for i, t in enumerate(toks[: expected + 1]):
         if not _is_float(t):
-            raise MotioncError(f"non-numeric value '{t[:40]}' in motion frame {i // max(n_ch, 1)}",
-                               path, _row_line(lines, data_ln, toks, i))
+            raise MotioncError(f"non-numeric value '{t[:40]}' in motion frame {i // max(n_ch, 1)}", path,
+                               tok_lines[i])
         if not np.isfinite(float(t)):
             raise MotioncError(f"non-finite value ({t[:40]}) in motion frame {i // n_ch}, channel {i % n_ch}",
-                               path, _row_line(lines, data_ln, toks, i))
+                               path, tok_lines[i])
     if len(toks) < expected:
         have = len(toks) // n_ch if n_ch else 0
         raise MotioncError(
             f"motion section truncated: header says {n_frames} frames of {n_ch} channels, "
             f"found {len(toks)} values ({have} complete frames)", path, data_ln + 1)
-    raise MotioncError(f"motion section has {len(toks) - expected} values more than "
-                       f"{n_frames} frames x {n_ch} channels", path, _row_line(lines, data_ln, toks, expected))
+    raise MotioncError(f"motion section has values beyond {n_frames} frames x {n_ch} channels", path,
+                       tok_lines[expected])
 
 
 def _is_float(t: str) -> bool:
@@ -352,16 +347,6 @@ def _is_float(t: str) -> bool:
         return True
     except ValueError:
         return False
-
-
-def _row_line(lines: list[str], data_ln: int, toks: list[str], index: int) -> int:
-    """1-based line number holding token `index` of the motion body (counted lazily, errors only)."""
-    count = 0
-    for ln in range(data_ln - 1, len(lines)):
-        count += len(lines[ln].split()) if ln >= data_ln else 0
-        if count > index:
-            return ln + 1
-    return len(lines)
 
 
 def _needed(parents: np.ndarray, joints) -> np.ndarray:
@@ -398,8 +383,10 @@ def forward_kinematics(clip: Clip, scale: float = 1.0, joints=None, use_c: bool 
     fk = _c_fk() if use_c else None
     if fk is None or F == 0:
         return _forward_kinematics_numpy(clip, scale, need)
-    R = np.full((J, F, 3, 3), np.nan)
-    p = np.full((J, F, 3), np.nan)
+    R = np.empty((J, F, 3, 3))
+    p = np.empty((J, F, 3))
+    R[~need] = np.nan
+    p[~need] = np.nan
     chans = [c for ch in sk.channels for c in ch]
     i32 = lambda a: np.ascontiguousarray(a, dtype=np.int32)  # noqa: E731
     args = [i32(sk.parents), np.ascontiguousarray(sk.offsets * scale), i32(need),

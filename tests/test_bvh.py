@@ -116,7 +116,7 @@ def test_root_position_absolute_or_added(tmp_path):
 
 @pytest.mark.parametrize("mutate, message, line", [
     (lambda t: t.replace("Frames: 2", "Frames: 3"), "truncated", 24),
-    (lambda t: t.replace("Frames: 2", "Frames: 1"), "more than", 25),
+    (lambda t: t.replace("Frames: 2", "Frames: 1"), "beyond", 25),
     (lambda t: t.replace("0.5 -45", "0.5 abc"), "non-numeric", 25),
     (lambda t: t.replace("0.5 -45", "0.5 nan"), "non-finite", 25),
     (lambda t: t.replace("Frame Time: .0083333", "Frame Time: 0"), "positive", 23),
