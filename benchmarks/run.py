@@ -84,6 +84,29 @@ def bench_c_step(clip: Path, work: Path) -> dict | None:
     return {"clip": clip.name, "frames": frames, "us_per_frame_median": us, "runs": max(REPEATS, 9)}
 
 
+def bench_smooth(robot, clip: Path) -> dict:
+    """One minute of 120 Hz data for 14 joints resampled to 500 Hz with limits, both policies."""
+    import numpy as np
+
+    from motionc.smooth import smooth
+
+    c = compile_clip(clip, robot, SolverOptions.from_robot(robot))
+    q = c.solution.q
+    reps = int(np.ceil(7200 / len(q)))
+    q = np.concatenate([q if k % 2 == 0 else q[::-1] for k in range(reps)])[:7200]  # mirrored: no jumps
+    t = np.arange(len(q)) / 120.0
+    out = {"frames": len(q), "rate_in": 120.0, "rate_out": 500.0, "joints": q.shape[1]}
+    for policy in ("time-scale", "track"):
+        times = []
+        for _ in range(REPEATS):
+            t0 = time.perf_counter()
+            s = smooth(t, q, robot.limits, 500.0, policy)
+            times.append(time.perf_counter() - t0)
+        out[policy] = {"seconds_median": statistics.median(times), "samples": len(s.time),
+                       "time_added_s": s.time_added, "ruckig_fraction": s.ruckig_fraction}
+    return out
+
+
 def bench_codegen(robot) -> dict:
     """Generation plus compilation into an empty cache, median of 3."""
     from motionc.codegen import CompiledStepper
@@ -120,6 +143,7 @@ def main() -> int:
     with tempfile.TemporaryDirectory() as d:
         res["c_step"] = bench_c_step(clips[0], Path(d))
     res["codegen"] = bench_codegen(robot)
+    res["smooth"] = bench_smooth(robot, clips[0])
     (out / "bench.json").write_text(json.dumps(res, indent=2))
 
     m = res["machine"]
@@ -136,6 +160,12 @@ def main() -> int:
         print(f"\nHQP step in C (bundle example, {c['clip']}, {c['frames']} frames): "
               f"{c['us_per_frame_median']:.2f} us/frame (median of {c['runs']} whole-clip runs)")
     print(f"One-off generation + compilation of the step: {res['codegen']['seconds_median']:.2f} s (median of 3)")
+    sm = res["smooth"]
+    for policy in ("time-scale", "track"):
+        p = sm[policy]
+        print(f"Smoothing {sm['frames']} frames (one minute at 120 Hz, {sm['joints']} joints) to 500 Hz, {policy}: "
+              f"{p['seconds_median']:.3f} s (median of {REPEATS}; Ruckig planned {p['ruckig_fraction']:.0%} of the "
+              f"intervals, {p['time_added_s']:+.1f} s)")
     print(f"\nwritten: {out / 'bench.json'}")
     return 0
 

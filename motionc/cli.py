@@ -56,8 +56,14 @@ def main() -> None:
               help="TOML joint map for a skeleton convention motionc does not know.")
 @click.option("--backend", type=click.Choice(["compiled", "interpreted"]), default="compiled", show_default=True,
               help="Run the HQP step as generated C code, or in CasADi's interpreter.")
+@click.option("--rate", type=float, default=None, help="Control rate in Hz [default: the robot config's].")
+@click.option("--limits", "policy", type=click.Choice(["time-scale", "track"]), default="time-scale", show_default=True,
+              help="Meet velocity/acceleration/jerk limits by slowing the clip down, or by following with lag.")
+@click.option("--rest-ends", is_flag=True, help="Start and end at rest (zero velocity and acceleration).")
+@click.option("--no-smooth", is_flag=True, help="Write the per-frame IK solution only (no resampling, no limits).")
 @click.option("--force", is_flag=True, help="Overwrite an existing output file.")
-def compile(clip, robot_spec, output, solver, qpsol, frames, units, joint_map, backend, force):  # noqa: A001
+def compile(clip, robot_spec, output, solver, qpsol, frames, units, joint_map, backend, rate, policy, rest_ends,  # noqa: A001
+            no_smooth, force):
     """Compile CLIP (a BVH file) into a joint trajectory for a robot."""
     from .hqp import SolverOptions
     from .pipeline import compile_clip, to_trajectory
@@ -76,7 +82,7 @@ def compile(clip, robot_spec, output, solver, qpsol, frames, units, joint_map, b
     bar = {}
 
     def on_start(n):
-        if n >= 1000:
+        if n >= 1000 and sys.stderr.isatty():
             bar["b"] = click.progressbar(length=n, label="solving", file=sys.stderr)
             bar["b"].__enter__()
 
@@ -86,7 +92,8 @@ def compile(clip, robot_spec, output, solver, qpsol, frames, units, joint_map, b
 
     try:
         c = compile_clip(clip, robot, opts, frames=frames, units=units, joint_map=joint_map,
-                         progress=progress, on_start=on_start, backend=backend)
+                         progress=progress, on_start=on_start, backend=backend,
+                         smoothing=None if no_smooth else {"rate": rate, "policy": policy, "rest_ends": rest_ends})
     finally:
         if "b" in bar:
             bar["b"].__exit__(None, None, None)
@@ -107,6 +114,15 @@ def compile(clip, robot_spec, output, solver, qpsol, frames, units, joint_map, b
         ("elbow error mean / max", f"{s['elbow_pos_err_mean'] * 1e3:.1f} / {s['elbow_pos_err_max'] * 1e3:.1f} mm"),
         ("frames clamped", f"{s['frames_clamped']}"),
         ("frames at a joint limit", f"{s['frames_at_limit']}"),
+    ]
+    if c.smoothed is not None:
+        rows += [
+            ("smoothing", f"{s['control_rate']:g} Hz, {s['limits_policy']}, {s['duration_s']:.2f} s "
+                          f"({s['time_added_s']:+.2f} s), deviation from IK {s['max_deviation_rad']:.4f} rad"),
+            ("peak / limit", f"velocity {s['peak_velocity_ratio']:.2f}, acceleration "
+                             f"{s['peak_acceleration_ratio']:.2f}, jerk {s['peak_jerk_ratio']:.2f}"),
+        ]
+    rows += [
         ("time", f"{c.timings['total_s']:.2f} s ({s['frames'] / c.timings['total_s']:.0f} frames/s; "
                  f"solve {s['solve_time_per_frame_s'] * 1e6:.0f} us/frame)"),
         ("output", str(output)),
@@ -168,6 +184,19 @@ def inspect(file):
     if len(time) > 1:
         click.echo(f"  {'duration':<16} {time[-1] - time[0]:.3f} s, {len(time)} samples "
                    f"({(len(time) - 1) / (time[-1] - time[0]):.1f} Hz)")
+    if "limits/velocity" in t.datasets and len(time) > 3:
+        import numpy as np
+
+        from .smooth import fd_derivatives
+
+        dt = float(np.median(np.diff(time)))
+        v, acc, j = fd_derivatives(t["q"], dt)
+        click.echo(f"  {'rate':<16} {1.0 / dt:.1f} Hz ({a.get('limits_policy', 'IK frames, not smoothed')})")
+        for name, d, lim in (("velocity", v, t["limits/velocity"]), ("acceleration", acc, t["limits/acceleration"]),
+                             ("jerk", j, t["limits/jerk"])):
+            r = np.abs(d) / lim
+            k = int(np.argmax(r.max(axis=0)))
+            click.echo(f"  peak {name:<11} {r.max():.3f} x limit (joint {t['joint_names'][k]})")
     click.echo("  datasets:")
     for k, v in t.datasets.items():
         click.echo(f"    /{k:<28} {v.dtype} {tuple(v.shape)}")

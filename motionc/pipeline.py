@@ -31,6 +31,7 @@ from .operator import (
 )
 from .retarget import RobotTargets, retarget, robot_workspace
 from .robot import Robot
+from .smooth import Smoothed, fd_derivatives, smooth
 from .solve import IKSolution, solve_clip, static_ik
 from .trajectory import FORMAT, FORMAT_VERSION, Trajectory
 
@@ -51,6 +52,7 @@ class Compiled:
     summary: dict
     notes: list[str] = field(default_factory=list)
     timings: dict = field(default_factory=dict)
+    smoothed: Smoothed | None = None
     codegen: dict = field(default_factory=dict)  # backend, and for "compiled": cached, codegen_s, key
 
 
@@ -83,7 +85,9 @@ def load_clip(path: str | Path) -> Clip:
 def compile_clip(clip_path: str | Path, robot: Robot, options: SolverOptions, frames: str | None = None,
                  units: str | None = None, joint_map: str | Path | None = None,
                  progress: Callable[[int], None] | None = None, on_start: Callable[[int], None] | None = None,
-                 backend: str = "compiled") -> Compiled:
+                 backend: str = "compiled", smoothing: dict | None = None) -> Compiled:
+    """The whole compile. `smoothing`: None for the IK solution only, else keyword arguments of
+    `smooth.smooth` (rate, policy, rest_ends, window); rate defaults to the robot's control rate."""
     t0 = time.perf_counter()
     clip = load_clip(clip_path)
     if clip.n_frames < 2:
@@ -158,9 +162,26 @@ def compile_clip(clip_path: str | Path, robot: Robot, options: SolverOptions, fr
         codegen_info.update({"cached": b.cached, "codegen_s": b.seconds, "key": b.key, "library": str(b.library)})
     timings = {"parse_s": t_parse - t0, "retarget_s": t_ret - t_parse, "build_s": t_build - t_ret,
                "solve_s": t_solve - t_build, "metrics_s": t_end - t_solve, "total_s": t_end - t0}
+    sm = None
+    if smoothing is not None:
+        t_s = time.perf_counter()
+        opts_s = {"rate": robot.control_rate, **{k: v for k, v in smoothing.items() if v is not None}}
+        sm = smooth(kp.time, sol.q, robot.limits, **opts_s)
+        timings["smooth_s"] = time.perf_counter() - t_s
+        timings["total_s"] += timings["smooth_s"]
+        v, a, j = fd_derivatives(sm.q, 1.0 / sm.rate)
+        lim = robot.limits
+        summ.update({
+            "control_rate": sm.rate, "limits_policy": sm.policy, "duration_s": float(sm.time[-1]),
+            "time_added_s": sm.time_added, "max_deviation_rad": sm.max_deviation,
+            "ruckig_fraction": sm.ruckig_fraction,
+            "peak_velocity_ratio": float((np.abs(v) / lim.velocity).max()) if len(v) else 0.0,
+            "peak_acceleration_ratio": float((np.abs(a) / lim.acceleration).max()) if len(a) else 0.0,
+            "peak_jerk_ratio": float((np.abs(j) / lim.jerk).max()) if len(j) else 0.0,
+        })
     summ["total_time_s"] = timings["total_s"]
     return Compiled(clip, robot, options, jmap, scale, unit_name, kp, targets, sol, ach, err, summ, notes, timings,
-                    codegen_info)
+                    sm, codegen_info)
 
 
 def to_trajectory(c: Compiled) -> Trajectory:
@@ -169,7 +190,8 @@ def to_trajectory(c: Compiled) -> Trajectory:
     t_ik = c.keypoints.time
     d: dict[str, np.ndarray] = {
         "joint_names": np.array(r.joint_names, dtype=object),
-        "time": t_ik, "q": c.solution.q,
+        "time": t_ik if c.smoothed is None else c.smoothed.time,
+        "q": c.solution.q if c.smoothed is None else c.smoothed.q,
         "ik/time": t_ik, "ik/q": c.solution.q, "ik/frames": c.keypoints.frames.astype(np.int64),
         "ik/q_start": c.solution.q_start,
         "limits/lower": r.limits.lower, "limits/upper": r.limits.upper, "limits/velocity": r.limits.velocity,
@@ -181,6 +203,9 @@ def to_trajectory(c: Compiled) -> Trajectory:
         d[f"targets/{s}_elbow_pos"] = c.targets.elbow_pos[s]
         for k in ("wrist_pos", "wrist_rot", "elbow_pos"):
             d[f"ik/errors/{s}_{k}"] = c.errors[f"{s}_{k}"]
+    if c.smoothed is not None:
+        d["qd"], d["qdd"] = c.smoothed.qd, c.smoothed.qdd
+        d["ik/time_in_output"] = c.smoothed.knot_time
     d["targets/clamped"] = c.targets.clamped
     d["targets/rate_limited"] = c.targets.rate_limited
     d["targets/bend_limited"] = c.targets.bend_limited
@@ -196,7 +221,10 @@ def to_trajectory(c: Compiled) -> Trajectory:
         "solver_options": {k: v for k, v in c.options.__dict__.items()},
         "locked_joints": r.locked, "locked_q_full": r.q_locked_full.tolist(),
         "notes": c.notes,
+        "smoothed": c.smoothed is not None,
     }
+    if c.smoothed is not None:
+        attrs.update({"control_rate": c.smoothed.rate, "limits_policy": c.smoothed.policy})
     for s in SIDES:
         a = r.arms[s]
         attrs[f"{s}_wrist_frame"] = a.wrist_frame

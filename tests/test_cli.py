@@ -41,8 +41,12 @@ def test_compile_and_inspect(tmp_path):
     with h5py.File(out) as f:
         assert f.attrs["format"] == "motionc.trajectory"
         assert f["ik/q"].shape == (200, 14)
+        assert f.attrs["control_rate"] == 500.0 and f.attrs["limits_policy"] == "time-scale"
+        assert f["q"].shape == f["qd"].shape == f["qdd"].shape and f["q"].shape[0] >= 199 / 60 * 500
+    assert "peak / limit" in r.stdout
     r = run("inspect", str(out))
     assert r.returncode == 0 and "/ik/q" in r.stdout and "wrist_pos_err_mean" in r.stdout
+    assert "peak jerk" in r.stdout and "500.0 Hz" in r.stdout
     # an existing output is kept unless --force
     before = out.read_bytes()
     r = run("compile", str(BOX), "-o", str(out), "--frames", "0:100")

@@ -1,0 +1,299 @@
+"""Smoothing and time parametrisation at the robot's control rate (METHOD.md's last step).
+
+1. Quintic reference: one quintic polynomial per mocap frame interval, matching position, velocity
+   and acceleration at both knots (C2 at the knots). Knot positions, velocities and accelerations
+   come from a cubic Savitzky-Golay fit of the IK solution over `window` seconds (0.1 s): second
+   differences of raw mocap-rate data are mostly noise, and a quintic forced through noisy knots
+   turns that noise into accelerations no joint can make. The knots therefore approximate the IK
+   solution (by the fit's residual, reported as `max_deviation` together with any lag).
+2. Limits with Ruckig (Community: state-to-state only, no intermediate waypoints). The output follows
+   the reference sample by sample; wherever following it exactly would break a velocity,
+   acceleration or jerk limit (finite differences of the samples, the check a controller sees), a
+   Ruckig instance takes over and chases the reference (target: the reference's next state) until it
+   is back on it. Ruckig runs only where a limit is active; elsewhere the output is the reference.
+   Policies:
+   - `track`: real time, bounded lag; reports the largest deviation from the reference;
+   - `time-scale`: first slows the clip down where the reference exceeds the velocity or
+     acceleration limits: a time warp whose local slow-down factor is what brings each interval
+     within them, spread smoothly over neighbouring intervals (knot derivatives are divided by the
+     local factor, so the reference stays C2); jerk, dominated by noise, is left to Ruckig. Then
+     tracks; reports the time added.
+3. `rest_ends`: the reference starts and ends at rest (zero knot velocity and acceleration), and
+   Ruckig brings the robot to rest at the last position.
+Position limits: the reference is kept inside the joint limits (clipped knots, and a check of the
+samples); Ruckig's trajectories to targets inside the limits are checked as well.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .errors import MotioncError
+from .robot import JointLimits
+
+POLICIES = ("time-scale", "track")
+
+
+@dataclass(frozen=True)
+class Quintic:
+    """Piecewise quintic: segment k covers [t[k], t[k+1]], coefficients c (K, 6, n) in s = t - t[k]."""
+
+    t: np.ndarray  # (K+1,) knot times, s
+    c: np.ndarray  # (K, 6, n)
+
+    def evaluate(self, tq: np.ndarray, order: int = 0) -> np.ndarray:
+        """Derivative `order` (0..3) at times tq (M,) -> (M, n)."""
+        k = np.clip(np.searchsorted(self.t, tq, side="right") - 1, 0, len(self.t) - 2)
+        s = (tq - self.t[k])[:, None]
+        c = self.c[k]  # (M, 6, n)
+        if order == 0:
+            return ((((c[:, 5] * s + c[:, 4]) * s + c[:, 3]) * s + c[:, 2]) * s + c[:, 1]) * s + c[:, 0]
+        if order == 1:
+            return (((5 * c[:, 5] * s + 4 * c[:, 4]) * s + 3 * c[:, 3]) * s + 2 * c[:, 2]) * s + c[:, 1]
+        if order == 2:
+            return ((20 * c[:, 5] * s + 12 * c[:, 4]) * s + 6 * c[:, 3]) * s + 2 * c[:, 2]
+        return (60 * c[:, 5] * s + 24 * c[:, 4]) * s + 6 * c[:, 3]
+
+
+def savgol(q: np.ndarray, dt: float, window: float, rest_ends: bool
+           ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Position, velocity and acceleration at each (uniformly spaced) knot from a local cubic
+    least-squares fit over `window` seconds (an odd number of frames, at least 5; the ends are padded
+    by odd reflection and keep their IK positions)."""
+    from numpy.lib.stride_tricks import sliding_window_view
+
+    N = q.shape[0]
+    w = max(5, int(round(window / dt)) | 1)
+    h = w // 2
+    if N < 3:
+        v, a = knot_derivatives(np.arange(N) * dt, q, rest_ends)
+        return q.copy(), v, a
+    h = min(h, N - 1)
+    x = np.arange(-h, h + 1) * dt
+    P = np.linalg.pinv(np.vander(x, 4, increasing=True))
+    qp = np.concatenate([2 * q[0] - q[h:0:-1], q, 2 * q[-1] - q[-2:-h - 2:-1]])
+    W = sliding_window_view(qp, 2 * h + 1, axis=0)  # (N, n, w)
+    p, v, a = W @ P[0], W @ P[1], W @ (2 * P[2])
+    p[0], p[-1] = q[0], q[-1]  # the ends stay where the IK put them
+    if rest_ends:
+        v[0] = v[-1] = a[0] = a[-1] = 0.0
+    return p, v, a
+
+
+def knot_derivatives(t: np.ndarray, q: np.ndarray, rest_ends: bool) -> tuple[np.ndarray, np.ndarray]:
+    """Three-point finite-difference velocity and acceleration at each knot (non-uniform t)."""
+    N = len(t)
+    v = np.zeros_like(q)
+    a = np.zeros_like(q)
+    if N >= 3:
+        h0 = (t[1:-1] - t[:-2])[:, None]
+        h1 = (t[2:] - t[1:-1])[:, None]
+        d0 = q[1:-1] - q[:-2]
+        d1 = q[2:] - q[1:-1]
+        v[1:-1] = (h0**2 * d1 + h1**2 * d0) / (h0 * h1 * (h0 + h1))
+        a[1:-1] = 2 * (h0 * d1 - h1 * d0) / (h0 * h1 * (h0 + h1))
+    if N >= 2 and not rest_ends:
+        v[0] = (q[1] - q[0]) / (t[1] - t[0])
+        v[-1] = (q[-1] - q[-2]) / (t[-1] - t[-2])
+        if N >= 3:
+            a[0], a[-1] = a[1], a[-2]
+    return v, a
+
+
+def quintic(t: np.ndarray, q: np.ndarray, v: np.ndarray, a: np.ndarray) -> Quintic:
+    """Quintic Hermite segments through (q, v, a) at the knots t."""
+    T = (t[1:] - t[:-1])[:, None]
+    p0, p1, v0, v1, a0, a1 = q[:-1], q[1:], v[:-1], v[1:], a[:-1], a[1:]
+    c0, c1, c2 = p0, v0, a0 / 2
+    c3 = (20 * (p1 - p0) - (8 * v1 + 12 * v0) * T - (3 * a0 - a1) * T**2) / (2 * T**3)
+    c4 = (30 * (p0 - p1) + (14 * v1 + 16 * v0) * T + (3 * a0 - 2 * a1) * T**2) / (2 * T**4)
+    c5 = (12 * (p1 - p0) - 6 * (v1 + v0) * T - (a0 - a1) * T**2) / (2 * T**5)
+    return Quintic(t=t, c=np.stack([c0, c1, c2, c3, c4, c5], axis=1))
+
+
+def _segment_ratio(Q: Quintic, lim: JointLimits, samples: int = 12, jerk: bool = True) -> np.ndarray:
+    """Per segment, the factor by which its duration must grow for v, a (and j) to fit the limits."""
+    K = len(Q.t) - 1
+    s = np.linspace(0.0, 1.0, samples)
+    T = Q.t[1:] - Q.t[:-1]
+    tq = (Q.t[:-1, None] + T[:, None] * s[None, :]).ravel()
+    tq = np.minimum(tq, np.repeat(Q.t[1:], samples) - 1e-12)
+    r = np.zeros(K)
+    checks = [(1, lim.velocity, 1.0), (2, lim.acceleration, 0.5)] + ([(3, lim.jerk, 1.0 / 3.0)] if jerk else [])
+    for order, lim_k, power in checks:
+        d = np.abs(Q.evaluate(tq, order)).reshape(K, samples, -1).max(axis=1)  # (K, n)
+        r = np.maximum(r, ((d / lim_k).max(axis=1)) ** power)
+    return r
+
+
+@dataclass(frozen=True)
+class Smoothed:
+    time: np.ndarray  # (M,) s, at the control rate
+    q: np.ndarray  # (M, n) rad
+    qd: np.ndarray  # (M, n) rad/s
+    qdd: np.ndarray  # (M, n) rad/s^2
+    rate: float  # Hz
+    policy: str
+    knot_time: np.ndarray  # (N,) the (possibly retimed) time of each IK frame in the output, s
+    time_added: float  # s, by time scaling (and coming to rest)
+    max_deviation: float  # rad, largest |q - q_ik| at the IK frames (their times in the output)
+    ruckig_fraction: float  # fraction of mocap intervals that Ruckig had to plan
+
+
+def fd_derivatives(q: np.ndarray, dt: float):
+    """Finite-difference velocity, acceleration and jerk of samples q (M, n) at spacing dt."""
+    v = np.diff(q, axis=0) / dt
+    a = np.diff(q, n=2, axis=0) / dt**2
+    j = np.diff(q, n=3, axis=0) / dt**3
+    return v, a, j
+
+
+def _feasible_target(v, acc, lim: JointLimits):
+    """(v, a) clipped to a state Ruckig can reach and leave: |v| <= v_max, |a| <= a_max and
+    |v| + a^2 / (2 j_max) <= v_max. Returns the state and whether it had to change."""
+    vcap, acap = lim.velocity * 0.999999, lim.acceleration * 0.999999
+    tv = np.clip(v, -vcap, vcap)
+    room = np.sqrt(2 * lim.jerk * np.maximum(vcap - np.abs(tv), 0.0)) * 0.999
+    ta = np.clip(np.clip(acc, -acap, acap), -room, room)
+    return tv, ta, np.any((tv != v) | (ta != acc), axis=-1)  # per row (knot)
+
+
+def _follow(Q: Quintic, ts: np.ndarray, lim: JointLimits, rest_end: bool, margin: np.ndarray):
+    """Samples of the reference Q at times ts, within the limits: a segment whose continuous velocity,
+    acceleration and jerk are within the limits, entered on the reference, is copied; any other is
+    replaced by a Ruckig trajectory from where the robot is to the segment's end state, at least as
+    long as the segment (state-to-state, so Community Ruckig suffices)."""
+    from ruckig import InputParameter, Result, Ruckig, Trajectory
+
+    n = Q.c.shape[2]
+    K = len(Q.t) - 1
+    ok = _segment_ratio(Q, lim) <= 0.995
+    P, V, A = Q.evaluate(ts, 0), Q.evaluate(ts, 1), Q.evaluate(ts, 2)
+    seg = np.clip(np.searchsorted(Q.t, ts, side="right") - 1, 0, K - 1)
+    bounds = np.searchsorted(seg, np.arange(K + 1))  # samples of segment k: bounds[k]:bounds[k+1]
+    # Ruckig's targets stay `margin` inside the joint limits: its trajectories may overshoot a target
+    knot_p = np.clip(Q.evaluate(Q.t, 0), lim.lower + margin, lim.upper - margin)
+    knot_v, knot_a = Q.evaluate(Q.t, 1), Q.evaluate(Q.t, 2)
+    otg = Ruckig(n)
+    inp = InputParameter(n)
+    traj = Trajectory(n)
+    inp.max_velocity, inp.max_acceleration, inp.max_jerk = (lim.velocity.tolist(), lim.acceleration.tolist(),
+                                                            lim.jerk.tolist())
+    q, qd, qdd = P.copy(), V.copy(), A.copy()
+    tgt_v, tgt_a, tgt_changed = _feasible_target(knot_v, knot_a, lim)  # every knot as a Ruckig target
+    v0, a0, changed = tgt_v[0], tgt_a[0], bool(tgt_changed[0])
+    state = (knot_p[0], v0, a0)
+    t_state = Q.t[0]
+    on_ref = not changed
+    planned = 0
+    inside = np.all((P >= lim.lower + margin) & (P <= lim.upper - margin), axis=1)
+    for k in range(K):
+        lo, hi = bounds[k], bounds[k + 1]
+        if on_ref and ok[k] and inside[lo:hi].all():
+            state, t_state = (knot_p[k + 1], knot_v[k + 1], knot_a[k + 1]), Q.t[k + 1]
+            continue
+        tv, ta, changed = tgt_v[k + 1], tgt_a[k + 1], bool(tgt_changed[k + 1])
+        inp.current_position, inp.current_velocity, inp.current_acceleration = (np.asarray(x).tolist() for x in state)
+        inp.target_position, inp.target_velocity, inp.target_acceleration = (knot_p[k + 1].tolist(), tv.tolist(),
+                                                                             ta.tolist())
+        inp.minimum_duration = float(Q.t[k + 1] - t_state)
+        try:
+            res = otg.calculate(inp, traj)
+        except RuntimeError as exc:
+            raise MotioncError(f"Ruckig failed in segment {k}: {str(exc).strip().splitlines()[0]}") from None
+        if res not in (Result.Working, Result.Finished):
+            raise MotioncError(f"Ruckig failed ({res}) in segment {k}")
+        planned += 1
+        for i in range(lo, hi):
+            q[i], qd[i], qdd[i] = traj.at_time(ts[i] - t_state)
+        t_end = Q.t[k + 1]
+        arrived = traj.duration <= (t_end - t_state) + 1e-9
+        if arrived:
+            state = (knot_p[k + 1], tv, ta)
+            on_ref = not changed
+        else:
+            state = traj.at_time(t_end - t_state)
+            on_ref = False
+        t_state = t_end
+    if len(ts) and ts[-1] >= Q.t[-1] - 1e-12:  # the last sample sits on the last knot
+        q[-1], qd[-1], qdd[-1] = state
+    extra = []
+    if rest_end and not (np.allclose(qd[-1], 0) and np.allclose(qdd[-1], 0)):
+        dt = ts[1] - ts[0] if len(ts) > 1 else 0.002
+        inp.current_position, inp.current_velocity, inp.current_acceleration = (x.tolist() for x in (q[-1], qd[-1],
+                                                                                                      qdd[-1]))
+        inp.target_position = q[-1].tolist()
+        inp.target_velocity, inp.target_acceleration = [0.0] * n, [0.0] * n
+        inp.minimum_duration = None
+        otg.calculate(inp, traj)
+        k = 1
+        while k * dt < traj.duration + dt:
+            extra.append(traj.at_time(min(k * dt, traj.duration)))
+            k += 1
+    if extra:
+        e = np.array(extra)
+        q, qd, qdd = np.vstack([q, e[:, 0]]), np.vstack([qd, e[:, 1]]), np.vstack([qdd, e[:, 2]])
+    return q, qd, qdd, planned / max(K, 1)
+
+
+def _spread(sigma: np.ndarray, width: int) -> np.ndarray:
+    """A slow-down profile that changes gradually: running maximum over +-width intervals, then a
+    running mean over the same width (never below the input)."""
+    n = len(sigma)
+    pad = np.pad(sigma, width, mode="edge")
+    from numpy.lib.stride_tricks import sliding_window_view
+
+    mx = sliding_window_view(pad, 2 * width + 1).max(axis=1)
+    pad = np.pad(mx, width, mode="edge")
+    mean = sliding_window_view(pad, 2 * width + 1).mean(axis=1)
+    return np.maximum(sigma, mean[:n])
+
+
+def smooth(t_ik: np.ndarray, q_ik: np.ndarray, lim: JointLimits, rate: float, policy: str = "time-scale",
+           rest_ends: bool = False, window: float = 0.1) -> Smoothed:
+    """Resample the IK solution (N frames) at `rate` Hz within the joint limits."""
+    if policy not in POLICIES:
+        raise MotioncError(f"unknown policy '{policy}' (one of {', '.join(POLICIES)})", "--limits")
+    if not (np.isfinite(rate) and rate > 0):
+        raise MotioncError(f"control rate must be positive, got {rate}", "--rate")
+    if len(t_ik) < 2:
+        raise MotioncError("smoothing needs at least 2 frames")
+    dt = 1.0 / rate
+    q_k = np.clip(q_ik, lim.lower, lim.upper)
+    t = t_ik - t_ik[0]
+    h_ik = float(np.median(np.diff(t)))
+    q_k, v, a = savgol(q_k, h_ik, window, rest_ends)
+    q_k = np.clip(q_k, lim.lower, lim.upper)
+    Q = quintic(t, q_k, v, a)
+    duration0 = t[-1]
+    if policy == "time-scale":
+        sigma = np.ones(len(t) - 1)
+        for _ in range(6):
+            r = _segment_ratio(Q, lim)
+            if np.all(r <= 1.0):
+                break
+            sigma = _spread(sigma * np.maximum(1.0, r * 1.02), max(1, int(round(0.25 * window / h_ik))))
+            sk = np.concatenate([[sigma[0]], np.maximum(sigma[:-1], sigma[1:]), [sigma[-1]]])  # at knots
+            t = np.concatenate([[0.0], np.cumsum(np.diff(t_ik) * sigma)])
+            Q = quintic(t, q_k, v / sk[:, None], a / sk[:, None] ** 2)
+    M = int(np.floor(t[-1] * rate + 1e-9)) + 1
+    ts = np.arange(M) * dt
+    margin = np.full(len(lim.lower), 0.002)
+    for _ in range(4):
+        q, qd, qdd, planned = _follow(Q, ts, lim, rest_ends, margin)
+        over = np.maximum(lim.lower - q, q - lim.upper).max(axis=0)
+        if np.all(over <= 1e-9):
+            break
+        margin = np.where(over > 1e-9, 4 * (margin + over), margin)  # joints that overshot: a wider margin
+    over = float(np.maximum(lim.lower - q, q - lim.upper).max())
+    if over > 1e-9:
+        raise MotioncError(f"smoothed trajectory leaves the joint position limits by {over:.3g} rad")
+    time = np.arange(q.shape[0]) * dt
+    # deviation from the IK solution at the frames (in the output's time, for time-scale)
+    inside = t <= time[-1] + 1e-12  # frames after the last control sample (less than 1/rate) are not compared
+    qk = np.array([np.interp(t[inside], time, q[:, j]) for j in range(q.shape[1])]).T
+    dev = float(np.abs(qk - q_ik[inside]).max())
+    return Smoothed(time=time, q=q, qd=qd, qdd=qdd, rate=rate, policy=policy, knot_time=t,
+                    time_added=float(time[-1] - duration0), max_deviation=dev, ruckig_fraction=planned)
