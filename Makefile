@@ -13,11 +13,10 @@ $(STAMP): pyproject.toml
 	$(PY) -m pip install --quiet -e '.[test]'
 	@touch $@
 
-## demo: install, compile the bundled box-lift clip onto the bundled robot, print a summary
+## demo: install, compile the bundled box-lift clip onto the bundled robot, validate it in MuJoCo, print a summary
 demo: $(STAMP)
 	@mkdir -p outputs
-	$(VENV)/bin/motionc compile mocap/box_lift.bvh --robot ruina -o outputs/box_lift.ruina.h5 --force
-	$(VENV)/bin/motionc inspect outputs/box_lift.ruina.h5
+	$(VENV)/bin/motionc compile mocap/box_lift.bvh --robot ruina -o outputs/box_lift.ruina.h5 --force --validate
 
 ## test: the whole suite (slow cases included)
 test: $(STAMP)

@@ -6,6 +6,7 @@ import sys
 from pathlib import Path
 
 import click
+import numpy as np
 
 from . import __version__
 from .errors import MotioncError
@@ -61,9 +62,12 @@ def main() -> None:
               help="Meet velocity/acceleration/jerk limits by slowing the clip down, or by following with lag.")
 @click.option("--rest-ends", is_flag=True, help="Start and end at rest (zero velocity and acceleration).")
 @click.option("--no-smooth", is_flag=True, help="Write the per-frame IK solution only (no resampling, no limits).")
+@click.option("--validate", "do_validate", is_flag=True,
+              help="Validate by MuJoCo playback right after compiling (report beside the output).")
+@click.option("--no-video", is_flag=True, help="With --validate: skip the video.")
 @click.option("--force", is_flag=True, help="Overwrite an existing output file.")
 def compile(clip, robot_spec, output, solver, qpsol, frames, units, joint_map, backend, rate, policy, rest_ends,  # noqa: A001
-            no_smooth, force):
+            no_smooth, do_validate, no_video, force):
     """Compile CLIP (a BVH file) into a joint trajectory for a robot."""
     from .hqp import SolverOptions
     from .pipeline import compile_clip, to_trajectory
@@ -130,6 +134,72 @@ def compile(clip, robot_spec, output, solver, qpsol, frames, units, joint_map, b
     w = max(len(k) for k, _ in rows)
     for k, v in rows:
         click.echo(f"  {k:<{w}}  {v}")
+    if do_validate:
+        sys.exit(_run_validation(output, _report_dir(output), not no_video))
+
+
+def _report_dir(path: Path) -> Path:
+    return path.with_name(path.stem + ".report")
+
+
+def _run_validation(path: Path, out: Path, video: bool, fps: float = 30.0) -> int:
+    from .validate import validate
+
+    bar = {}
+
+    def progress(k):
+        if "b" not in bar:
+            bar["b"] = click.progressbar(length=10**9, label="rendering", file=sys.stderr)
+        bar["b"].update(k)
+
+    summary = validate(path, out, video=video, fps=fps, progress=progress if sys.stderr.isatty() else None)
+    if "b" in bar:
+        bar["b"].render_finish()
+    click.echo(f"validation of {path} ({summary['samples']} samples):")
+    for c in summary["checks"]:
+        click.echo(f"  {'PASS' if c['passed'] else 'FAIL'}  {c['name']:<22} {c['detail']}")
+    click.echo(f"  report: {out}/ (summary.json, joints.png, tasks.png{', video.mp4' if video else ''})")
+    click.echo("validation passed" if summary["passed"] else "validation FAILED")
+    return 0 if summary["passed"] else 1
+
+
+@main.command("validate")
+@click.argument("file", type=click.Path(path_type=Path))
+@click.option("-o", "--output", type=click.Path(path_type=Path), default=None,
+              help="Report folder [default: FILE without .h5, plus .report].")
+@click.option("--no-video", is_flag=True, help="Skip rendering the MP4.")
+@click.option("--fps", type=float, default=30.0, show_default=True, help="Video frame rate.")
+def validate_cmd(file, output, no_video, fps):
+    """Play FILE back in MuJoCo: checks (exit 0 all pass, 1 any fails), plots and a video."""
+    sys.exit(_run_validation(file, output or _report_dir(file), not no_video, fps))
+
+
+@main.command()
+@click.argument("file", type=click.Path(path_type=Path))
+def view(file):
+    """Replay FILE in MuJoCo's interactive viewer (needs a display)."""
+    import os
+    import time as _time
+
+    from .trajectory import read_trajectory
+    from .validate import Playback
+
+    if not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
+        raise MotioncError("the viewer needs a display (none here: DISPLAY is not set); render a video "
+                           f"instead with: motionc validate {file}", file)
+    import mujoco.viewer
+
+    traj = read_trajectory(file)
+    pb = Playback(traj)
+    Q, T = traj["q"], traj["time"]
+    with mujoco.viewer.launch_passive(pb.m, pb.d) as v:
+        start = _time.perf_counter()
+        while v.is_running():
+            k = min(int(np.searchsorted(T, (_time.perf_counter() - start) % max(T[-1], 1e-9))), len(T) - 1)
+            pb.set(Q[k])
+            mujoco.mj_forward(pb.m, pb.d)
+            v.sync()
+            _time.sleep(1 / 60)
 
 
 @main.command()

@@ -12,7 +12,7 @@
 
   <default>
     <joint damping="2.0" armature="0.05" frictionloss="0.1"/>
-    <geom type="capsule" contype="1" conaffinity="1" condim="3" rgba="0.75 0.77 0.80 1"/>
+    <geom type="capsule" contype="1" conaffinity="3" condim="3" rgba="0.75 0.77 0.80 1"/>
     <position kp="400" kv="20" inheritrange="1"/>
     <default class="arm">
       <geom rgba="0.30 0.45 0.70 1"/>
@@ -37,10 +37,10 @@
     <!-- mobile platform: fixed to the world -->
     <body name="base" pos="0 0 0">
       <inertial pos="0 0 0.25" mass="20" diaginertia="0.9 0.9 1.2"/>
-      <geom name="platform" type="box" pos="0 0 0.30" size="0.25 0.22 0.30" rgba="0.25 0.25 0.28 1" contype="2" conaffinity="2"/>
+      <geom name="platform" type="box" pos="0 0 0.31" size="0.25 0.22 0.29" rgba="0.25 0.25 0.28 1" contype="2" conaffinity="2"/>
       <body name="pelvis" pos="0 0 0.80">
         <inertial pos="0 0 0" mass="4.0" diaginertia="0.030 0.015 0.030"/>
-        <geom name="pelvis_geom" fromto="0 -0.11 0 0 0.11 0" size="0.09"/>
+        <geom name="pelvis_geom" fromto="0 -0.06 0 0 0.06 0" size="0.075"/>
         <body name="hip_link" pos="0 0 0.05">
           <inertial pos="0 0 0.03" mass="1.5" diaginertia="0.004 0.004 0.004"/>
           <joint name="hip_pitch" axis="0 1 0" range="-0.30 0.90"/>
@@ -53,8 +53,8 @@
               <body name="torso" pos="0 0 0">
                 <inertial pos="0 0 0.22" mass="14.0" diaginertia="0.30 0.22 0.12"/>
                 <joint name="waist_pitch" axis="0 1 0" range="-0.35 0.60"/>
-                <geom name="torso_geom" fromto="0 -0.07 0.22 0 0.07 0.22" size="0.13"/>
-                <geom name="chest_geom" fromto="0 -0.10 0.36 0 0.10 0.36" size="0.09"/>
+                <geom name="torso_geom" fromto="0 -0.05 0.22 0 0.05 0.22" size="0.085"/>
+                <geom name="chest_geom" fromto="0 -0.06 0.36 0 0.06 0.36" size="0.075"/>
                 <geom name="neck_geom" fromto="0 0 0.45 0 0 0.52" size="0.045"/>
                 <geom name="head_geom" type="sphere" pos="0 0 0.61" size="0.11"/>
                 <!-- left arm: shoulder centre 0.20 m left of the torso axis, 0.44 m above the waist.
@@ -62,10 +62,10 @@
                      H1 by 15 degrees): a pitch-roll-yaw shoulder is singular when the upper arm lies
                      along the pitch axis, and human arms often point straight sideways but rarely
                      45 degrees up-outward (or down-inward, through the torso). -->
-                <body name="left_shoulder_pitch_link" pos="0 0.20 0.44" quat="0.9238795 0.3826834 0 0">
+                <body name="left_shoulder_pitch_link" pos="0 0.20 0.44" quat="0.9238795325112867 0.3826834323650898 0 0">
                   <inertial pos="0 0 0" mass="0.8" diaginertia="0.001 0.001 0.001"/>
                   <joint name="left_shoulder_pitch" axis="0 1 0" range="-3.10 1.50"/>
-                  <body name="left_shoulder_roll_link" pos="0 0 0" quat="0.9238795 -0.3826834 0 0">
+                  <body name="left_shoulder_roll_link" pos="0 0 0" quat="0.9238795325112867 -0.3826834323650898 0 0">
                     <inertial pos="0 0 0" mass="0.6" diaginertia="0.001 0.001 0.001"/>
                     <joint name="left_shoulder_roll" axis="1 0 0" range="-0.50 3.00"/>
                     <body name="left_upper_arm" pos="0 0 0" childclass="arm">
@@ -94,10 +94,10 @@
                   </body>
                 </body>
                 <!-- right arm: the mirror image of the left -->
-                <body name="right_shoulder_pitch_link" pos="0 -0.20 0.44" quat="0.9238795 -0.3826834 0 0">
+                <body name="right_shoulder_pitch_link" pos="0 -0.20 0.44" quat="0.9238795325112867 -0.3826834323650898 0 0">
                   <inertial pos="0 0 0" mass="0.8" diaginertia="0.001 0.001 0.001"/>
                   <joint name="right_shoulder_pitch" axis="0 1 0" range="-3.10 1.50"/>
-                  <body name="right_shoulder_roll_link" pos="0 0 0" quat="0.9238795 0.3826834 0 0">
+                  <body name="right_shoulder_roll_link" pos="0 0 0" quat="0.9238795325112867 0.3826834323650898 0 0">
                     <inertial pos="0 0 0" mass="0.6" diaginertia="0.001 0.001 0.001"/>
                     <joint name="right_shoulder_roll" axis="1 0 0" range="-3.00 0.50"/>
                     <body name="right_upper_arm" pos="0 0 0" childclass="arm">
@@ -132,6 +132,13 @@
       </body>
     </body>
   </worldbody>
+
+  <!-- The wrist's yaw and pitch links are massless and geom-free, so the forearm and the hand are not
+       parent and child for MuJoCo's own adjacency filter although they meet at one joint: exclude them. -->
+  <contact>
+    <exclude body1="left_elbow_link" body2="left_hand"/>
+    <exclude body1="right_elbow_link" body2="right_hand"/>
+  </contact>
 
   <actuator>
     <position name="hip_pitch" joint="hip_pitch" kp="1500" kv="80" forcerange="-300 300"/>

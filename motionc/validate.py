@@ -1,0 +1,340 @@
+"""Validation by playback in MuJoCo: kinematic and dynamic replay, pass/fail checks, a report folder.
+
+`validate(path, out_dir)` loads the robot's MJCF (the same file the kinematics came from) and:
+- kinematic replay: joint positions set, `mj_kinematics`; wrist and elbow poses against the file's
+  targets, for the IK solution (`/ik/q`) and for the final trajectory (`/q` at each frame's time);
+  self-collision and environment collision over every sample of `/q` (MuJoCo's own contact filter:
+  parent-child pairs excluded, plus the model's `<exclude>` pairs);
+- dynamic replay: the model's position actuators track `/q` (`mj_step` at the model's timestep, base
+  fixed): joint tracking error, task error, actuator saturation; `mj_inverse` gives the joint forces
+  the trajectory needs, checked against the actuators' force ranges.
+Thresholds come from `[validation]` of the robot config. Writes `summary.json`, PNG plots and an MP4.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+
+from . import so3
+from .errors import MotioncError
+from .robot import SIDES, load_robot
+from .trajectory import read_trajectory
+
+DEFAULTS = {"joint_limit_tolerance": 1e-9, "penetration_tolerance": 1e-4, "max_task_error": 0.05,
+            "max_tracking_error": 0.15, "force_margin": 1.0, "environment_bodies": ["world"]}
+
+
+@dataclass
+class Check:
+    name: str
+    passed: bool
+    value: float
+    threshold: float
+    detail: str
+
+
+def _body_pose(d, bid):
+    return d.xpos[bid].copy(), d.xmat[bid].reshape(3, 3).copy()
+
+
+class Playback:
+    """A robot's MuJoCo model with the file's joint order and locked joints."""
+
+    def __init__(self, traj):
+        import mujoco
+
+        self.mj = mujoco
+        a = traj.attrs
+        robot = load_robot(a["robot_config"]) if Path(str(a.get("robot_config", ""))).is_file() else None
+        model_file = Path(a["model_file"])
+        if model_file.suffix.lower() != ".xml":
+            raise MotioncError("validation needs an MJCF model (this robot's model is URDF)", model_file)
+        if not model_file.is_file():
+            raise MotioncError("robot model file not found", model_file)
+        self.m = mujoco.MjModel.from_xml_path(str(model_file))
+        self.d = mujoco.MjData(self.m)
+        self.robot = robot
+        self.cfg = {**DEFAULTS, **((robot.config.get("validation", {})) if robot else {})}
+        names = [str(n) for n in traj["joint_names"]]
+        jid = [mujoco.mj_name2id(self.m, mujoco.mjtObj.mjOBJ_JOINT, n) for n in names]
+        if min(jid) < 0:
+            raise MotioncError("the model lacks joints named in the file", model_file)
+        self.qadr = np.array([self.m.jnt_qposadr[j] for j in jid])
+        self.dadr = np.array([self.m.jnt_dofadr[j] for j in jid])
+        self.lower = np.array([self.m.jnt_range[j][0] for j in jid])
+        self.upper = np.array([self.m.jnt_range[j][1] for j in jid])
+        self.q_base = self.m.qpos0.copy()
+        for jn, val in (a.get("locked_joints") or {}).items():
+            j = mujoco.mj_name2id(self.m, mujoco.mjtObj.mjOBJ_JOINT, jn)
+            if j >= 0 and self.m.jnt_type[j] in (mujoco.mjtJoint.mjJNT_HINGE, mujoco.mjtJoint.mjJNT_SLIDE):
+                self.q_base[self.m.jnt_qposadr[j]] = val
+        self.body = {k: mujoco.mj_name2id(self.m, mujoco.mjtObj.mjOBJ_BODY, a[k]) for k in
+                     [f"{s}_{f}_frame" for s in SIDES for f in ("wrist", "elbow")]}
+        self.body["root"] = mujoco.mj_name2id(self.m, mujoco.mjtObj.mjOBJ_BODY, a["root_frame"])
+        if min(self.body.values()) < 0:
+            raise MotioncError("frames of the file are not bodies of the MJCF model", model_file)
+        env = set(self.cfg["environment_bodies"])
+        self.env_body = np.array([mujoco.mj_id2name(self.m, mujoco.mjtObj.mjOBJ_BODY, b) in env or b == 0
+                                  for b in range(self.m.nbody)])
+
+    def set(self, q):
+        self.d.qpos[:] = self.q_base
+        self.d.qpos[self.qadr] = q
+
+    def poses(self, Q) -> dict:
+        """Root-frame wrist/elbow poses for each row of Q (kinematics only)."""
+        mj, m, d = self.mj, self.m, self.d
+        out = {f"{s}_{k}": [] for s in SIDES for k in ("wrist_pos", "wrist_rot", "elbow_pos")}
+        for q in Q:
+            self.set(q)
+            mj.mj_kinematics(m, d)
+            self._collect(out)
+        return {k: np.array(v) for k, v in out.items()}
+
+    def _collect(self, out):
+        pr, Rr = _body_pose(self.d, self.body["root"])
+        for s in SIDES:
+            pw, Rw = _body_pose(self.d, self.body[f"{s}_wrist_frame"])
+            pe, _ = _body_pose(self.d, self.body[f"{s}_elbow_frame"])
+            out[f"{s}_wrist_pos"].append(Rr.T @ (pw - pr))
+            out[f"{s}_wrist_rot"].append(Rr.T @ Rw)
+            out[f"{s}_elbow_pos"].append(Rr.T @ (pe - pr))
+
+    def contacts(self, Q, tol):
+        """Deepest penetration per geom pair over the samples; self and environment pairs apart."""
+        mj, m, d = self.mj, self.m, self.d
+        pairs: dict = {}
+        for i, q in enumerate(Q):
+            self.set(q)
+            mj.mj_forward(m, d)
+            for c in d.contact[: d.ncon]:
+                if c.dist >= -tol:
+                    continue
+                g1, g2 = int(c.geom1), int(c.geom2)
+                b1, b2 = int(m.geom_bodyid[g1]), int(m.geom_bodyid[g2])
+                kind = "environment" if (self.env_body[b1] or self.env_body[b2]) else "self"
+                key = (kind, mj.mj_id2name(m, mj.mjtObj.mjOBJ_GEOM, g1), mj.mj_id2name(m, mj.mjtObj.mjOBJ_GEOM, g2))
+                e = pairs.setdefault(key, {"frames": 0, "first_sample": i, "deepest_m": 0.0})
+                e["frames"] += 1
+                e["deepest_m"] = max(e["deepest_m"], -float(c.dist))
+        return pairs
+
+
+def _errors(ach: dict, tgt: dict, idx=None) -> dict:
+    e = {}
+    for s in SIDES:
+        sl = slice(None) if idx is None else idx
+        e[f"{s}_wrist_pos"] = np.linalg.norm(ach[f"{s}_wrist_pos"] - tgt[f"targets/{s}_wrist_pos"][sl], axis=1)
+        e[f"{s}_wrist_rot"] = so3.angle_between(ach[f"{s}_wrist_rot"], tgt[f"targets/{s}_wrist_rot"][sl])
+        e[f"{s}_elbow_pos"] = np.linalg.norm(ach[f"{s}_elbow_pos"] - tgt[f"targets/{s}_elbow_pos"][sl], axis=1)
+    return e
+
+
+def _stats(e: dict) -> dict:
+    out = {}
+    for k, v in e.items():
+        out[k] = {"mean": float(v.mean()), "p99": float(np.percentile(v, 99)), "max": float(v.max())}
+    return out
+
+
+def validate(path: str | Path, out_dir: str | Path | None = None, video: bool = True, fps: float = 30.0,
+             progress=None) -> dict:
+    """Validate a trajectory file; returns the summary (also written to out_dir/summary.json)."""
+    path = Path(path)
+    traj = read_trajectory(path)
+    pb = Playback(traj)
+    mj, m, d, cfg = pb.mj, pb.m, pb.d, pb.cfg
+    Q = traj["q"]
+    T = traj["time"]
+    tgt = {k: v for k, v in traj.datasets.items() if k.startswith("targets/")}
+    N = traj["ik/q"].shape[0]
+    # -- kinematic replay
+    ach_ik = pb.poses(traj["ik/q"])
+    err_ik = _errors(ach_ik, tgt)
+    t_frames = traj.datasets.get("ik/time_in_output", traj["ik/time"])
+    rate = (len(T) - 1) / (T[-1] - T[0]) if len(T) > 1 else 1.0
+    idx = np.clip(np.round((t_frames - T[0]) * rate).astype(int), 0, len(T) - 1)
+    ach_tr = pb.poses(Q[idx])
+    err_tr = _errors(ach_tr, tgt)
+    checks: list[Check] = []
+    viol = float(max(0.0, (pb.lower - Q).max(), (Q - pb.upper).max()))
+    worst = int(np.argmax(np.maximum(pb.lower - Q, Q - pb.upper).max(axis=0)))
+    checks.append(Check("joint_limits", viol <= cfg["joint_limit_tolerance"], viol, cfg["joint_limit_tolerance"],
+                        f"largest excursion {viol:.3g} rad (joint {traj['joint_names'][worst]})"))
+    pairs = pb.contacts(Q, cfg["penetration_tolerance"])
+    for kind in ("self", "environment"):
+        ps = {f"{g1}/{g2}": v for (k, g1, g2), v in pairs.items() if k == kind}
+        deep = max((v["deepest_m"] for v in ps.values()), default=0.0)
+        detail = ", ".join(f"{p} ({v['frames']} samples, {v['deepest_m'] * 1e3:.1f} mm)" for p, v in
+                           sorted(ps.items(), key=lambda x: -x[1]["deepest_m"])[:4]) or "none"
+        checks.append(Check(f"{kind}_collision", not ps, deep, cfg["penetration_tolerance"], detail))
+    w_tr = np.percentile(np.concatenate([err_tr[f"{s}_wrist_pos"] for s in SIDES]), 99)
+    w_ik = np.percentile(np.concatenate([err_ik[f"{s}_wrist_pos"] for s in SIDES]), 99)
+    checks.append(Check("task_error", float(w_tr) <= cfg["max_task_error"], float(w_tr), cfg["max_task_error"],
+                        f"wrist position error of the final trajectory, 99th percentile {w_tr * 1e3:.1f} mm "
+                        f"(IK solution: {w_ik * 1e3:.2f} mm)"))
+    # -- dynamics: required forces (mj_inverse) against the actuators' force ranges
+    dt_s = 1.0 / rate
+    Qd = traj.datasets.get("qd", np.gradient(Q, dt_s, axis=0) if len(Q) > 1 else np.zeros_like(Q))
+    Qdd = traj.datasets.get("qdd", np.gradient(Qd, dt_s, axis=0) if len(Q) > 1 else np.zeros_like(Q))
+    act_joint = {int(m.actuator_trnid[i][0]): i for i in range(m.nu)}
+    jids = [int(np.flatnonzero(m.jnt_qposadr == a)[0]) for a in pb.qadr]
+    frange = np.array([m.actuator_forcerange[act_joint[j]] if j in act_joint else [-np.inf, np.inf] for j in jids])
+    limited = np.array([bool(m.actuator_forcelimited[act_joint[j]]) if j in act_joint else False for j in jids])
+    frange[~limited] = [-np.inf, np.inf]
+    need = np.zeros_like(Q)
+    for i in range(len(Q)):
+        pb.set(Q[i])
+        d.qvel[:] = 0
+        d.qvel[pb.dadr] = Qd[i]
+        d.qacc[:] = 0
+        d.qacc[pb.dadr] = Qdd[i]
+        mj.mj_inverse(m, d)
+        need[i] = d.qfrc_inverse[pb.dadr]
+    ratio = np.abs(need) / np.maximum(np.abs(np.where(need >= 0, frange[:, 1], frange[:, 0])), 1e-12)
+    rmax = float(ratio.max()) if ratio.size else 0.0
+    kj = int(np.argmax(ratio.max(axis=0))) if ratio.size else 0
+    checks.append(Check("force_limits", rmax <= cfg["force_margin"], rmax, cfg["force_margin"],
+                        f"peak required force / actuator range {rmax:.2f} (joint {traj['joint_names'][kj]})"))
+    # -- dynamic replay with the position actuators
+    ctrl_j = {}
+    for i in range(m.nu):
+        j = int(m.actuator_trnid[i][0])
+        ctrl_j[i] = j
+    col = {j: k for k, j in enumerate(jids)}
+    sim_T = np.arange(0.0, T[-1] + 1e-12, m.opt.timestep)
+    Qs = np.array([np.interp(sim_T, T, Q[:, k]) for k in range(Q.shape[1])]).T
+    mj.mj_resetData(m, d)
+    pb.set(Q[0])
+    d.qvel[pb.dadr] = Qd[0]
+    base_ctrl = np.array([pb.q_base[m.jnt_qposadr[ctrl_j[i]]] for i in range(m.nu)])
+    sim_q = np.empty_like(Qs)
+    sat = np.zeros(m.nu, dtype=int)
+    for k, qc in enumerate(Qs):
+        ctrl = base_ctrl.copy()
+        for i, j in ctrl_j.items():
+            if j in col:
+                ctrl[i] = qc[col[j]]
+        d.ctrl[:] = ctrl
+        mj.mj_step(m, d)
+        sim_q[k] = d.qpos[pb.qadr]
+        f = d.actuator_force
+        lim_hi = np.where(m.actuator_forcelimited, m.actuator_forcerange[:, 1], np.inf)
+        lim_lo = np.where(m.actuator_forcelimited, m.actuator_forcerange[:, 0], -np.inf)
+        sat += (f >= lim_hi * 0.999) | (f <= lim_lo * 0.999)
+    track = np.abs(sim_q - Qs)
+    tmax = float(track.max())
+    kt = int(np.argmax(track.max(axis=0)))
+    checks.append(Check("tracking_error", tmax <= cfg["max_tracking_error"], tmax, cfg["max_tracking_error"],
+                        f"largest joint tracking error in simulation {tmax:.3f} rad (joint {traj['joint_names'][kt]}); "
+                        f"actuator saturation in {int(sat.max())} steps"))
+    sidx = np.clip(np.round((t_frames - T[0]) / m.opt.timestep).astype(int), 0, len(sim_q) - 1)
+    err_dyn = _errors(pb.poses(sim_q[sidx]), tgt)
+    summary = {
+        "file": str(path), "robot": traj.attrs.get("robot"), "model_file": str(traj.attrs.get("model_file")),
+        "passed": all(c.passed for c in checks), "checks": [asdict(c) for c in checks],
+        "kinematic": {"ik": _stats(err_ik), "trajectory": _stats(err_tr)},
+        "dynamic": {"task": _stats(err_dyn), "joint_tracking_max_rad": tmax,
+                    "joint_tracking_mean_rad": float(track.mean()), "timestep_s": float(m.opt.timestep),
+                    "actuator_saturated_steps": {mj.mj_id2name(m, mj.mjtObj.mjOBJ_ACTUATOR, i): int(sat[i])
+                                                 for i in range(m.nu) if sat[i]}},
+        "collisions": [{"kind": k, "geoms": [g1, g2], **v} for (k, g1, g2), v in pairs.items()],
+        "samples": len(Q), "frames": N, "rate_hz": rate,
+    }
+    if out_dir is not None:
+        out = Path(out_dir)
+        out.mkdir(parents=True, exist_ok=True)
+        _plots(out, traj, pb, ach_tr, tgt, T, t_frames)
+        summary["plots"] = ["joints.png", "tasks.png"]
+        if video:
+            summary["video"] = _video(out / "video.mp4", pb, Q, T, traj, fps, progress)
+        (out / "summary.json").write_text(json.dumps(summary, indent=2))
+    return summary
+
+
+def _plots(out: Path, traj, pb: Playback, ach, tgt, T, t_frames):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    Q = traj["q"]
+    names = [str(n) for n in traj["joint_names"]]
+    n = len(names)
+    fig, axs = plt.subplots((n + 1) // 2, 2, figsize=(12, 1.6 * ((n + 1) // 2)), sharex=True)
+    for k, ax in enumerate(axs.T.ravel()[:n]):
+        ax.plot(T, Q[:, k], lw=0.8)
+        ax.axhline(pb.lower[k], color="r", lw=0.6, ls="--")
+        ax.axhline(pb.upper[k], color="r", lw=0.6, ls="--")
+        ax.set_ylabel(names[k], fontsize=7)
+    for ax in axs[-1]:
+        ax.set_xlabel("time (s)")
+    fig.suptitle("joint positions (rad) against their limits")
+    fig.tight_layout()
+    fig.savefig(out / "joints.png", dpi=90)
+    plt.close(fig)
+    fig, axs = plt.subplots(4, 4, figsize=(14, 9), sharex=True)
+    for r, (s, part) in enumerate([(s, p) for s in SIDES for p in ("wrist", "elbow")]):
+        a = ach[f"{s}_{part}_pos"]
+        g = tgt[f"targets/{s}_{part}_pos"]
+        for c in range(3):
+            ax = axs[r, c]
+            ax.plot(t_frames, g[:, c], "k", lw=0.8, label="target")
+            ax.plot(t_frames, a[:, c], "C1", lw=0.8, label="achieved")
+            ax.set_title(f"{s} {part} {'xyz'[c]} (m)", fontsize=8)
+        ax = axs[r, 3]
+        ax.plot(t_frames, np.linalg.norm(a - g, axis=1) * 100, "C3", lw=0.8)
+        ax.set_title(f"{s} {part} error (cm)", fontsize=8)
+    axs[0, 0].legend(fontsize=7)
+    for ax in axs[-1]:
+        ax.set_xlabel("time (s)")
+    fig.suptitle("task space: target versus achieved (final trajectory, root frame)")
+    fig.tight_layout()
+    fig.savefig(out / "tasks.png", dpi=90)
+    plt.close(fig)
+
+
+def _video(path: Path, pb: Playback, Q, T, traj, fps: float, progress) -> dict:
+    os.environ.setdefault("MUJOCO_GL", "egl")
+    import imageio.v2 as imageio
+
+    mj, m, d = pb.mj, pb.m, pb.d
+    t_out = np.arange(0.0, T[-1] + 1e-9, 1.0 / fps)
+    idx = np.clip(np.round(t_out * (len(T) - 1) / max(T[-1], 1e-12)).astype(int), 0, len(T) - 1)
+    t_frames = traj.datasets.get("ik/time_in_output", traj["ik/time"])
+    kf = np.clip(np.searchsorted(t_frames, T[idx]), 0, len(t_frames) - 1)
+    tgt = {k: traj[f"targets/{k}"] for k in [f"{s}_{p}_pos" for s in SIDES for p in ("wrist", "elbow")]}
+    w, h = 640, 480
+    renderer = mj.Renderer(m, h, w)
+    cam = mj.MjvCamera()
+    cam.lookat[:] = [0.0, 0.0, 1.1]
+    cam.distance, cam.azimuth, cam.elevation = 2.6, 150.0, -15.0
+    tmp = path.with_name(f".{path.name}.tmp.mp4")
+    writer = imageio.get_writer(str(tmp), fps=fps, codec="libx264", quality=6, macro_block_size=8)
+    try:
+        for i, k in zip(idx, kf, strict=True):
+            pb.set(Q[i])
+            mj.mj_forward(m, d)
+            renderer.update_scene(d, camera=cam)
+            pr, Rr = _body_pose(d, pb.body["root"])
+            for name, p in tgt.items():
+                sc = renderer.scene
+                if sc.ngeom >= sc.maxgeom:
+                    break
+                rgba = np.array([1, 0.2, 0.2, 0.8] if "wrist" in name else [0.2, 0.5, 1, 0.8], dtype=np.float32)
+                mj.mjv_initGeom(sc.geoms[sc.ngeom], mj.mjtGeom.mjGEOM_SPHERE, np.array([0.025, 0, 0]),
+                                pr + Rr @ p[k], np.eye(3).ravel(), rgba)
+                sc.ngeom += 1
+            writer.append_data(renderer.render())
+            if progress:
+                progress(1)
+    finally:
+        writer.close()
+        renderer.close()
+    os.replace(tmp, path)
+    return {"file": path.name, "frames": int(len(idx)), "fps": fps, "size": [w, h]}
