@@ -4,7 +4,7 @@ VENV   ?= .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed-stamp
 
-.PHONY: demo test bench lint samples clean
+.PHONY: demo test bench fuzz lint samples clean
 
 $(STAMP): pyproject.toml
 	@$(PYTHON) -c 'import sys; assert sys.version_info >= (3, 11), "motionc needs Python >= 3.11"'
@@ -22,9 +22,16 @@ demo: $(STAMP)
 test: $(STAMP)
 	$(PY) -m pytest -q
 
-## bench: speed and accuracy benchmarks (medians over repeats), results in outputs/bench/
+## bench: speed and accuracy benchmarks (medians over repeats), results in outputs/bench/ (installs the bench extra)
 bench: $(STAMP)
-	$(PY) benchmarks/run.py
+	$(PY) -m pip install --quiet -e '.[test,bench]'
+	@mkdir -p outputs/bench
+	$(PY) benchmarks/run.py > outputs/bench/latest.md; status=$$?; cat outputs/bench/latest.md; exit $$status
+
+## fuzz: fuzz the BVH reader for FUZZ_SECONDS (default 60); prints executions and findings
+FUZZ_SECONDS ?= 60
+fuzz: $(STAMP)
+	$(PY) tests/fuzz_bvh.py --seconds $(FUZZ_SECONDS)
 
 lint: $(STAMP)
 	$(VENV)/bin/ruff check motionc tests benchmarks

@@ -22,6 +22,7 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT / 'benchmarks'))
 
 from motionc.hqp import SolverOptions  # noqa: E402
 from motionc.pipeline import compile_clip, to_trajectory  # noqa: E402
@@ -144,6 +145,10 @@ def main() -> int:
         res["c_step"] = bench_c_step(clips[0], Path(d))
     res["codegen"] = bench_codegen(robot)
     res["smooth"] = bench_smooth(robot, clips[0])
+    from compare import charts, compare_clip, markdown
+
+    res["compare"] = [compare_clip(robot, clip, repeats=3) for clip in clips]
+    res["compare_charts"] = [p.name for p in charts(res["compare"], out)]
     (out / "bench.json").write_text(json.dumps(res, indent=2))
 
     m = res["machine"]
@@ -166,7 +171,10 @@ def main() -> int:
         print(f"Smoothing {sm['frames']} frames (one minute at 120 Hz, {sm['joints']} joints) to 500 Hz, {policy}: "
               f"{p['seconds_median']:.3f} s (median of {REPEATS}; Ruckig planned {p['ruckig_fraction']:.0%} of the "
               f"intervals, {p['time_added_s']:+.1f} s)")
-    print(f"\nwritten: {out / 'bench.json'}")
+    print("\nThe paper's comparison: same targets, same start, same limits, 2 iterations per frame "
+          "(errors against the tracked targets; time: the frame loop alone):\n")
+    print(markdown(res["compare"]))
+    print(f"\nwritten: {out / 'bench.json'} and charts {', '.join(res['compare_charts'])}")
     return 0
 
 

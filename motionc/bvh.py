@@ -256,6 +256,8 @@ def read_bvh(path: str | Path) -> Clip:
     body = tail[hdr[4][2]:]
     n_ch = sum(len(c) for c in channels)
     expected = n_frames * n_ch
+    if expected > (len(body) + 1) // 2:  # every number takes at least 2 characters with its separator
+        _motion_error(path, body, data_ln, n_frames, n_ch)  # truncated: raises before allocating
     motion = _fast_numbers(body, expected, raw if text_is_raw else None)
     if motion is None or motion.size != expected or not np.all(np.isfinite(motion)):
         _motion_error(path, body, data_ln, n_frames, n_ch)  # raises with file and line

@@ -201,12 +201,36 @@ class InterpretedStepper:
         N = targets.shape[0]
         Q = np.empty((N, self.n))
         q = np.asarray(q0, dtype=float)
+        failed = np.zeros(N, dtype=bool)
+        bad_t = ~np.all(np.isfinite(targets), axis=1)
+        if bad_t.any():  # as the C runtime does: a frame with a non-finite target holds the configuration
+            k = int(np.argmax(bad_t))
+            Q[:k] = self.run(q, targets[:k], dt, vscale) if k else Q[:0]
+            failed[:k] = self.last_failed if k else failed[:0]
+            Q[k] = Q[k - 1] if k else q
+            failed[k] = True
+            if k + 1 < N:
+                Q[k + 1:] = self.run(Q[k], targets[k + 1:], dt, vscale)
+                failed[k + 1:] = self.last_failed
+            self.last_failed = failed
+            return Q
         for i in range(0, N, self.CHUNK):
             m = min(self.CHUNK, N - i)
             Q[i:i + m] = np.asarray(self._accum(m)(q, targets[i:i + m].T, dt, vscale)).T
+            bad = ~np.all(np.isfinite(Q[i:i + m]), axis=1)
+            if bad.any():  # hold the configuration from the first failed frame on, then go on from there
+                k = i + int(np.argmax(bad))
+                failed[k] = True
+                Q[k] = Q[k - 1] if k > 0 else q
+                rest = self.run(Q[k], targets[k + 1:], dt, vscale) if k + 1 < N else np.empty((0, self.n))
+                Q[k + 1:] = rest
+                failed[k + 1:] = self.last_failed
+                self.last_failed = failed
+                return Q
             q = Q[i + m - 1]
             if progress:
                 progress(m)
+        self.last_failed = failed
         return Q
 
     def run_last(self, Q0: np.ndarray, targets: np.ndarray, dt: float, vscale: float) -> np.ndarray:
@@ -229,7 +253,8 @@ class CompiledStepper(InterpretedStepper):
         self.build = b or build(self.hqp)
         self.lib = ctypes.CDLL(str(self.build.library))
         dp = ctypes.POINTER(ctypes.c_double)
-        self.lib.motionc_run_clip.argtypes = [ctypes.c_int, ctypes.c_double, ctypes.c_double, dp, dp, dp]
+        self.lib.motionc_run_clip.argtypes = [ctypes.c_int, ctypes.c_double, ctypes.c_double, dp, dp, dp,
+                                              ctypes.c_void_p]
         self.lib.motionc_run_clip.restype = ctypes.c_int
         if self.lib.motionc_nq() != self.n:
             raise MotioncError(f"compiled library {self.build.library} does not match the robot")
@@ -257,11 +282,13 @@ class CompiledStepper(InterpretedStepper):
         q0 = np.ascontiguousarray(q0, dtype=np.float64)
         Q = np.empty((N, self.n))
         dp = ctypes.POINTER(ctypes.c_double)
+        status = np.zeros(N, dtype=np.intc)
         failed = self.lib.motionc_run_clip(N, float(dt), float(vscale), q0.ctypes.data_as(dp), T.ctypes.data_as(dp),
-                                           Q.ctypes.data_as(dp))
+                                           Q.ctypes.data_as(dp), status.ctypes.data)
         if failed < 0:
             raise MemoryError("motionc_run_clip: out of memory")
         self.failed_steps += failed
+        self.last_failed = status.astype(bool)
         if progress:
             progress(N)
         return Q

@@ -117,15 +117,19 @@ def infer_scale(clip: Clip, jmap: JointMap, units: str | float | None = None) ->
     """Metres per file unit, and its name. `units` forces it: a name in UNITS or metres per unit."""
     if units is not None:
         if isinstance(units, str) and units in UNITS:
-            return UNITS[units], units
+            v = UNITS[units]
+        else:
+            v = None
         try:
-            v = float(units)
+            v = v if v is not None else float(units)
         except (TypeError, ValueError):
             raise MotioncError(f"unknown unit '{units}' (use {', '.join(UNITS)} or metres per unit)",
                                "--units") from None
         if not (np.isfinite(v) and v > 0):
             raise MotioncError(f"units must be a positive number of metres, got {units}", "--units")
-        return v, f"{v:g} m"
+        name = units if isinstance(units, str) and units in UNITS else f"{v:g} m"
+    else:
+        v, name = None, None
     rest = rest_positions(clip.skeleton)
     j = clip.skeleton.index
     lengths = []
@@ -135,6 +139,10 @@ def infer_scale(clip: Clip, jmap: JointMap, units: str | float | None = None) ->
     arm = float(np.mean(lengths))
     if not (np.isfinite(arm) and arm > 0):
         raise MotioncError("arm length is zero in the rest pose: cannot infer units (pass --units)", clip.path)
+    if v is not None:
+        if not 0.1 <= arm * v <= 3.0:
+            raise MotioncError(f"with {name} per unit the arm would be {arm * v:.3g} m long: wrong units?", "--units")
+        return v, name
     name = min(UNITS, key=lambda u: abs(np.log(arm * UNITS[u] / TYPICAL_ARM_M)))
     implied = arm * UNITS[name]
     if not 0.25 <= implied <= 1.2:

@@ -35,6 +35,13 @@ from .smooth import Smoothed, fd_derivatives, smooth
 from .solve import IKSolution, solve_clip, static_ik
 from .trajectory import FORMAT, FORMAT_VERSION, Trajectory
 
+# /ik/status flags (a frame may carry several)
+STATUS_CLAMPED = 1  # a wrist target was clamped into the workspace / reach
+STATUS_REPAIRED = 2  # a hand orientation glitch was repaired (bend or rate limit)
+STATUS_UNREACHABLE = 4  # the robot could not reach the targets: replaced by the nearest pose reached
+STATUS_STEP_FAILED = 8  # the HQP step failed (QP setup, non-finite result): the configuration was held
+STATUS_AT_LIMIT = 16  # a joint is at its position limit
+
 
 @dataclass
 class Compiled:
@@ -54,6 +61,7 @@ class Compiled:
     timings: dict = field(default_factory=dict)
     smoothed: Smoothed | None = None
     codegen: dict = field(default_factory=dict)  # backend, and for "compiled": cached, codegen_s, key
+    status: np.ndarray | None = None  # (N,) uint8 per-frame status flags (STATUS_*)
 
 
 def parse_frames(spec: str | None, n: int) -> slice:
@@ -144,8 +152,17 @@ def compile_clip(clip_path: str | Path, robot: Robot, options: SolverOptions, fr
             notes.append(f"{n_unreachable} frame(s) had wrist targets the robot could not reach from its "
                          "tracked configuration, even without velocity limits; clamped to the nearest pose reached")
     t_solve = time.perf_counter()
-    if not np.all(np.isfinite(sol.q)):
+    if not np.all(np.isfinite(sol.q)):  # cannot happen: failed steps hold the configuration
         raise MotioncError("solver produced non-finite joint positions", clip.path)
+    unreachable_mask = np.zeros(len(kp.frames), dtype=bool)
+    if n_unreachable:
+        unreachable_mask[bad[unreachable]] = True
+    lim_tol = 1e-6
+    at_limit = np.any((sol.q <= robot.limits.lower + lim_tol) | (sol.q >= robot.limits.upper - lim_tol), axis=1)
+    status = ((targets.clamped & ~unreachable_mask) * STATUS_CLAMPED
+              + (targets.rate_limited | targets.bend_limited) * STATUS_REPAIRED
+              + unreachable_mask * STATUS_UNREACHABLE + sol.failed * STATUS_STEP_FAILED
+              + at_limit * STATUS_AT_LIMIT).astype(np.uint8)
     summ = summarise(err, sol.q, robot)
     n = len(kp.frames)
     summ.update({
@@ -153,6 +170,7 @@ def compile_clip(clip_path: str | Path, robot: Robot, options: SolverOptions, fr
         "frames_rate_limited": int(targets.rate_limited.sum()),
         "frames_bend_limited": int(targets.bend_limited.sum()),
         "frames_unreachable": n_unreachable,
+        "frames_step_failed": int(sol.failed.sum()),
         "solve_time_s": t_solve - t_build, "solve_time_per_frame_s": (t_solve - t_build) / n,
     })
     t_end = time.perf_counter()
@@ -181,7 +199,7 @@ def compile_clip(clip_path: str | Path, robot: Robot, options: SolverOptions, fr
         })
     summ["total_time_s"] = timings["total_s"]
     return Compiled(clip, robot, options, jmap, scale, unit_name, kp, targets, sol, ach, err, summ, notes, timings,
-                    sm, codegen_info)
+                    sm, codegen_info, status)
 
 
 def to_trajectory(c: Compiled) -> Trajectory:
@@ -193,6 +211,7 @@ def to_trajectory(c: Compiled) -> Trajectory:
         "time": t_ik if c.smoothed is None else c.smoothed.time,
         "q": c.solution.q if c.smoothed is None else c.smoothed.q,
         "ik/time": t_ik, "ik/q": c.solution.q, "ik/frames": c.keypoints.frames.astype(np.int64),
+        "ik/status": c.status if c.status is not None else np.zeros(len(t_ik), dtype=np.uint8),
         "ik/q_start": c.solution.q_start,
         "limits/lower": r.limits.lower, "limits/upper": r.limits.upper, "limits/velocity": r.limits.velocity,
         "limits/acceleration": r.limits.acceleration, "limits/jerk": r.limits.jerk,

@@ -23,6 +23,7 @@ class IKSolution:
     q: np.ndarray  # (N, n) rad, joint positions after each frame
     q_start: np.ndarray  # (n,) the configuration the clip starts from
     start_error: float  # m, summed wrist position error of the start pose on frame 0
+    failed: np.ndarray  # (N,) bool, the step failed (QP setup or a non-finite result): configuration held
 
 
 def start_pose(stepper: InterpretedStepper, t0: np.ndarray, seed: int = 0) -> tuple[np.ndarray, float]:
@@ -59,4 +60,4 @@ def solve_clip(stepper: InterpretedStepper, targets: np.ndarray, frame_time: flo
     """Joint positions for every frame of `targets` (N, 30)."""
     q0, e0 = start_pose(stepper, targets[0])
     Q = stepper.run(q0, targets, frame_time, 1.0, progress)
-    return IKSolution(q=Q, q_start=q0, start_error=e0)
+    return IKSolution(q=Q, q_start=q0, start_error=e0, failed=stepper.last_failed.copy())

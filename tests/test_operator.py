@@ -162,9 +162,9 @@ def test_rest_pose_frame_is_dropped(shared):
 def test_units_option():
     c = read_bvh(ROOT / "mocap" / "box_lift.bvh")
     m = detect_joint_map(c)
-    assert infer_scale(c, m, "mm") == (0.001, "mm")
+    assert infer_scale(c, m, "cm") == (0.01, "cm")
     assert infer_scale(c, m, "0.02")[0] == 0.02
-    for bad in ("furlong", "-1", "0", "nan"):
+    for bad in ("furlong", "-1", "0", "nan", "mm", "1000"):  # the last two: absurd arm lengths
         with pytest.raises(MotioncError):
             infer_scale(c, m, bad)
 

@@ -61,17 +61,23 @@ int motionc_solve_frame(motionc_workspace* ws, const double* q, const double* ta
 }
 
 int motionc_run_clip(int n_frames, double dt, double vscale, const double* q0, const double* targets,
-                     double* q_out) {
+                     double* q_out, int* status) {
   int k, failed = 0, nq = motionc_nq();
   const double* q = q0;
   motionc_workspace* ws = motionc_alloc();
   if (!ws) return -1;
   for (k = 0; k < n_frames; ++k) {
     double* qn = q_out + (size_t)k * nq;
-    if (motionc_solve_frame(ws, q, targets + (size_t)k * MOTIONC_TARGET_SIZE, dt, vscale, qn)) {
+    const double* t = targets + (size_t)k * MOTIONC_TARGET_SIZE;
+    int j, bad = 0;
+    for (j = 0; j < MOTIONC_TARGET_SIZE && !bad; ++j) bad = !(t[j] - t[j] == 0.0); /* NaN or inf target */
+    if (!bad) bad = motionc_solve_frame(ws, q, t, dt, vscale, qn) != 0;
+    for (j = 0; j < nq && !bad; ++j) bad = !(qn[j] - qn[j] == 0.0); /* NaN or inf result */
+    if (bad) {
       memcpy(qn, q, sizeof(double) * (size_t)nq); /* a failed step holds the configuration */
       ++failed;
     }
+    if (status) status[k] = bad;
     q = qn;
   }
   motionc_free(ws);
