@@ -32,6 +32,17 @@ class _Group(click.Group):
         except KeyboardInterrupt:
             click.echo("motionc: interrupted", err=True)
             sys.exit(130)
+        except (click.exceptions.Exit, click.exceptions.Abort, click.ClickException, SystemExit):
+            raise
+        except Exception as exc:  # a bug: still one line (MOTIONC_DEBUG=1 shows the traceback)
+            import os
+
+            if os.environ.get("MOTIONC_DEBUG"):
+                raise
+            msg = (str(exc).strip().splitlines() or [type(exc).__name__])[-1]
+            click.echo(f"motionc: internal error ({type(exc).__name__}): {msg[:MAX_LINE]} "
+                       "(set MOTIONC_DEBUG=1 for the traceback)", err=True)
+            sys.exit(1)
 
 
 @click.group(cls=_Group, context_settings={"help_option_names": ["-h", "--help"]})
@@ -55,6 +66,8 @@ def main() -> None:
               help="Length unit of the clip: m, cm, mm, inch, cmu, or metres per unit [default: inferred].")
 @click.option("--joint-map", type=click.Path(path_type=Path), default=None,
               help="TOML joint map for a skeleton convention motionc does not know.")
+@click.option("--avoid-collisions/--no-avoid-collisions", "avoid", default=None,
+              help="Self-collision avoidance in the HQP [default: the robot config's [collision] enabled].")
 @click.option("--backend", type=click.Choice(["compiled", "interpreted"]), default="compiled", show_default=True,
               help="Run the HQP step as generated C code, or in CasADi's interpreter.")
 @click.option("--rate", type=float, default=None, help="Control rate in Hz [default: the robot config's].")
@@ -66,8 +79,8 @@ def main() -> None:
               help="Validate by MuJoCo playback right after compiling (report beside the output).")
 @click.option("--no-video", is_flag=True, help="With --validate: skip the video.")
 @click.option("--force", is_flag=True, help="Overwrite an existing output file.")
-def compile(clip, robot_spec, output, solver, qpsol, frames, units, joint_map, backend, rate, policy, rest_ends,  # noqa: A001
-            no_smooth, do_validate, no_video, force):
+def compile(clip, robot_spec, output, solver, qpsol, frames, units, joint_map, avoid, backend, rate,  # noqa: A001
+            policy, rest_ends, no_smooth, do_validate, no_video, force):
     """Compile CLIP (a BVH file) into a joint trajectory for a robot."""
     from .hqp import SolverOptions
     from .pipeline import compile_clip, to_trajectory
@@ -82,7 +95,9 @@ def compile(clip, robot_spec, output, solver, qpsol, frames, units, joint_map, b
         raise MotioncError("output exists (use --force to overwrite)", output)
     if not output.parent.is_dir():
         raise MotioncError("output folder does not exist", output.parent)
-    opts = SolverOptions.from_robot(robot, solver=solver, qpsol=qpsol)
+    opts = SolverOptions.from_robot(robot, solver=solver, qpsol=qpsol, collision=avoid)
+    if opts.collision and not robot.config.get("collision", {}).get("pairs"):
+        raise MotioncError("the robot config lists no [collision] pairs", robot.config_file)
     bar = {}
 
     def on_start(n):

@@ -32,10 +32,11 @@ from .robot import Robot
 
 RUNTIME_DIR = Path(__file__).resolve().parent / "runtime"
 CFLAGS = ("-O3", "-fPIC", "-shared", "-Wl,-Bsymbolic")  # -Bsymbolic: calls bind inside the library
-CODEGEN_VERSION = "1"
+CODEGEN_VERSION = "2"
 LIB_NAME = "libmotionc.so"
 # motionc's own modules that shape the generated code: a change to any of them is a new build
-_CODE_SOURCES = [Path(__file__).resolve().parent / n for n in ("hqp.py", "kinematics.py", "robot.py", "codegen.py")]
+_CODE_SOURCES = [Path(__file__).resolve().parent / n
+                 for n in ("hqp.py", "kinematics.py", "robot.py", "codegen.py", "collision.py")]
 
 
 def casadi_dir() -> Path:
@@ -202,42 +203,46 @@ class InterpretedStepper:
         Q = np.empty((N, self.n))
         q = np.asarray(q0, dtype=float)
         failed = np.zeros(N, dtype=bool)
+        slack = np.zeros(N)
         bad_t = ~np.all(np.isfinite(targets), axis=1)
         if bad_t.any():  # as the C runtime does: a frame with a non-finite target holds the configuration
             k = int(np.argmax(bad_t))
-            Q[:k] = self.run(q, targets[:k], dt, vscale) if k else Q[:0]
-            failed[:k] = self.last_failed if k else failed[:0]
+            if k:
+                Q[:k] = self.run(q, targets[:k], dt, vscale)
+                failed[:k], slack[:k] = self.last_failed, self.last_slack
             Q[k] = Q[k - 1] if k else q
             failed[k] = True
             if k + 1 < N:
                 Q[k + 1:] = self.run(Q[k], targets[k + 1:], dt, vscale)
-                failed[k + 1:] = self.last_failed
-            self.last_failed = failed
+                failed[k + 1:], slack[k + 1:] = self.last_failed, self.last_slack
+            self.last_failed, self.last_slack = failed, slack
             return Q
         for i in range(0, N, self.CHUNK):
             m = min(self.CHUNK, N - i)
-            Q[i:i + m] = np.asarray(self._accum(m)(q, targets[i:i + m].T, dt, vscale)).T
+            qo, so = self._accum(m)(q, targets[i:i + m].T, dt, vscale)
+            Q[i:i + m] = np.asarray(qo).T
+            slack[i:i + m] = np.asarray(so).ravel()
             bad = ~np.all(np.isfinite(Q[i:i + m]), axis=1)
             if bad.any():  # hold the configuration from the first failed frame on, then go on from there
                 k = i + int(np.argmax(bad))
                 failed[k] = True
                 Q[k] = Q[k - 1] if k > 0 else q
-                rest = self.run(Q[k], targets[k + 1:], dt, vscale) if k + 1 < N else np.empty((0, self.n))
-                Q[k + 1:] = rest
-                failed[k + 1:] = self.last_failed
-                self.last_failed = failed
+                if k + 1 < N:
+                    Q[k + 1:] = self.run(Q[k], targets[k + 1:], dt, vscale)
+                    failed[k + 1:], slack[k + 1:] = self.last_failed, self.last_slack
+                self.last_failed, self.last_slack = failed, slack
                 return Q
             q = Q[i + m - 1]
             if progress:
                 progress(m)
-        self.last_failed = failed
+        self.last_failed, self.last_slack = failed, slack
         return Q
 
     def run_last(self, Q0: np.ndarray, targets: np.ndarray, dt: float, vscale: float) -> np.ndarray:
         """Batch (B, n) starts, each run over its own (M, 30) targets (B, M, 30): last configurations."""
         B, M = targets.shape[0], targets.shape[1]
         f = self._accum(M).map(B)
-        out = np.asarray(f(Q0.T, targets.transpose(2, 0, 1).reshape(N_TARGET, B * M), dt, vscale))
+        out = np.asarray(f(Q0.T, targets.transpose(2, 0, 1).reshape(N_TARGET, B * M), dt, vscale)[0])
         return out.reshape(self.n, B, M)[:, :, -1].T
 
 
@@ -254,7 +259,7 @@ class CompiledStepper(InterpretedStepper):
         self.lib = ctypes.CDLL(str(self.build.library))
         dp = ctypes.POINTER(ctypes.c_double)
         self.lib.motionc_run_clip.argtypes = [ctypes.c_int, ctypes.c_double, ctypes.c_double, dp, dp, dp,
-                                              ctypes.c_void_p]
+                                              ctypes.c_void_p, ctypes.c_void_p]
         self.lib.motionc_run_clip.restype = ctypes.c_int
         if self.lib.motionc_nq() != self.n:
             raise MotioncError(f"compiled library {self.build.library} does not match the robot")
@@ -283,12 +288,14 @@ class CompiledStepper(InterpretedStepper):
         Q = np.empty((N, self.n))
         dp = ctypes.POINTER(ctypes.c_double)
         status = np.zeros(N, dtype=np.intc)
+        slack = np.zeros(N)
         failed = self.lib.motionc_run_clip(N, float(dt), float(vscale), q0.ctypes.data_as(dp), T.ctypes.data_as(dp),
-                                           Q.ctypes.data_as(dp), status.ctypes.data)
+                                           Q.ctypes.data_as(dp), status.ctypes.data, slack.ctypes.data)
         if failed < 0:
             raise MemoryError("motionc_run_clip: out of memory")
         self.failed_steps += failed
         self.last_failed = status.astype(bool)
+        self.last_slack = slack
         if progress:
             progress(N)
         return Q

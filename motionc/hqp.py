@@ -47,12 +47,15 @@ class SolverOptions:
     orientation_weight: float = 0.3  # m/rad
     elbow_weight: float = 0.3  # wqp only: weight of the elbow task relative to the wrist task
     posture_gain: float = 0.0  # per iteration, pull of the damping term towards q_calibration
+    collision: bool = True  # self-collision avoidance, when the robot config lists collision pairs
+    slack_weight: float = 1e4  # cost of the collision constraints' slack of last resort (1/m^2)
     posture: bool = False
     qpsol_options: dict = field(default_factory=dict)
 
     @staticmethod
     def from_robot(robot: Robot, **overrides) -> SolverOptions:
         cfg = {k: v for k, v in robot.solver.items() if k in SolverOptions.__dataclass_fields__}
+        cfg.setdefault("collision", bool(robot.config.get("collision", {}).get("enabled", False)))
         cfg.update({k: v for k, v in overrides.items() if v is not None})
         return SolverOptions(**cfg)
 
@@ -95,6 +98,7 @@ class TaskModel:
     def __init__(self, robot: Robot):
         self.robot = robot
         k = SymbolicKinematics(robot.model)
+        self.kin = k
         self.q = k.q
         root = k.frame(robot.root_frame)
         Rt = root.R.T
@@ -263,6 +267,24 @@ class HQP:
             g = -ca.mtimes(J1.T, e1) - lam * r
         pre_out = [H, g, lb, ub]
         self._blocks = self._components(H)
+        self.collision = None
+        if o.collision:
+            from .collision import distances, load_collision
+
+            cc = load_collision(self.robot)
+            if cc is not None:
+                d, d_safe = distances(self.tasks.kin, cc)
+                dt_sym = extra[1]
+                ds = ca.DM(d_safe)
+                damper = -cc.xi * dt_sym * (d - ds) / (cc.d_influence - ds)
+                # a discrete step never asks for more than closing the gap to d_safe: no approach past
+                # it, no push beyond it (this also keeps long steps, e.g. dt = 1 s, sensible)
+                damper = ca.if_else(d >= ds, ca.fmax(damper, ds - d), ca.fmin(damper, ds - d))
+                lbd = ca.if_else(d < cc.d_influence, damper, -1e3)
+                self.collision = cc
+                self.distance_fun = ca.Function("distances", [q], [d])
+                coll_out = [ca.jacobian(d, q), lbd]
+        n_c = 0 if self.collision is None else len(self.collision.pairs)
         post_levels = []  # per lower level: the SX quantities its QP needs
         if o.solver == "hqp-nullspace":
             N = ca.SX.eye(n)
@@ -280,6 +302,9 @@ class HQP:
             for Jl, el in self.levels[1:]:
                 pre_out += [ca.mtimes(Jl.T, Jl) + lam * I, -ca.mtimes(Jl.T, el) - lam * r, Jl]
                 post_levels.append(int(Jl.shape[0]))
+        ic = len(pre_out)  # index of the collision outputs, appended last
+        if n_c:
+            pre_out += coll_out
         self.pre = ca.Function("motionc_pre", [q, t] + extra, pre_out)
 
         # MX glue: `iterations` x (pre, QP 1, lower levels), then project onto the box.
@@ -289,10 +314,21 @@ class HQP:
         vsm = ca.MX.sym("vscale")
         qk = qm
         J1f = ca.Function("J1", [q, t], [self.levels[0][0]])
+        slack = ca.MX(0)
+        rho = o.slack_weight
         for _ in range(o.iterations):
             out = self.pre(qk, tm, qm, dtm, vsm)
             H, g, lbm, ubm = out[0], out[1], out[2], out[3]
-            dq = self._box_qp("level1" if o.solver != "wqp" else "wqp", H, g, lbm, ubm)
+            if n_c:
+                Jd, lbd = out[ic], out[ic + 1]
+                x = self._qp("level1c", n + 1, n_c)(
+                    h=ca.diagcat(H, ca.MX(rho)), g=ca.vertcat(g, 0), lbx=ca.vertcat(lbm, 0),
+                    ubx=ca.vertcat(ubm, ca.inf), a=ca.horzcat(Jd, ca.MX.ones(n_c)), lba=lbd,
+                    uba=ca.inf * ca.DM.ones(n_c))["x"]
+                dq, w1 = x[:n], ca.fmax(x[n], 0)
+                slack = ca.fmax(slack, w1)
+            else:
+                dq = self._box_qp("level1" if o.solver != "wqp" else "wqp", H, g, lbm, ubm)
             if o.solver == "hqp-nullspace":
                 for i, k in enumerate(post_levels):
                     N, H2, BJ, Be, Nr = out[4 + 5 * i: 9 + 5 * i]
@@ -300,16 +336,38 @@ class HQP:
                     inf = ca.inf * ca.DM.ones(k)
                     # u = 0 must stay feasible although dq meets its bounds only to the solver's
                     # tolerance (daqp reports "infeasible" for a 1e-16 overshoot otherwise)
-                    u = self._qp(f"level{i + 2}", k, n)(h=H2, g=g2, lbx=-inf, ubx=inf, a=N,
-                                                         lba=ca.fmin(lbm - dq, 0), uba=ca.fmax(ubm - dq, 0))["x"]
+                    if n_c:
+                        # collision rows: J_d (dq + N u) + w2 >= lb_d, w2 within level 1's slack
+                        gap = ca.fmax(ca.mmax(lbd - ca.mtimes(Jd, dq)), 0)
+                        A2 = ca.vertcat(ca.horzcat(N, ca.MX.zeros(n, 1)),
+                                        ca.horzcat(ca.mtimes(Jd, N), ca.MX.ones(n_c)))
+                        x = self._qp(f"level{i + 2}c", k + 1, n + n_c)(
+                            h=ca.diagcat(H2, ca.MX(rho)), g=ca.vertcat(g2, 0), lbx=ca.vertcat(-inf, 0),
+                            ubx=ca.vertcat(inf, ca.fmax(w1, gap)), a=A2,
+                            lba=ca.vertcat(ca.fmin(lbm - dq, 0), lbd - ca.mtimes(Jd, dq)),
+                            uba=ca.vertcat(ca.fmax(ubm - dq, 0), ca.inf * ca.DM.ones(n_c)))["x"]
+                        u = x[:k]
+                    else:
+                        u = self._qp(f"level{i + 2}", k, n)(h=H2, g=g2, lbx=-inf, ubx=inf, a=N,
+                                                             lba=ca.fmin(lbm - dq, 0), uba=ca.fmax(ubm - dq, 0))["x"]
                     dq = self._feasible_step(dq, ca.mtimes(N, u), lbm, ubm)
             elif o.solver == "hqp-original":
                 Aeq = J1f(qk, tm)
                 beq = ca.mtimes(Aeq, dq)
                 for i in range(len(post_levels)):
                     H2, g2, Jl = out[4 + 3 * i: 7 + 3 * i]
-                    dq2 = self._qp(f"orig{i + 2}", n, int(Aeq.shape[0]))(h=H2, g=g2, lbx=lbm, ubx=ubm, a=Aeq,
-                                                                          lba=beq, uba=beq)["x"]
+                    ne = int(Aeq.shape[0])
+                    if n_c:
+                        gap = ca.fmax(ca.mmax(lbd - ca.mtimes(Jd, dq)), 0)
+                        x = self._qp(f"orig{i + 2}c", n + 1, ne + n_c)(
+                            h=ca.diagcat(H2, ca.MX(rho)), g=ca.vertcat(g2, 0), lbx=ca.vertcat(lbm, 0),
+                            ubx=ca.vertcat(ubm, ca.fmax(w1, gap)),
+                            a=ca.vertcat(ca.horzcat(Aeq, ca.MX.zeros(ne, 1)), ca.horzcat(Jd, ca.MX.ones(n_c))),
+                            lba=ca.vertcat(beq, lbd), uba=ca.vertcat(beq, ca.inf * ca.DM.ones(n_c)))["x"]
+                        dq2 = x[:n]
+                    else:
+                        dq2 = self._qp(f"orig{i + 2}", n, ne)(h=H2, g=g2, lbx=lbm, ubx=ubm, a=Aeq,
+                                                              lba=beq, uba=beq)["x"]
                     # Keep the higher levels' optimum: a solve that broke the equality (daqp can, on
                     # degenerate active sets) is rejected and the level contributes nothing this time.
                     viol = ca.norm_inf(ca.mtimes(Aeq, dq2) - beq)
@@ -320,4 +378,5 @@ class HQP:
             # QP solvers meet bounds only to their tolerance (daqp's dual active set can overshoot
             # after a failed solve): project onto the box so the limits hold exactly.
             qk = qk + ca.fmin(ca.fmax(dq, lbm), ubm)
-        self.step = ca.Function("motionc_step", [qm, tm, dtm, vsm], [qk], ["q", "t", "dt", "vscale"], ["q_next"])
+        self.step = ca.Function("motionc_step", [qm, tm, dtm, vsm], [qk, slack], ["q", "t", "dt", "vscale"],
+                                ["q_next", "slack"])

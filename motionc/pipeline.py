@@ -41,6 +41,7 @@ STATUS_REPAIRED = 2  # a hand orientation glitch was repaired (bend or rate limi
 STATUS_UNREACHABLE = 4  # the robot could not reach the targets: replaced by the nearest pose reached
 STATUS_STEP_FAILED = 8  # the HQP step failed (QP setup, non-finite result): the configuration was held
 STATUS_AT_LIMIT = 16  # a joint is at its position limit
+STATUS_SLACK = 32  # a collision constraint needed its slack of last resort
 
 
 @dataclass
@@ -162,7 +163,7 @@ def compile_clip(clip_path: str | Path, robot: Robot, options: SolverOptions, fr
     status = ((targets.clamped & ~unreachable_mask) * STATUS_CLAMPED
               + (targets.rate_limited | targets.bend_limited) * STATUS_REPAIRED
               + unreachable_mask * STATUS_UNREACHABLE + sol.failed * STATUS_STEP_FAILED
-              + at_limit * STATUS_AT_LIMIT).astype(np.uint8)
+              + at_limit * STATUS_AT_LIMIT + (sol.slack > 1e-6) * STATUS_SLACK).astype(np.uint8)
     summ = summarise(err, sol.q, robot)
     n = len(kp.frames)
     summ.update({
@@ -171,6 +172,8 @@ def compile_clip(clip_path: str | Path, robot: Robot, options: SolverOptions, fr
         "frames_bend_limited": int(targets.bend_limited.sum()),
         "frames_unreachable": n_unreachable,
         "frames_step_failed": int(sol.failed.sum()),
+        "collision_avoidance": bool(options.collision),
+        "frames_collision_slack": int((sol.slack > 1e-6).sum()), "collision_slack_max_m": float(sol.slack.max()),
         "solve_time_s": t_solve - t_build, "solve_time_per_frame_s": (t_solve - t_build) / n,
     })
     t_end = time.perf_counter()

@@ -16,6 +16,7 @@ from .robot import SIDES
 
 START_CANDIDATES = 12
 START_ITERATIONS = 40
+START_TOLERANCE = 0.005  # m
 
 
 @dataclass(frozen=True)
@@ -24,12 +25,13 @@ class IKSolution:
     q_start: np.ndarray  # (n,) the configuration the clip starts from
     start_error: float  # m, summed wrist position error of the start pose on frame 0
     failed: np.ndarray  # (N,) bool, the step failed (QP setup or a non-finite result): configuration held
+    slack: np.ndarray  # (N,) m, the largest collision-constraint slack used in the frame (0: none)
 
 
 def start_pose(stepper: InterpretedStepper, t0: np.ndarray, seed: int = 0) -> tuple[np.ndarray, float]:
     """A start configuration for frame 0's targets: multi-start (calibration pose plus seeded random
-    configurations), each converged without velocity limits; the lowest wrist error wins, ties broken
-    by distance from the calibration pose (normalised by joint range)."""
+    configurations), each converged without velocity limits; of those within 5 mm of the lowest wrist
+    error, the one nearest the calibration pose (normalised by joint range) wins."""
     r = stepper.robot
     rng = np.random.default_rng(seed)
     lo, hi = r.limits.lower, r.limits.upper
@@ -43,7 +45,10 @@ def start_pose(stepper: InterpretedStepper, t0: np.ndarray, seed: int = 0) -> tu
         err += np.linalg.norm(np.asarray(out[i]).T - t0[off:off + 3], axis=1)
         off += 12
     dev = np.sum(((Q - r.q_calibration) / (hi - lo)) ** 2, axis=1)
-    best = int(np.argmin(np.round(err, 6) + 1e-6 * dev))
+    # among the starts within 5 mm of the best, the one nearest the calibration pose: a start in an
+    # odd branch (joints at their limits) makes the whole clip track badly
+    eligible = err <= err.min() + START_TOLERANCE
+    best = int(np.argmin(np.where(eligible, dev, np.inf)))
     return Q[best], float(err[best])
 
 
@@ -60,4 +65,5 @@ def solve_clip(stepper: InterpretedStepper, targets: np.ndarray, frame_time: flo
     """Joint positions for every frame of `targets` (N, 30)."""
     q0, e0 = start_pose(stepper, targets[0])
     Q = stepper.run(q0, targets, frame_time, 1.0, progress)
-    return IKSolution(q=Q, q_start=q0, start_error=e0, failed=stepper.last_failed.copy())
+    return IKSolution(q=Q, q_start=q0, start_error=e0, failed=stepper.last_failed.copy(),
+                      slack=stepper.last_slack.copy())

@@ -53,8 +53,8 @@ def test_step_and_fk_match(ruina):
         fk = i.fk(rng.uniform(ruina.limits.lower, ruina.limits.upper))
         t = np.concatenate([np.asarray(fk[0]).ravel(), np.asarray(fk[2]).T.ravel(), np.asarray(fk[1]).ravel(),
                             np.asarray(fk[3]).T.ravel(), np.asarray(fk[4]).ravel(), np.asarray(fk[5]).ravel()])
-        a = np.asarray(i.step(q, t, 0.01, 1.0)).ravel()
-        b = np.asarray(c.step(q, t, 0.01, 1.0)).ravel()
+        a = np.asarray(i.step(q, t, 0.01, 1.0)[0]).ravel()
+        b = np.asarray(c.step(q, t, 0.01, 1.0)[0]).ravel()
         assert np.abs(a - b).max() < 1e-9
 
 

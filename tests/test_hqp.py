@@ -55,10 +55,10 @@ def test_level2_does_not_degrade_level1(ruina, solvers, seed, spread):
     solver), within 1e-9."""
     q, t, dt = _problem(ruina, solvers, seed, spread)
     for suffix in ("", "-qrqp"):
-        dq1 = np.asarray(solvers["qp" + suffix].step(q, t, dt, 1.0)).ravel() - q
+        dq1 = np.asarray(solvers["qp" + suffix].step(q, t, dt, 1.0)[0]).ravel() - q
         r1 = _level1_residual(solvers["qp"], q, t, dq1)
         for name in ("hqp-nullspace", "hqp-original"):
-            dq = np.asarray(solvers[name + suffix].step(q, t, dt, 1.0)).ravel() - q
+            dq = np.asarray(solvers[name + suffix].step(q, t, dt, 1.0)[0]).ravel() - q
             r = _level1_residual(solvers["qp"], q, t, dq)
             assert r <= r1 + 1e-9, (name + suffix, r, r1)
 
@@ -70,7 +70,7 @@ def test_bounds_never_violated(ruina, solvers, seed, spread, vscale):
     q, t, dt = _problem(ruina, solvers, seed, spread)
     lo, hi, v = ruina.limits.lower, ruina.limits.upper, ruina.limits.velocity
     for name, h in solvers.items():
-        qn = np.asarray(h.step(q, t, dt, vscale)).ravel()
+        qn = np.asarray(h.step(q, t, dt, vscale)[0]).ravel()
         assert np.all(np.isfinite(qn)), name
         assert np.all(qn >= lo - 1e-12) and np.all(qn <= hi + 1e-12), name
         assert np.all(np.abs(qn - q) <= v * dt * vscale + 1e-12), name
@@ -85,7 +85,7 @@ def test_level2_improves_the_elbow(ruina, solvers):
         fk = solvers["qp"].tasks.fk
         e = []
         for name in ("qp", "hqp-nullspace"):
-            qn = np.asarray(solvers[name].step(q, t, dt, 1.0)).ravel()
+            qn = np.asarray(solvers[name].step(q, t, dt, 1.0)[0]).ravel()
             out = fk(qn)
             e.append(sum(np.linalg.norm(np.asarray(out[4 + i]).ravel() - t[24 + 3 * i:27 + 3 * i]) for i in range(2)))
         gains.append(e[0] - e[1])

@@ -66,7 +66,7 @@ int main(int argc, char** argv) {
   for (r = 0; r < repeats; ++r) {
     struct timespec a, b;
     clock_gettime(CLOCK_MONOTONIC, &a);
-    failed = motionc_run_clip(n, dt, 1.0, q0, targets, q, NULL);
+    failed = motionc_run_clip(n, dt, 1.0, q0, targets, q, NULL, NULL);
     clock_gettime(CLOCK_MONOTONIC, &b);
     times[r] = ((double)(b.tv_sec - a.tv_sec) + 1e-9 * (double)(b.tv_nsec - a.tv_nsec)) / n;
   }

@@ -6,6 +6,7 @@
 #include "motionc_step.h"
 
 struct motionc_workspace {
+  double slack;
   const casadi_real** arg;
   casadi_real** res;
   casadi_int* iw;
@@ -57,11 +58,17 @@ int motionc_solve_frame(motionc_workspace* ws, const double* q, const double* ta
   ws->arg[2] = &dt;
   ws->arg[3] = &vscale;
   ws->res[0] = q_next;
+  ws->res[1] = &ws->slack;
+  ws->slack = 0.0;
   return motionc_step(ws->arg, ws->res, ws->iw, ws->w, ws->mem);
 }
 
+double motionc_last_slack(const motionc_workspace* ws) {
+  return ws->slack;
+}
+
 int motionc_run_clip(int n_frames, double dt, double vscale, const double* q0, const double* targets,
-                     double* q_out, int* status) {
+                     double* q_out, int* status, double* slack) {
   int k, failed = 0, nq = motionc_nq();
   const double* q = q0;
   motionc_workspace* ws = motionc_alloc();
@@ -78,6 +85,7 @@ int motionc_run_clip(int n_frames, double dt, double vscale, const double* q0, c
       ++failed;
     }
     if (status) status[k] = bad;
+    if (slack) slack[k] = bad ? 0.0 : ws->slack;
     q = qn;
   }
   motionc_free(ws);

@@ -35,9 +35,13 @@ int motionc_solve_frame(motionc_workspace* ws, const double* q, const double* ta
 /* A whole clip: q_out[k*nq ..] = configuration after frame k, starting from q0.
  * targets has n_frames rows of MOTIONC_TARGET_SIZE values. A frame whose step fails (a QP solver
  * setup failure, a non-finite target or a non-finite result) holds the previous configuration; status[k] (if status is
- * not NULL) is 1 for such frames, else 0. Returns the number of such frames, or -1 when out of memory. */
+ * not NULL) is 1 for such frames, else 0; slack[k] (if not NULL) the collision slack of frame k. Returns the number of such frames, or -1 when out of memory. */
 int motionc_run_clip(int n_frames, double dt, double vscale, const double* q0, const double* targets,
-                     double* q_out, int* status);
+                     double* q_out, int* status, double* slack);
+
+/* The largest slack (m) the last motionc_solve_frame gave a collision constraint: 0 when every
+ * collision pair kept its minimum distance as the velocity damper asks; > 0 only as a last resort. */
+double motionc_last_slack(const motionc_workspace* ws);
 
 /* Root-frame poses of n_frames configurations q (n_frames x nq): per frame 30 values, left wrist
  * position (3), right wrist position (3), left wrist rotation (9), right wrist rotation (9, both
