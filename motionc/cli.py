@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import sys
 from pathlib import Path
 
@@ -13,6 +14,10 @@ from .errors import MotioncError
 from .hqp import QP_BACKENDS, SOLVERS
 
 MAX_LINE = 300
+
+# Offscreen rendering without a display: MuJoCo picks its OpenGL backend when it is first imported.
+if not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
+    os.environ.setdefault("MUJOCO_GL", "egl")
 
 
 def _fail(exc: BaseException) -> None:

@@ -25,6 +25,9 @@ from .errors import MotioncError
 from .robot import SIDES, load_robot
 from .trajectory import read_trajectory
 
+if not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
+    os.environ.setdefault("MUJOCO_GL", "egl")  # before mujoco is imported: offscreen rendering
+
 DEFAULTS = {"joint_limit_tolerance": 1e-9, "penetration_tolerance": 1e-4, "max_task_error": 0.05,
             "max_tracking_error": 0.15, "force_margin": 1.0, "environment_bodies": ["world"]}
 
@@ -300,7 +303,6 @@ def _plots(out: Path, traj, pb: Playback, ach, tgt, T, t_frames):
 
 
 def _video(path: Path, pb: Playback, Q, T, traj, fps: float, progress) -> dict:
-    os.environ.setdefault("MUJOCO_GL", "egl")
     import imageio.v2 as imageio
 
     mj, m, d = pb.mj, pb.m, pb.d

@@ -19,7 +19,7 @@ ROOT = Path(__file__).resolve().parent.parent
 
 
 def cli(*args, cwd=ROOT):
-    env = {**os.environ, "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")}
+    env = {k: v for k, v in os.environ.items() if k != "MUJOCO_GL"}  # as a user runs it
     return subprocess.run([sys.executable, "-m", "motionc.cli", *args], capture_output=True, text=True, cwd=cwd,
                           env=env, timeout=600)
 
