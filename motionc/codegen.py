@@ -105,6 +105,29 @@ class Build:
     seconds: float  # generation + compilation, or the cache lookup
 
 
+def _run_compiler(cmd: list[str], what: str) -> None:
+    p = subprocess.run(cmd, capture_output=True, text=True)
+    if p.returncode != 0:
+        raise MotioncError(f"C compilation of {what} failed: {(p.stderr.strip().splitlines() or ['?'])[0]}")
+
+
+def _build_folder(final: Path, lib: Path, make) -> None:
+    """Run `make(tmp)` in a fresh temporary folder beside `final`, then rename it into place
+    (atomic). If another process got there first, its build is kept and ours discarded."""
+    tmp = Path(tempfile.mkdtemp(prefix=f".{final.name}.", dir=final.parent))
+    try:
+        make(tmp)
+        try:
+            os.rename(tmp, final)
+        except OSError:
+            if not lib.is_file():
+                raise
+            shutil.rmtree(tmp, ignore_errors=True)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+
+
 def cached_build(robot: Robot, opts: SolverOptions) -> Build | None:
     """The cached library for this robot and these options, if it was built before."""
     t0 = time.perf_counter()
@@ -122,27 +145,17 @@ def build(hqp: HQP) -> Build:
     lib = final / LIB_NAME
     if lib.is_file():
         return Build(lib, key, True, time.perf_counter() - t0)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{key}.", dir=root))
-    try:
+
+    def make(tmp: Path) -> None:
         write_sources(hqp, tmp)
         inc, libs = qp_build_inputs(hqp.opts.qpsol)
         cmd = [compiler(), *CFLAGS, *inc, "-o", str(tmp / LIB_NAME), str(tmp / "motionc_step.c"),
                str(tmp / "motionc_clip.c"), *map(str, libs), "-lm"]
-        p = subprocess.run(cmd, capture_output=True, text=True)
-        if p.returncode != 0:
-            first = (p.stderr.strip().splitlines() or ["?"])[0]
-            raise MotioncError(f"C compilation of the generated step failed: {first}")
+        _run_compiler(cmd, "the generated step")
         (tmp / "build.json").write_text(json.dumps({"key": key, "command": cmd, "casadi": ca.__version__,
                                                     "robot": hqp.robot.name, "options": hqp.opts.key()}))
-        try:
-            os.rename(tmp, final)  # atomic; fails if another process got there first
-        except OSError:
-            if not lib.is_file():
-                raise
-            shutil.rmtree(tmp, ignore_errors=True)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
+
+    _build_folder(final, lib, make)
     return Build(lib, key, False, time.perf_counter() - t0)
 
 
@@ -155,21 +168,8 @@ def build_helper(name: str) -> Path:
     lib = final / f"lib{name}.so"
     if lib.is_file():
         return lib
-    tmp = Path(tempfile.mkdtemp(prefix=f".{name}.", dir=final.parent))
-    try:
-        p = subprocess.run([cc, "-O2", "-fPIC", "-shared", "-o", str(tmp / lib.name), str(src)], capture_output=True,
-                           text=True)
-        if p.returncode != 0:
-            raise MotioncError(f"building {name} failed: {(p.stderr.strip().splitlines() or ['?'])[0]}")
-        try:
-            os.rename(tmp, final)
-        except OSError:
-            if not lib.is_file():
-                raise
-            shutil.rmtree(tmp, ignore_errors=True)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
+    _build_folder(final, lib, lambda tmp: _run_compiler(
+        [cc, "-O2", "-fPIC", "-shared", "-o", str(tmp / lib.name), str(src)], name))
     return lib
 
 

@@ -275,12 +275,7 @@ def _plots(out: Path, traj, pb: Playback, ach, tgt, T, t_frames):
         ax.axhline(pb.lower[k], color="r", lw=0.6, ls="--")
         ax.axhline(pb.upper[k], color="r", lw=0.6, ls="--")
         ax.set_ylabel(names[k], fontsize=7)
-    for ax in axs[-1]:
-        ax.set_xlabel("time (s)")
-    fig.suptitle("joint positions (rad) against their limits")
-    fig.tight_layout()
-    fig.savefig(out / "joints.png", dpi=90)
-    plt.close(fig)
+    _save(plt, fig, axs, "joint positions (rad) against their limits", out / "joints.png")
     fig, axs = plt.subplots(4, 4, figsize=(14, 9), sharex=True)
     for r, (s, part) in enumerate([(s, p) for s in SIDES for p in ("wrist", "elbow")]):
         a = ach[f"{s}_{part}_pos"]
@@ -294,11 +289,15 @@ def _plots(out: Path, traj, pb: Playback, ach, tgt, T, t_frames):
         ax.plot(t_frames, np.linalg.norm(a - g, axis=1) * 100, "C3", lw=0.8)
         ax.set_title(f"{s} {part} error (cm)", fontsize=8)
     axs[0, 0].legend(fontsize=7)
+    _save(plt, fig, axs, "task space: target versus achieved (final trajectory, root frame)", out / "tasks.png")
+
+
+def _save(plt, fig, axs, title: str, path: Path) -> None:
     for ax in axs[-1]:
         ax.set_xlabel("time (s)")
-    fig.suptitle("task space: target versus achieved (final trajectory, root frame)")
+    fig.suptitle(title)
     fig.tight_layout()
-    fig.savefig(out / "tasks.png", dpi=90)
+    fig.savefig(path, dpi=90)
     plt.close(fig)
 
 
