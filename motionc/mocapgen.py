@@ -49,7 +49,7 @@ _SKELETON = [
 _END = {"l_foot": (0, -5, 12), "r_foot": (0, -5, 12), "head": (0, 15, 0), "l_hand_tip": (0, -8, 0),
         "r_hand_tip": (0, -8, 0), "l_thumb": (0, -3, 2), "r_thumb": (0, -3, 2)}
 
-MOTIONS = ("box_lift", "ellipse")
+MOTIONS = ("box_lift", "ellipse", "cross_chest")
 
 
 @dataclass(frozen=True)
@@ -138,6 +138,23 @@ def _paths(motion: str, t: np.ndarray, shoulder: dict) -> dict[str, ArmPath]:
                 hand_x = np.broadcast_to(down, (F, 3))
                 hand_y = np.broadcast_to(fwd, (F, 3))
             out[side] = ArmPath(wrist, _unit(swivel), hand_x, hand_y)
+    elif motion == "cross_chest":
+        # both hands sweep across the front of the chest, closer to it than a robot's torso allows
+        # (a clip made to collide: the test of self-collision avoidance)
+        go = _smooth((t - 1.0) / 1.5) - _smooth((t - 3.5) / 1.5)
+        for side, sx, dz in (("left", 1.0, 12.0), ("right", -1.0, 24.0)):
+            S = shoulder[side]
+            hang = S + np.array([0.0, -52.0, 3.0])
+            start = np.array([sx * 24.0, S[1] - dz, 10.0])
+            end = np.array([-sx * 14.0, S[1] - dz, 7.0])
+            reach = _smooth((t - 0.3) / 0.7)
+            path = start[None] + go[:, None] * (end - start)[None]
+            wrist = hang[None] + reach[:, None] * (path - hang[None])
+            swivel = _unit(np.broadcast_to(np.array([sx * 1.0, -0.2, -0.3]), (F, 3)))
+            hand_x = _unit(np.broadcast_to(np.array([-sx * 1.0, 0.0, 0.3]), (F, 3)) * reach[:, None]
+                           + down * (1 - reach[:, None]))
+            hand_y = np.broadcast_to(np.array([0.0, 1.0, 0.0]), (F, 3)) * reach[:, None] + fwd * (1 - reach[:, None])
+            out[side] = ArmPath(wrist, swivel, hand_x, hand_y)
     else:
         raise ValueError(f"unknown motion {motion!r} (one of {', '.join(MOTIONS)})")
     return out
@@ -145,7 +162,7 @@ def _paths(motion: str, t: np.ndarray, shoulder: dict) -> dict[str, ArmPath]:
 
 def generate(motion: str, fps: float = 60.0, duration: float | None = None) -> str:
     """BVH text of a sample clip."""
-    duration = duration or {"box_lift": 9.0, "ellipse": 10.0}[motion]
+    duration = duration or {"box_lift": 9.0, "ellipse": 10.0, "cross_chest": 6.0}[motion]
     F = int(round(duration * fps))
     t = np.arange(F) / fps
     names = [s[0] for s in _SKELETON]

@@ -80,3 +80,17 @@ def test_avoidance_removes_the_collisions_of_a_shared_clip(shared, ruina, tmp_pa
             w = np.concatenate([c.errors[f"{x}_wrist_pos"] for x in ("left", "right")])
             assert w.mean() < 1e-3 and np.percentile(w, 99) < 5e-3
     assert not found[False]["passed"] and found[True]["passed"], found
+
+
+def test_our_colliding_clip_is_clean_with_avoidance(ruina, tmp_path):
+    """mocap/cross_chest.bvh sweeps both hands through the chest: it collides without avoidance and
+    plays back clean with it."""
+    clip = ROOT / "mocap" / "cross_chest.bvh"
+    passed = {}
+    for on in (False, True):
+        c = compile_clip(clip, ruina, SolverOptions.from_robot(ruina, collision=on))
+        s = validate(write_trajectory(tmp_path / f"{on}.h5", to_trajectory(c)))
+        passed[on] = next(ch for ch in s["checks"] if ch["name"] == "self_collision")["passed"]
+        if on:
+            assert c.summary["collision_avoidance"] and np.isfinite(c.solution.q).all()
+    assert passed == {False: False, True: True}
