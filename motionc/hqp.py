@@ -178,7 +178,6 @@ class HQP:
         r = opts.posture_gain * (q_cal - q)
         self.levels = levels
         self.task_fun = ca.Function("tasks", [q, t], [x for lv in levels for x in lv] + [r])
-        self.levels_rows = [int(lv[0].shape[0]) for lv in levels]
         self._qps: dict = {}
         self._build(q, t, r)
 

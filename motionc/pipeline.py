@@ -18,7 +18,7 @@ from . import __version__
 from .bvh import Clip, read_bvh
 from .codegen import stepper
 from .errors import MotioncError
-from .hqp import HQP, SolverOptions, pack_targets
+from .hqp import SolverOptions, pack_targets
 from .metrics import achieved_poses, summarise, tracking_errors
 from .operator import (
     SIDES,
@@ -255,4 +255,4 @@ def to_trajectory(c: Compiled) -> Trajectory:
     return Trajectory(attrs=attrs, datasets=d, summary=dict(c.summary))
 
 
-__all__ = ["Compiled", "compile_clip", "to_trajectory", "parse_frames", "HQP"]
+__all__ = ["Compiled", "compile_clip", "to_trajectory", "parse_frames"]

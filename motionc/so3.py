@@ -34,12 +34,6 @@ def exp(w: np.ndarray) -> np.ndarray:
     return np.eye(3) + a * K + b * (K @ K)
 
 
-def slerp(R0: np.ndarray, R1: np.ndarray, s: np.ndarray) -> np.ndarray:
-    """Rotations from R0 (3,3) to R1 (3,3) at fractions s (K,) -> (K, 3, 3)."""
-    w = log(R0.T @ R1)
-    return R0 @ exp(np.asarray(s)[:, None] * w)
-
-
 def axis_rotation(axis: int, angle: np.ndarray) -> np.ndarray:
     """(..., 3, 3) rotations about coordinate axis 0/1/2 by `angle` (rad)."""
     angle = np.asarray(angle, dtype=float)
