@@ -18,7 +18,6 @@ from pathlib import Path
 
 import numpy as np
 
-from motionc import so3
 from motionc.codegen import CompiledStepper, InterpretedStepper
 from motionc.hqp import SOLVERS, SolverOptions, pack_targets
 from motionc.metrics import achieved_poses, tracking_errors
@@ -65,7 +64,6 @@ def _world_targets(robot, targets, k):
 
 def run_pink(robot, targets, q0, dt, vs_weights):
     import pink
-    import pinocchio as pin
     from pink.tasks import FrameTask
 
     model = robot.model.copy()
@@ -93,7 +91,7 @@ def run_pink(robot, targets, q0, dt, vs_weights):
             Q[k] = conf.q
         return Q.copy()
 
-    return loop, pin
+    return loop
 
 
 def _mink_model(robot, tmp: Path):
@@ -175,7 +173,7 @@ def compare_clip(robot, clip: Path, repeats: int = 3, peers: bool = True) -> dic
         weights = (base.orientation_weight, base.elbow_weight)
         stepper = CompiledStepper(robot, base)
         try:
-            loop, _ = run_pink(robot, targets, q0, dt, weights)
+            loop = run_pink(robot, targets, q0, dt, weights)
             t_p, Q = _time(loop, 1)
             rows["pink"] = {**_errors(robot, stepper, Q, targets), "us_per_frame_compiled": t_p / N * 1e6}
         except ImportError as exc:
@@ -236,4 +234,3 @@ def charts(results: list[dict], out: Path) -> list[Path]:
     return files
 
 
-__all__ = ["compare_clip", "markdown", "charts", "so3"]
