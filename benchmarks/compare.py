@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from motionc.codegen import CompiledStepper, InterpretedStepper
-from motionc.hqp import SOLVERS, SolverOptions, pack_targets
+from motionc.hqp import SOLVERS, SolverOptions
 from motionc.metrics import achieved_poses, tracking_errors
 from motionc.pipeline import compile_clip
 from motionc.robot import SIDES
@@ -157,7 +157,7 @@ def compare_clip(robot, clip: Path, repeats: int = 3, peers: bool = True) -> dic
     base = SolverOptions.from_robot(robot)
     ref = compile_clip(clip, robot, base)
     targets = ref.targets
-    T = pack_targets(targets.wrist_pos, targets.wrist_rot, targets.elbow_pos)
+    T = targets.packed()
     q0, dt, N = ref.solution.q_start, ref.clip.frame_time, T.shape[0]
     rows = {}
     for solver in SOLVERS:

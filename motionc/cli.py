@@ -235,7 +235,7 @@ def view(file):
 def codegen(robot_spec, output, solver, qpsol, clip, force):
     """Write an embeddable C library of the HQP step (sources, CMakeLists.txt, example, README)."""
     from .codegen import TARGET_COLUMNS, write_bundle, write_csv
-    from .hqp import HQP, SolverOptions, pack_targets
+    from .hqp import HQP, SolverOptions
     from .robot import load_robot
 
     robot = load_robot(robot_spec)
@@ -250,7 +250,7 @@ def codegen(robot_spec, output, solver, qpsol, clip, force):
         from .pipeline import compile_clip
 
         c = compile_clip(clip, robot, opts)
-        T = pack_targets(c.targets.wrist_pos, c.targets.wrist_rot, c.targets.elbow_pos)
+        T = c.targets.packed()
         write_csv(output / "targets.csv", TARGET_COLUMNS, T)
         write_csv(output / "q0.csv", list(robot.joint_names), c.solution.q_start)
         write_csv(output / "expected_q.csv", list(robot.joint_names), c.solution.q)

@@ -18,7 +18,7 @@ from . import __version__
 from .bvh import Clip, read_bvh
 from .codegen import stepper
 from .errors import MotioncError
-from .hqp import SolverOptions, pack_targets
+from .hqp import SolverOptions
 from .metrics import achieved_poses, summarise, tracking_errors
 from .operator import (
     SIDES,
@@ -29,7 +29,7 @@ from .operator import (
     load_joint_map,
     operator_keypoints,
 )
-from .retarget import RobotTargets, retarget, robot_workspace
+from .retarget import RobotTargets, ease_elbow_targets, retarget, robot_workspace
 from .robot import Robot
 from .smooth import Smoothed, fd_derivatives, smooth
 from .solve import IKSolution, solve_clip, static_ik
@@ -42,6 +42,7 @@ STATUS_UNREACHABLE = 4  # the robot could not reach the targets: replaced by the
 STATUS_STEP_FAILED = 8  # the HQP step failed (QP setup, non-finite result): the configuration was held
 STATUS_AT_LIMIT = 16  # a joint is at its position limit
 STATUS_SLACK = 32  # a collision constraint needed its slack of last resort
+STATUS_ELBOW_EASED = 64  # the elbow target was eased towards the wrist-only solution (wrist first)
 
 
 @dataclass
@@ -114,7 +115,7 @@ def compile_clip(clip_path: str | Path, robot: Robot, options: SolverOptions, fr
     targets = retarget(kp, robot, ws)
     t_ret = time.perf_counter()
     st = stepper(robot, options, backend)
-    T = pack_targets(targets.wrist_pos, targets.wrist_rot, targets.elbow_pos)
+    T = targets.packed()
     t_build = time.perf_counter()
     if on_start:
         on_start(T.shape[0])
@@ -124,7 +125,8 @@ def compile_clip(clip_path: str | Path, robot: Robot, options: SolverOptions, fr
     # Reachability: frames tracked worse than `reach_tol` get a static IK (no velocity limits) from
     # where the tracker was; if even that cannot reach the wrist targets, the robot cannot, and those
     # targets are replaced by the nearest pose it reaches (clamped), and the clip is tracked again.
-    tol = float(robot.config.get("retarget", {}).get("reach_tol", 1e-3))
+    rcfg = robot.config.get("retarget", {})
+    tol = float(rcfg.get("reach_tol", 1e-3))
     bad = np.flatnonzero(np.max([err[f"{s}_wrist_pos"] for s in SIDES], axis=0) > tol)
     n_unreachable = 0
     if bad.size:
@@ -146,12 +148,19 @@ def compile_clip(clip_path: str | Path, robot: Robot, options: SolverOptions, fr
             clamped[idx] = True
             targets = replace(targets, wrist_pos=wp, wrist_rot=wr, clamped=clamped)
             n_unreachable = int(idx.size)
-            T = pack_targets(targets.wrist_pos, targets.wrist_rot, targets.elbow_pos)
+            T = targets.packed()
             sol = solve_clip(st, T, clip.frame_time, None)
             ach = achieved_poses(st, sol.q)
             err = tracking_errors(ach, targets)
             notes.append(f"{n_unreachable} frame(s) had wrist targets the robot could not reach from its "
                          "tracked configuration, even without velocity limits; clamped to the nearest pose reached")
+    eased = np.zeros(len(kp.frames), dtype=bool)
+    if options.solver != "qp" and rcfg.get("wrist_first", True):
+        targets, sol, ach, err, eased = _wrist_first(robot, options, backend, st, targets, sol, err,
+                                                     clip.frame_time, rcfg)
+        if eased.any():
+            notes.append(f"{int(eased.sum())} frame(s): elbow targets eased towards the wrist-only solution, "
+                         "where following the elbow cost wrist accuracy (here or a few frames later)")
     t_solve = time.perf_counter()
     if not np.all(np.isfinite(sol.q)):  # cannot happen: failed steps hold the configuration
         raise MotioncError("solver produced non-finite joint positions", clip.path)
@@ -163,7 +172,8 @@ def compile_clip(clip_path: str | Path, robot: Robot, options: SolverOptions, fr
     status = ((targets.clamped & ~unreachable_mask) * STATUS_CLAMPED
               + (targets.rate_limited | targets.bend_limited) * STATUS_REPAIRED
               + unreachable_mask * STATUS_UNREACHABLE + sol.failed * STATUS_STEP_FAILED
-              + at_limit * STATUS_AT_LIMIT + (sol.slack > 1e-6) * STATUS_SLACK).astype(np.uint8)
+              + at_limit * STATUS_AT_LIMIT + (sol.slack > 1e-6) * STATUS_SLACK
+              + eased * STATUS_ELBOW_EASED).astype(np.uint8)
     summ = summarise(err, sol.q, robot)
     n = len(kp.frames)
     summ.update({
@@ -172,6 +182,7 @@ def compile_clip(clip_path: str | Path, robot: Robot, options: SolverOptions, fr
         "frames_bend_limited": int(targets.bend_limited.sum()),
         "frames_unreachable": n_unreachable,
         "frames_step_failed": int(sol.failed.sum()),
+        "frames_elbow_eased": int(eased.sum()),
         "collision_avoidance": bool(options.collision),
         "frames_collision_slack": int((sol.slack > 1e-6).sum()), "collision_slack_max_m": float(sol.slack.max()),
         "solve_time_s": t_solve - t_build, "solve_time_per_frame_s": (t_solve - t_build) / n,
@@ -205,6 +216,99 @@ def compile_clip(clip_path: str | Path, robot: Robot, options: SolverOptions, fr
                     sm, codegen_info, status)
 
 
+def _wrist_errors(err: dict) -> tuple[np.ndarray, np.ndarray]:
+    """Per side (2, N): wrist position error (m) and orientation error (rad)."""
+    return (np.stack([err[f"{s}_wrist_pos"] for s in SIDES]), np.stack([err[f"{s}_wrist_rot"] for s in SIDES]))
+
+
+def _wrist_first(robot: Robot, options: SolverOptions, backend: str, st, targets: RobotTargets,
+                 sol: IKSolution, err: dict, frame_time: float, rcfg: dict):
+    """Strict priority across frames. The elbow level lives in the wrist level's null space at every
+    frame, but it can lead an arm where, some frames later, joint position and velocity limits cost
+    wrist accuracy that the wrist-only solver keeps. This tool sees the whole clip, so it looks ahead:
+    when a wrist is tracked worse than `wrist_first_abs` m / `wrist_first_abs_rot` rad somewhere, it
+    runs the wrist-only QP from the same start; around each stretch of frames where ours tracks a
+    wrist worse than that (by `wrist_first_tol` m or `wrist_first_rot_tol` rad), it eases that side's
+    elbow target towards the wrist-only solution's elbow, from `wrist_first_lead` s before (then twice,
+    four times that), and keeps the easing only if the wrist error from there to the end drops.
+    Returns (targets, solution, achieved, errors, eased mask); errors stay against the retargeted
+    elbow (`targets.elbow_pos`), the eased ones are `targets.elbow_tracked`."""
+    tol_p = float(rcfg.get("wrist_first_tol", 1e-4))
+    tol_r = float(rcfg.get("wrist_first_rot_tol", 1e-3))
+    lead_s = float(rcfg.get("wrist_first_lead", 0.2))
+    N = len(sol.q)
+    eased = np.zeros(N, dtype=bool)
+    ep, er = _wrist_errors(err)
+    ach = achieved_poses(st, sol.q)
+    if ep.max() <= float(rcfg.get("wrist_first_abs", 1e-4)) and \
+            er.max() <= float(rcfg.get("wrist_first_abs_rot", 1e-3)):
+        return targets, sol, ach, err, eased
+    qp = stepper(robot, replace(options, solver="qp"), backend)
+    Q_qp = qp.run(sol.q_start, targets.packed(), frame_time)
+    ach_qp = achieved_poses(qp, Q_qp)
+    ep_qp, er_qp = _wrist_errors(tracking_errors(ach_qp, targets))
+    w_rot = options.orientation_weight
+    worse = (ep > ep_qp + tol_p) | (er > er_qp + tol_r)  # (2, N)
+    any_worse = worse.any(axis=0)
+    elbow = {s: (targets.elbow_tracked or targets.elbow_pos)[s].copy() for s in SIDES}
+    Q = sol.q.copy()
+    failed, slack = sol.failed.copy(), sol.slack.copy()
+    k = 0
+    while True:
+        bad = np.flatnonzero(any_worse[k:])
+        if not bad.size:
+            break
+        k0 = k + int(bad[0])
+        # the stretch: flagged frames closer than the lead to one another
+        lead = max(1, int(round(lead_s / frame_time)))
+        k1 = k0
+        while k1 + 1 < N and any_worse[k1 + 1:min(N, k1 + 1 + lead)].any():
+            k1 += 1 + int(np.argmax(any_worse[k1 + 1:min(N, k1 + 1 + lead)]))
+        for r in range(3):
+            L = lead * 2**r
+            a = max(0, k0 - 2 * L)
+            base_cost = float(np.sum(ep[:, a:] + w_rot * er[:, a:]))
+            mask = np.zeros((2, N), dtype=bool)
+            mask[:, k0:k1 + 1] = worse[:, k0:k1 + 1]
+            trial = {}
+            changed_any = np.zeros(N, dtype=bool)
+            for i, s in enumerate(SIDES):
+                trial[s], changed = ease_elbow_targets(elbow[s], ach_qp[f"{s}_elbow_pos"], mask[i], L, L)
+                changed_any |= changed
+            new = replace(targets, elbow_tracked=trial)
+            q_from = Q[a - 1] if a else sol.q_start
+            Qn = Q.copy()
+            Qn[a:] = st.run(q_from, new.packed()[a:], frame_time)
+            e_new = tracking_errors(achieved_poses(st, Qn[a:]), _frames(new, slice(a, N)))
+            ep_n, er_n = _wrist_errors(e_new)
+            cost = float(np.sum(ep_n + w_rot * er_n))
+            if cost < base_cost - 1e-12:
+                elbow, Q = trial, Qn
+                failed[a:], slack[a:] = st.last_failed, st.last_slack
+                ep[:, a:], er[:, a:] = ep_n, er_n
+                eased |= changed_any
+                worse = (ep > ep_qp + tol_p) | (er > er_qp + tol_r)
+                any_worse = worse.any(axis=0)
+                break
+        k = k1 + 1
+        if k >= N:
+            break
+    if not eased.any():
+        return targets, sol, ach, err, eased
+    targets = replace(targets, elbow_tracked=elbow)
+    sol = IKSolution(Q, sol.q_start, sol.start_error, failed, slack)
+    ach = achieved_poses(st, Q)
+    return targets, sol, ach, tracking_errors(ach, targets), eased
+
+
+def _frames(t: RobotTargets, sl: slice) -> RobotTargets:
+    """The targets of frames `sl`."""
+    def cut(d):
+        return None if d is None else {s: v[sl] for s, v in d.items()}
+    return RobotTargets(cut(t.wrist_pos), cut(t.wrist_rot), cut(t.elbow_pos), t.clamped[sl], t.rate_limited[sl],
+                        t.bend_limited[sl], cut(t.elbow_tracked))
+
+
 def to_trajectory(c: Compiled) -> Trajectory:
     """The file image of a compiled clip (docs/trajectory-format.md)."""
     r = c.robot
@@ -223,6 +327,7 @@ def to_trajectory(c: Compiled) -> Trajectory:
         d[f"targets/{s}_wrist_pos"] = c.targets.wrist_pos[s]
         d[f"targets/{s}_wrist_rot"] = c.targets.wrist_rot[s]
         d[f"targets/{s}_elbow_pos"] = c.targets.elbow_pos[s]
+        d[f"targets/{s}_elbow_tracked"] = (c.targets.elbow_tracked or c.targets.elbow_pos)[s]
         for k in ("wrist_pos", "wrist_rot", "elbow_pos"):
             d[f"ik/errors/{s}_{k}"] = c.errors[f"{s}_{k}"]
     if c.smoothed is not None:

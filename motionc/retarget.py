@@ -61,6 +61,7 @@ class ArmWorkspace:
     reach_min: float  # shoulder-to-wrist distance, sampled min
     reach_max: float
     upper_arm: float  # shoulder-to-elbow distance (mean over samples)
+    forearm: float  # elbow-to-wrist distance (mean over samples)
     shoulder: np.ndarray  # (3,) shoulder frame position at calibration
     wrist_cal: np.ndarray  # (3,) wrist position in the calibration pose (U_s of the wrist)
     elbow_cal: np.ndarray  # (3,) elbow position in the calibration pose (U_s of the elbow)
@@ -77,6 +78,14 @@ class RobotTargets:
     clamped: np.ndarray  # (N,) bool, a wrist target of this frame had to be clamped
     rate_limited: np.ndarray  # (N,) bool, a wrist orientation of this frame was rate-limited
     bend_limited: np.ndarray  # (N,) bool, a hand bent too far against the forearm was swung back
+    elbow_tracked: dict[str, np.ndarray] | None = None  # (N, 3) m, when the solver tracked other elbow
+    # targets than `elbow_pos` (eased where the elbow cost wrist accuracy); errors are against elbow_pos
+
+    def packed(self) -> np.ndarray:
+        """(N, 30) per-frame target vectors of what the solver tracks (hqp.N_TARGET layout)."""
+        from .hqp import pack_targets
+
+        return pack_targets(self.wrist_pos, self.wrist_rot, self.elbow_tracked or self.elbow_pos)
 
 
 def _root_frame_function(robot: Robot) -> ca.Function:
@@ -100,7 +109,7 @@ def robot_workspace(robot: Robot, samples: int | None = None, seed: int | None =
     samples = int(samples if samples is not None else ws.get("samples", 12000))
     seed = int(seed if seed is not None else ws.get("seed", 0))
     shrink = float(ws.get("shrink", 0.05))
-    key = hashlib.sha256(f"{robot.fingerprint()}|{samples}|{seed}|{shrink}|v3".encode()).hexdigest()[:24]
+    key = hashlib.sha256(f"{robot.fingerprint()}|{samples}|{seed}|{shrink}|v4".encode()).hexdigest()[:24]
     path = cache_dir("workspace") / f"{robot.name}-{key}.npz"
     if path.is_file():
         try:
@@ -126,7 +135,8 @@ def robot_workspace(robot: Robot, samples: int | None = None, seed: int | None =
         emin, emax = box(el)
         reach = np.linalg.norm(wr - sh, axis=1)
         result[s] = ArmWorkspace(wmin, wmax, emin, emax, float(reach.min()), float(reach.max()),
-                                 float(np.linalg.norm(el - sh, axis=1).mean()), cal[4 * i].ravel(),
+                                 float(np.linalg.norm(el - sh, axis=1).mean()),
+                                 float(np.linalg.norm(wr - el, axis=1).mean()), cal[4 * i].ravel(),
                                  cal[4 * i + 2].ravel(), cal[4 * i + 1].ravel(), cal[4 * i + 3])
     buf = io.BytesIO()
     np.savez(buf, **{f"{s}_{k}": np.asarray(getattr(result[s], k)) for s in SIDES
@@ -150,6 +160,43 @@ def _shell_clamp(p: np.ndarray, centre: np.ndarray, rmin: float, rmax: float) ->
     r = np.linalg.norm(v, axis=1, keepdims=True)
     rc = np.clip(r, rmin, rmax)
     return centre + v * (rc / np.maximum(r, 1e-12))
+
+
+def swivel_project(elbow: np.ndarray, shoulder: np.ndarray, wrist: np.ndarray, upper_arm: float,
+                   forearm: float) -> np.ndarray:
+    """Elbow targets (N, 3) moved to the nearest point of the circle of elbows an arm with these link
+    lengths (m) can have with its wrist at `wrist` (N, 3): the swivel circle about the shoulder-wrist
+    line. Where the target lies on that line (no nearest point), it is left as it is."""
+    sw = wrist - shoulder
+    d = np.maximum(np.linalg.norm(sw, axis=1, keepdims=True), 1e-9)
+    u = sw / d
+    a = np.clip((upper_arm**2 - forearm**2 + d**2) / (2 * d), -upper_arm, upper_arm)
+    r = np.sqrt(np.maximum(upper_arm**2 - a**2, 0.0))
+    c = shoulder + a * u
+    v = elbow - c
+    v -= np.sum(v * u, axis=1, keepdims=True) * u
+    nv = np.linalg.norm(v, axis=1, keepdims=True)
+    ok = nv[:, 0] > 1e-6
+    out = elbow.copy()
+    out[ok] = (c + r * v / np.maximum(nv, 1e-12))[ok]
+    return out
+
+
+def ease_elbow_targets(elbow: np.ndarray, reference: np.ndarray, worse: np.ndarray, lead: int,
+                       ramp: int) -> tuple[np.ndarray, np.ndarray]:
+    """Blend elbow targets (N, 3) towards `reference` (N, 3) around the frames flagged in `worse` (N,):
+    fully from `lead` frames before each flagged frame to 2 frames after it, with cosine ramps of `ramp`
+    frames on either side. Returns the new targets and the mask of frames that changed."""
+    N = len(elbow)
+    beta = np.zeros(N)
+    j = np.arange(N)
+    for k in np.flatnonzero(worse):
+        a, b = k - lead, k + 2
+        d = np.where(j < a, a - j, np.where(j > b, j - b, 0))
+        w = np.where(d == 0, 1.0, np.where(d < ramp, 0.5 * (1 + np.cos(np.pi * d / max(ramp, 1))), 0.0))
+        beta = np.maximum(beta, w)
+    out = elbow + beta[:, None] * (reference - elbow)
+    return out, beta > 0
 
 
 def limit_bend(R_hand: np.ndarray, forearm: np.ndarray, max_bend: float) -> tuple[np.ndarray, np.ndarray]:
@@ -249,7 +296,7 @@ def retarget(kp: OperatorKeypoints, robot: Robot, workspace: dict[str, ArmWorksp
                 clamped |= np.linalg.norm(Uc - U, axis=1) > 1e-9
                 wrist_pos[s] = Uc
             else:
-                elbow_pos[s] = _shell_clamp(Uc, ws.shoulder, ws.upper_arm, ws.upper_arm)
+                elbow_pos[s] = swivel_project(Uc, ws.shoulder, wrist_pos[s], ws.upper_arm, ws.forearm)
         R_HU = R_HAND_HANGING.T @ ws.wrist_rot_cal
         R_h, bent = limit_bend(kp.wrist_rot[s], kp.wrist_pos[s] - kp.elbow_pos[s], max_bend)
         wrist_rot[s], changed = rate_limit_rotations(R_h @ R_HU, max_w * dt)
