@@ -35,6 +35,7 @@ class CollisionConfig:
     pairs: list[tuple[Capsule, Capsule, float]]  # (capsule, capsule, d_safe m)
     d_influence: float  # m
     xi: float  # m/s
+    max_rows: int = 3  # per arm, an iteration carries only the rows within influence: up to 3 (or 6), else all
 
 
 def load_collision(robot: Robot) -> CollisionConfig | None:
@@ -77,41 +78,92 @@ def load_collision(robot: Robot) -> CollisionConfig | None:
         if len(p) not in (2, 3):
             raise MotioncError("each collision pair is [geom, geom] or [geom, geom, d_safe]", robot.config_file)
         pairs.append((capsule(p[0]), capsule(p[1]), float(p[2]) if len(p) == 3 else d_safe))
-    return CollisionConfig(pairs, float(cfg.get("d_influence", 0.05)), float(cfg.get("xi", 0.5)))
+    return CollisionConfig(pairs, float(cfg.get("d_influence", 0.05)), float(cfg.get("xi", 0.5)),
+                           int(cfg.get("max_rows", 3)))
 
 
 def segment_distance(A, B, C, D) -> ca.SX:
-    """Distance between segments AB and CD (SX, 3-vectors), clamped closest points (Ericson 5.1.9);
-    parallel or degenerate segments are handled with small regularisers, so it is branch-light and
-    code-generates."""
-    eps = 1e-12
-    d1, d2, r = B - A, D - C, A - C
-    a, e, f = ca.dot(d1, d1), ca.dot(d2, d2), ca.dot(d2, r)
-    c, b = ca.dot(d1, r), ca.dot(d1, d2)
-    denom = a * e - b * b
-    s = ca.if_else(denom > eps, ca.fmin(ca.fmax((b * f - c * e) / (denom + eps), 0), 1), 0)
-    t = (b * s + f) / (e + eps)
-    s_lo = ca.fmin(ca.fmax(-c / (a + eps), 0), 1)
-    s_hi = ca.fmin(ca.fmax((b - c) / (a + eps), 0), 1)
-    s = ca.if_else(t < 0, s_lo, ca.if_else(t > 1, s_hi, s))
-    t = ca.fmin(ca.fmax(t, 0), 1)
-    # CD degenerate (a sphere): the closest point of AB to C
-    s = ca.if_else(e <= eps, s_lo, s)
-    t = ca.if_else(e <= eps, 0, t)
-    v = (A + s * d1) - (C + t * d2)
+    """Distance between segments AB and CD (SX, 3-vectors); see `closest_points`."""
+    P, Q = closest_points(A, B, C, D)
+    v = P - Q
     return ca.sqrt(ca.dot(v, v) + 1e-16)
 
 
+def _clamp01(x):
+    return ca.if_else(x < 0, 0, ca.if_else(x > 1, 1, x))
+
+
+def closest_points(A, B, C, D, len2_ab: float | None = None, len2_cd: float | None = None) -> tuple[ca.SX, ca.SX]:
+    """Closest points of segments AB and CD (SX, 3-vectors), clamped (Ericson 5.1.9); parallel or
+    degenerate segments are handled with small regularisers, so it is branch-light and
+    code-generates. `len2_ab`, `len2_cd`: the segments' squared lengths (m^2) when known (rigid
+    capsules): constants then, and a zero length (a sphere) is a case decided here, not in the code."""
+    eps = 1e-12
+    d1, d2, r = B - A, D - C, A - C
+    a = ca.dot(d1, d1) if len2_ab is None else len2_ab
+    e = ca.dot(d2, d2) if len2_cd is None else len2_cd
+    f, c = ca.dot(d2, r), ca.dot(d1, r)
+    if len2_ab is not None and len2_cd is not None and (a <= eps or e <= eps):
+        if a <= eps and e <= eps:  # two spheres
+            return A, C
+        if e <= eps:  # CD is a point: the closest point of AB to C
+            return A + _clamp01(-c * (1 / a)) * d1, C
+        return A, C + _clamp01(f * (1 / e)) * d2  # AB is a point
+    b = ca.dot(d1, d2)
+    inv_a, inv_e = 1 / (a + eps), 1 / (e + eps)
+    denom = a * e - b * b
+    s = ca.if_else(denom > eps, _clamp01((b * f - c * e) / (denom + eps)), 0)
+    t = (b * s + f) * inv_e
+    s_lo = _clamp01(-c * inv_a)
+    s_hi = _clamp01((b - c) * inv_a)
+    s = ca.if_else(t < 0, s_lo, ca.if_else(t > 1, s_hi, s))
+    t = _clamp01(t)
+    if len2_cd is None:  # CD degenerate (a sphere): the closest point of AB to C
+        s = ca.if_else(e <= eps, s_lo, s)
+        t = ca.if_else(e <= eps, 0, t)
+    return A + s * d1, C + t * d2
+
+
 def distances(kin: SymbolicKinematics, cc: CollisionConfig) -> tuple[ca.SX, np.ndarray]:
-    """(m,) SX surface distances of the pairs (world frame), and their d_safe."""
-    poses = {}
-    out = []
-    for ca_, cb, _ in cc.pairs:
-        pts = []
-        for cap in (ca_, cb):
+    """(P,) SX surface distances of the pairs (m), and their d_safe."""
+    d, _, _ = distance_rows(kin, cc)
+    return d, np.array([p[2] for p in cc.pairs])
+
+
+def distance_rows(kin: SymbolicKinematics, cc: CollisionConfig) -> tuple[ca.SX, ca.SX, ca.SX]:
+    """Per pair: the surface distance d (P,) in m, its gradient with respect to the joints (P, nv),
+    and a cheap lower bound of d (P,) from the capsules' bounding spheres.
+
+    The gradient is n^T (J_pa - J_pb), n the unit vector between the closest points p_a, p_b and J
+    their point Jacobians: the envelope theorem (the closest points' own motion along the segments
+    does not change d to first order), a fraction of the cost of differentiating the clamped
+    closest-point computation."""
+    poses, ends = {}, {}
+
+    def world(cap: Capsule):
+        """World segment ends and centre of a capsule (computed once per capsule)."""
+        if cap.name not in ends:
             if cap.frame not in poses:
                 poses[cap.frame] = kin.frame(cap.frame)
             fp = poses[cap.frame]
-            pts += [fp.p + ca.mtimes(fp.R, ca.DM(cap.a)), fp.p + ca.mtimes(fp.R, ca.DM(cap.b))]
-        out.append(segment_distance(*pts) - ca_.radius - cb.radius)
-    return ca.vertcat(*out), np.array([p[2] for p in cc.pairs])
+            ends[cap.name] = [fp.p + ca.mtimes(fp.R, ca.DM(x)) for x in (cap.a, cap.b, 0.5 * (cap.a + cap.b))]
+        return ends[cap.name]
+
+    def along(cap: Capsule, p, n):
+        """n^T J_p for the point p moving with the capsule's frame: n^T Jv + (r x n)^T Jw, r = p - origin."""
+        fp = poses[cap.frame]
+        return ca.mtimes(n.T, fp.J[0:3, :]) + ca.mtimes(ca.cross(p - fp.p, n).T, fp.J[3:6, :])
+
+    d, rows, bound = [], [], []
+    for ca_, cb, _ in cc.pairs:
+        (A, B, c1), (C, D, c2) = world(ca_), world(cb)
+        P, Q = closest_points(A, B, C, D, *(float(np.sum((x.b - x.a) ** 2)) for x in (ca_, cb)))
+        v = P - Q
+        dist = ca.sqrt(ca.dot(v, v) + 1e-16)
+        n = v * (1 / dist)
+        d.append(dist - ca_.radius - cb.radius)
+        rows.append(along(ca_, P, n) - along(cb, Q, n))
+        c = c1 - c2
+        reach = sum(0.5 * float(np.linalg.norm(x.b - x.a)) + x.radius for x in (ca_, cb))
+        bound.append(ca.sqrt(ca.dot(c, c)) - reach)
+    return ca.vertcat(*d), ca.vertcat(*rows), ca.vertcat(*bound)

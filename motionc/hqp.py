@@ -83,6 +83,31 @@ def null_space_basis(A: ca.SX) -> ca.SX:
     return Q[:, m:]
 
 
+def null_space_basis_blocks(A: ca.SX, blocks: list[list[int]]) -> tuple[ca.SX, list[list[int]]]:
+    """`null_space_basis` per column block of A when every row of A touches one block only
+    (structurally): block-diagonal, so the levels below split per block as level 1 does. Returns
+    the basis (k, k - m) and, per block, the indices of its basis columns. Falls back to one block."""
+    m, k = A.shape
+    owner = []
+    for i in range(m):
+        bs = {b for b, idx in enumerate(blocks) for j in idx if not A[i, j].is_zero()}
+        if len(bs) != 1:
+            return null_space_basis(A), [list(range(k - m))]
+        owner.append(bs.pop())
+    cols, c0 = [], 0
+    N = ca.SX(k, k - m)
+    for b, idx in enumerate(blocks):
+        rows = [i for i in range(m) if owner[i] == b]
+        if len(rows) >= len(idx):
+            return null_space_basis(A), [list(range(k - m))]
+        Nb = null_space_basis(A[rows, idx]) if rows else ca.SX.eye(len(idx))
+        kb = Nb.shape[1]
+        N[idx, c0:c0 + kb] = Nb
+        cols.append(list(range(c0, c0 + kb)))
+        c0 += kb
+    return N, cols
+
+
 def rotation_error(R_target: ca.SX, R: ca.SX) -> ca.SX:
     """Angular error (rad, world/root axes) rotating R onto R_target: log(R_target R^T) as a vector."""
     E = ca.mtimes(R_target, R.T)
@@ -251,6 +276,152 @@ class HQP:
             comps.append(sorted(comp))
         return comps
 
+    @staticmethod
+    def _compact(active: ca.SX, K: int, candidates: list[int]) -> ca.SX:
+        """(K,) indices of the first K true entries of `active` (P,) among `candidates`, in order;
+        slots beyond the count hold P (a padding row). Prefix counts, then one-hot sums: branch-free,
+        so it code-generates."""
+        P = active.shape[0]
+        count, idx = 0, [P] * K
+        for i in candidates:
+            count = count + active[i]
+            for k in range(K):
+                idx[k] = idx[k] + (i - P) * active[i] * (count == k + 1)
+        return ca.vertcat(*idx)
+
+    def _iteration(self, n_c: int, post_levels: list, split: bool = False) -> ca.Function:
+        """One solver iteration as an MX Function (q, t, q0, dt, vscale, slack, *pre(q, t, q0, dt,
+        vscale)[, J_d, lb_d]) -> (q_next, slack): given `pre`'s SX quantities at q, level 1's QP, the
+        lower levels, then the projection onto the box. With n_c collision rows J_d dq >= lb_d
+        (linearised at q, where the iteration starts).
+        `split`: instead, per block of level 1 (one per arm), n_c rows on that block's joints
+        (inputs J_d_b (n_c, block size), lb_d_b, for each block), and every level is one QP per block."""
+        o, n, lam = self.opts, self.n, self.opts.damping
+        qk = ca.MX.sym("q", n)
+        tm = ca.MX.sym("t", N_TARGET)
+        qm = ca.MX.sym("q0", n)
+        dtm = ca.MX.sym("dt")
+        vsm = ca.MX.sym("vscale")
+        slack_in = ca.MX.sym("slack")
+        slack = slack_in
+        rho = o.slack_weight
+        out = [ca.MX.sym(f"pre{i}", self.pre.sparsity_out(i)) for i in range(self.pre.n_out())]
+        H, g, lbm, ubm = out[0], out[1], out[2], out[3]
+        extra_in = []
+        if n_c and split:
+            blocks = self._blocks
+            rows_b = [(ca.MX.sym(f"Jd{b}", n_c, len(idx)), ca.MX.sym(f"lbd{b}", n_c)) for b, idx in enumerate(blocks)]
+            extra_in = [x for r in rows_b for x in r]
+            dq_parts, Jd, lbd, w1 = [None] * n, ca.MX(len(blocks) * n_c, n), [], ca.MX(0)
+            for b, (idx, (Jb, lb0)) in enumerate(zip(blocks, rows_b, strict=True)):
+                lbb = lb0
+                k = len(idx)
+                x = self._qp(f"level1c_b{b}", k + 1, n_c)(
+                    h=ca.diagcat(H[idx, idx], ca.MX(rho)), g=ca.vertcat(g[idx], 0), lbx=ca.vertcat(lbm[idx], 0),
+                    ubx=ca.vertcat(ubm[idx], ca.inf), a=ca.horzcat(Jb, ca.MX.ones(n_c)), lba=lbb,
+                    uba=ca.inf * ca.DM.ones(n_c))["x"]
+                for i, j in enumerate(idx):
+                    dq_parts[j] = x[i]
+                w1 = ca.fmax(w1, x[k])
+                Jd[b * n_c:(b + 1) * n_c, idx] = Jb
+                lbd.append(lb0)
+            dq = ca.vertcat(*dq_parts)
+            lbd = ca.vertcat(*lbd)
+            n_c = len(blocks) * n_c
+            slack = ca.fmax(slack, w1)
+        elif n_c:
+            Jd, lb0 = ca.MX.sym("Jd", n_c, n), ca.MX.sym("lbd", n_c)
+            extra_in = [Jd, lb0]
+            lbd = lb0
+            x = self._qp("level1c", n + 1, n_c)(
+                h=ca.diagcat(H, ca.MX(rho)), g=ca.vertcat(g, 0), lbx=ca.vertcat(lbm, 0),
+                ubx=ca.vertcat(ubm, ca.inf), a=ca.horzcat(Jd, ca.MX.ones(n_c)), lba=lbd,
+                uba=ca.inf * ca.DM.ones(n_c))["x"]
+            dq, w1 = x[:n], ca.fmax(x[n], 0)
+            slack = ca.fmax(slack, w1)
+        else:
+            dq = self._box_qp("level1" if o.solver != "wqp" else "wqp", H, g, lbm, ubm)
+        if o.solver == "hqp-nullspace":
+            for i, k in enumerate(post_levels):
+                N, H2, BJ, Be, Nr = out[4 + 5 * i: 9 + 5 * i]
+                g2 = ca.mtimes(BJ, dq) - Be - lam * (Nr - ca.mtimes(N.T, dq))
+                inf = ca.inf * ca.DM.ones(k)
+                # u = 0 must stay feasible although dq meets its bounds only to the solver's
+                # tolerance (daqp reports "infeasible" for a 1e-16 overshoot otherwise)
+                ublocks = self._ublocks[i] if (split or not n_c) else None
+                if ublocks:
+                    # one QP per arm: u_b, its joints' bound rows, its collision rows (split mode)
+                    parts = [None] * k
+                    for b, (cols, ub_) in enumerate(zip(self._blocks, ublocks, strict=True)):
+                        Nb = N[cols, ub_]
+                        kb = len(ub_)
+                        lo_b, hi_b = ca.fmin(lbm[cols] - dq[cols], 0), ca.fmax(ubm[cols] - dq[cols], 0)
+                        if n_c:
+                            r = slice(b * (n_c // len(self._blocks)), (b + 1) * (n_c // len(self._blocks)))
+                            Jb, lbb = Jd[r, cols], lbd[r]
+                            nr = Jb.shape[0]
+                            gap = ca.fmax(ca.mmax(lbb - ca.mtimes(Jb, dq[cols])), 0)
+                            x = self._qp(f"level{i + 2}c_b{b}", kb + 1, len(cols) + nr)(
+                                h=ca.diagcat(H2[ub_, ub_], ca.MX(rho)), g=ca.vertcat(g2[ub_], 0),
+                                lbx=ca.vertcat(-ca.inf * ca.DM.ones(kb), 0),
+                                ubx=ca.vertcat(ca.inf * ca.DM.ones(kb), ca.fmax(w1, gap)),
+                                a=ca.vertcat(ca.horzcat(Nb, ca.MX.zeros(len(cols), 1)),
+                                             ca.horzcat(ca.mtimes(Jb, Nb), ca.MX.ones(nr))),
+                                lba=ca.vertcat(lo_b, lbb - ca.mtimes(Jb, dq[cols])),
+                                uba=ca.vertcat(hi_b, ca.inf * ca.DM.ones(nr)))["x"]
+                        else:
+                            x = self._qp(f"level{i + 2}_b{b}", kb, len(cols))(
+                                h=H2[ub_, ub_], g=g2[ub_], lbx=-ca.inf * ca.DM.ones(kb), ubx=ca.inf * ca.DM.ones(kb),
+                                a=Nb, lba=lo_b, uba=hi_b)["x"]
+                        for j, c in enumerate(ub_):
+                            parts[c] = x[j]
+                    u = ca.vertcat(*parts)
+                elif n_c:
+                    # collision rows: J_d (dq + N u) + w2 >= lb_d, w2 within level 1's slack
+                    gap = ca.fmax(ca.mmax(lbd - ca.mtimes(Jd, dq)), 0)
+                    A2 = ca.vertcat(ca.horzcat(N, ca.MX.zeros(n, 1)),
+                                    ca.horzcat(ca.mtimes(Jd, N), ca.MX.ones(n_c)))
+                    x = self._qp(f"level{i + 2}c", k + 1, n + n_c)(
+                        h=ca.diagcat(H2, ca.MX(rho)), g=ca.vertcat(g2, 0), lbx=ca.vertcat(-inf, 0),
+                        ubx=ca.vertcat(inf, ca.fmax(w1, gap)), a=A2,
+                        lba=ca.vertcat(ca.fmin(lbm - dq, 0), lbd - ca.mtimes(Jd, dq)),
+                        uba=ca.vertcat(ca.fmax(ubm - dq, 0), ca.inf * ca.DM.ones(n_c)))["x"]
+                    u = x[:k]
+                else:
+                    u = self._qp(f"level{i + 2}", k, n)(h=H2, g=g2, lbx=-inf, ubx=inf, a=N,
+                                                         lba=ca.fmin(lbm - dq, 0), uba=ca.fmax(ubm - dq, 0))["x"]
+                dq = self._feasible_step(dq, ca.mtimes(N, u), lbm, ubm)
+        elif o.solver == "hqp-original":
+            Aeq = self._J1(qk, tm)
+            beq = ca.mtimes(Aeq, dq)
+            for i in range(len(post_levels)):
+                H2, g2, Jl = out[4 + 3 * i: 7 + 3 * i]
+                ne = int(Aeq.shape[0])
+                if n_c:
+                    gap = ca.fmax(ca.mmax(lbd - ca.mtimes(Jd, dq)), 0)
+                    x = self._qp(f"orig{i + 2}c", n + 1, ne + n_c)(
+                        h=ca.diagcat(H2, ca.MX(rho)), g=ca.vertcat(g2, 0), lbx=ca.vertcat(lbm, 0),
+                        ubx=ca.vertcat(ubm, ca.fmax(w1, gap)),
+                        a=ca.vertcat(ca.horzcat(Aeq, ca.MX.zeros(ne, 1)), ca.horzcat(Jd, ca.MX.ones(n_c))),
+                        lba=ca.vertcat(beq, lbd), uba=ca.vertcat(beq, ca.inf * ca.DM.ones(n_c)))["x"]
+                    dq2 = x[:n]
+                else:
+                    dq2 = self._qp(f"orig{i + 2}", n, ne)(h=H2, g=g2, lbx=lbm, ubx=ubm, a=Aeq,
+                                                          lba=beq, uba=beq)["x"]
+                # Keep the higher levels' optimum: a solve that broke the equality (daqp can, on
+                # degenerate active sets) is rejected and the level contributes nothing this time.
+                viol = ca.norm_inf(ca.mtimes(Aeq, dq2) - beq)
+                delta = ca.if_else(viol <= 1e-10 * (1 + ca.norm_inf(beq)), dq2 - dq, ca.MX.zeros(n))
+                dq = self._feasible_step(dq, delta, lbm, ubm)
+                Aeq = ca.vertcat(Aeq, Jl)
+                beq = ca.vertcat(beq, ca.mtimes(Jl, dq))
+        # QP solvers meet bounds only to their tolerance (daqp's dual active set can overshoot
+        # after a failed solve): project onto the box so the limits hold exactly.
+        q_next = qk + ca.fmin(ca.fmax(dq, lbm), ubm)
+        return ca.Function(f"motionc_iteration{'_c' if n_c else ''}{'s' if split else ''}",
+                           [qk, tm, qm, dtm, vsm, slack_in, *out, *extra_in],
+                           [q_next, slack])
+
     def _build(self, q, t, r) -> None:
         o, n, lam = self.opts, self.n, self.opts.damping
         (J1, e1) = self.levels[0]
@@ -268,13 +439,13 @@ class HQP:
         self._blocks = self._components(H)
         self.collision = None
         if o.collision:
-            from .collision import distances, load_collision
+            from .collision import distance_rows, load_collision
 
             cc = load_collision(self.robot)
             if cc is not None:
-                d, d_safe = distances(self.tasks.kin, cc)
+                d, Jd, bound = distance_rows(self.tasks.kin, cc)
+                ds = ca.DM([p[2] for p in cc.pairs])
                 dt_sym = extra[1]
-                ds = ca.DM(d_safe)
                 damper = -cc.xi * dt_sym * (d - ds) / (cc.d_influence - ds)
                 # a discrete step never asks for more than closing the gap to d_safe: no approach past
                 # it, no push beyond it (this also keeps long steps, e.g. dt = 1 s, sensible)
@@ -282,17 +453,46 @@ class HQP:
                 lbd = ca.if_else(d < cc.d_influence, damper, -1e3)
                 self.collision = cc
                 self.distance_fun = ca.Function("distances", [q], [d])
-                coll_out = [ca.jacobian(d, q), lbd]
+                # the frame's constraint rows J_d (q_next - q0) >= lb_d, linearised at the frame start
+                # per block of level 1 (arm): which rows touch its joints, and its share of each
+                touch = [[any(not Jd[i, j].is_zero() for j in idx) for i in range(len(cc.pairs))]
+                         for idx in self._blocks]
+                self._row_share = [[tc[i] / max(1, sum(tb[i] for tb in touch)) for i in range(len(cc.pairs))]
+                                   for tc in touch]
+                # which pairs are within influence (per block, the first 2 `max_rows` of them), and
+                # the most a block has: most frames need only a few rows
+                active = d < cc.d_influence
+                K = cc.max_rows
+                idx, most = [], 0
+                for tc in touch:
+                    mine = [i for i, x in enumerate(tc) if x]
+                    idx.append(self._compact(active, 2 * K, mine))
+                    most = ca.fmax(most, sum(active[i] for i in mine))
+                # the iteration's rows, linearised where it starts: J_d dq >= lb_d; each with a last
+                # row, zero and inactive, that the gathered rows are padded with
+                per_block = []
+                for b in range(len(self._blocks)):
+                    per_block += [idx[b], ca.vertcat(ca.DM(self._row_share[b]) * lbd, -1e3)]
+                self.collision_rows = ca.Function("motionc_collision_rows", [q, dt_sym], [
+                    ca.vertcat(Jd, ca.SX.zeros(1, n)), ca.vertcat(lbd, -1e3), most, *per_block])
+                bound_margin = ca.mmin(bound) - cc.d_influence
         n_c = 0 if self.collision is None else len(self.collision.pairs)
         post_levels = []  # per lower level: the SX quantities its QP needs
+        self._ublocks = []  # per lower level (hqp-nullspace): per arm block, its u indices (None: one QP)
         if o.solver == "hqp-nullspace":
             N = ca.SX.eye(n)
             for Jl, el in self.levels[1:]:
                 A = ca.mtimes(self.levels[len(post_levels)][0], N)
                 if A.shape[0] >= A.shape[1]:
                     break
-                N = ca.mtimes(N, null_space_basis(A))
+                Nl, ublocks = null_space_basis_blocks(A, self._blocks if not post_levels else [list(range(A.shape[1]))])
+                N = ca.mtimes(N, Nl)
                 B = ca.mtimes(Jl, N)
+                # the level splits per arm when N is block-diagonal by arm and each task row of this level
+                # moves one arm's u only (then its Hessian, bound rows and collision rows split too)
+                split = len(ublocks) == len(self._blocks) > 1 and all(
+                    sum(any(not B[i, c].is_zero() for c in ub) for ub in ublocks) <= 1 for i in range(B.shape[0]))
+                self._ublocks.append(ublocks if split else None)
                 k = N.shape[1]
                 pre_out += [N, ca.mtimes(B.T, B) + lam * ca.SX.eye(k), ca.mtimes(B.T, Jl), ca.mtimes(B.T, el),
                             ca.mtimes(N.T, r)]
@@ -301,81 +501,57 @@ class HQP:
             for Jl, el in self.levels[1:]:
                 pre_out += [ca.mtimes(Jl.T, Jl) + lam * I, -ca.mtimes(Jl.T, el) - lam * r, Jl]
                 post_levels.append(int(Jl.shape[0]))
-        ic = len(pre_out)  # index of the collision outputs, appended last
-        if n_c:
-            pre_out += coll_out
+        self._J1 = ca.Function("J1", [q, t], [self.levels[0][0]])
         self.pre = ca.Function("motionc_pre", [q, t] + extra, pre_out)
-
-        # MX glue: `iterations` x (pre, QP 1, lower levels), then project onto the box.
+        if n_c:
+            self.pre_bound = ca.Function("motionc_pre_b", [q, t] + extra, pre_out + [bound_margin])
         qm = ca.MX.sym("q", n)
         tm = ca.MX.sym("t", N_TARGET)
         dtm = ca.MX.sym("dt")
         vsm = ca.MX.sym("vscale")
-        qk = qm
-        J1f = ca.Function("J1", [q, t], [self.levels[0][0]])
-        slack = ca.MX(0)
-        rho = o.slack_weight
+
+        it = self._iteration(0, post_levels)  # inputs: q, t, q0, dt, vscale, slack, *pre
+        n_pre = self.pre.n_out()
+        pre = self.pre
+        if n_c:
+            # Each iteration linearises the dampers where it starts (once per frame is not enough: a
+            # closest point that moves along its capsule makes the frame-start gradient stale, and the
+            # arm stalls against a constraint that is no longer there; seen on cmu_max_131_03).
+            # Within influence, and with at most `max_rows` pairs within it per arm, the iteration
+            # carries only those rows (the other rows are inactive: same optimum), per arm, so that
+            # every level stays one small QP per arm: a row of both arms (arm against arm) is split,
+            # each arm keeping its side of it to half the damper's bound (conservative). With more
+            # pairs within influence, all rows.
+            x = [ca.MX.sym(f"x{i}", it.sparsity_in(i)) for i in range(it.n_in())]  # q, t, q0, dt, vscale, slack, *pre
+            Jd, lb0, most, *per_block = self.collision_rows(x[0], x[3])
+            K = self.collision.max_rows
+            rows = []
+            for b, cols in enumerate(self._blocks):
+                ib, lbb = per_block[2 * b], per_block[2 * b + 1]
+                rows += [Jd[ib, cols], lbb[ib]]  # the rows of the pairs within influence, gathered
+            m = len(x)
+            a = [ca.MX.sym(f"a{i}", v.sparsity()) for i, v in enumerate(x + [Jd, lb0] + rows)]
+            full = self._iteration(n_c + 1, post_levels)
+            branches = [ca.Function("it_all", a, full(*a[:m + 2]))]
+            for k in (2 * K, K):  # the gathered rows, all 2K of them or the first K
+                near = self._iteration(k, post_levels, split=True)
+                sub = [v[:k, :] if j % 2 == 0 else v[:k] for j, v in enumerate(a[m + 2:])]
+                branches.append(ca.Function(f"it_near{k}", a, near(*a[:m], *sub)))
+            pick = ca.Function.conditional("motionc_iteration_rows", branches[:-1], branches[-1])
+            with_c = ca.Function("motionc_iteration_collision", x, pick(
+                ca.if_else(most > 2 * K, 0, ca.if_else(most > K, 1, 2)), *x, Jd, lb0, *rows))
+            # A pair's damper only acts within d_influence; farther, its row is inactive and the slack
+            # stays 0. While the capsules' bounding spheres say every pair is farther than that, the
+            # iteration is solved without the collision rows (the same optimum: only inactive rows
+            # are left out); otherwise with them. The switch evaluates only the branch it takes; the
+            # bound comes with `pre` (one forward kinematics for both).
+            switch = ca.Function.conditional("motionc_iteration_switch", [with_c], it)
+            xs = [ca.MX.sym(f"s{i}", v.sparsity()) for i, v in enumerate(x)] + [ca.MX.sym("bound")]
+            it = ca.Function("motionc_iteration_any", xs, switch(ca.if_else(xs[-1] > 0, 1, 0), *xs[:-1]))
+            pre = self.pre_bound
+        qk, slack = qm, ca.MX(0)
         for _ in range(o.iterations):
-            out = self.pre(qk, tm, qm, dtm, vsm)
-            H, g, lbm, ubm = out[0], out[1], out[2], out[3]
-            if n_c:
-                Jd, lbd = out[ic], out[ic + 1]
-                x = self._qp("level1c", n + 1, n_c)(
-                    h=ca.diagcat(H, ca.MX(rho)), g=ca.vertcat(g, 0), lbx=ca.vertcat(lbm, 0),
-                    ubx=ca.vertcat(ubm, ca.inf), a=ca.horzcat(Jd, ca.MX.ones(n_c)), lba=lbd,
-                    uba=ca.inf * ca.DM.ones(n_c))["x"]
-                dq, w1 = x[:n], ca.fmax(x[n], 0)
-                slack = ca.fmax(slack, w1)
-            else:
-                dq = self._box_qp("level1" if o.solver != "wqp" else "wqp", H, g, lbm, ubm)
-            if o.solver == "hqp-nullspace":
-                for i, k in enumerate(post_levels):
-                    N, H2, BJ, Be, Nr = out[4 + 5 * i: 9 + 5 * i]
-                    g2 = ca.mtimes(BJ, dq) - Be - lam * (Nr - ca.mtimes(N.T, dq))
-                    inf = ca.inf * ca.DM.ones(k)
-                    # u = 0 must stay feasible although dq meets its bounds only to the solver's
-                    # tolerance (daqp reports "infeasible" for a 1e-16 overshoot otherwise)
-                    if n_c:
-                        # collision rows: J_d (dq + N u) + w2 >= lb_d, w2 within level 1's slack
-                        gap = ca.fmax(ca.mmax(lbd - ca.mtimes(Jd, dq)), 0)
-                        A2 = ca.vertcat(ca.horzcat(N, ca.MX.zeros(n, 1)),
-                                        ca.horzcat(ca.mtimes(Jd, N), ca.MX.ones(n_c)))
-                        x = self._qp(f"level{i + 2}c", k + 1, n + n_c)(
-                            h=ca.diagcat(H2, ca.MX(rho)), g=ca.vertcat(g2, 0), lbx=ca.vertcat(-inf, 0),
-                            ubx=ca.vertcat(inf, ca.fmax(w1, gap)), a=A2,
-                            lba=ca.vertcat(ca.fmin(lbm - dq, 0), lbd - ca.mtimes(Jd, dq)),
-                            uba=ca.vertcat(ca.fmax(ubm - dq, 0), ca.inf * ca.DM.ones(n_c)))["x"]
-                        u = x[:k]
-                    else:
-                        u = self._qp(f"level{i + 2}", k, n)(h=H2, g=g2, lbx=-inf, ubx=inf, a=N,
-                                                             lba=ca.fmin(lbm - dq, 0), uba=ca.fmax(ubm - dq, 0))["x"]
-                    dq = self._feasible_step(dq, ca.mtimes(N, u), lbm, ubm)
-            elif o.solver == "hqp-original":
-                Aeq = J1f(qk, tm)
-                beq = ca.mtimes(Aeq, dq)
-                for i in range(len(post_levels)):
-                    H2, g2, Jl = out[4 + 3 * i: 7 + 3 * i]
-                    ne = int(Aeq.shape[0])
-                    if n_c:
-                        gap = ca.fmax(ca.mmax(lbd - ca.mtimes(Jd, dq)), 0)
-                        x = self._qp(f"orig{i + 2}c", n + 1, ne + n_c)(
-                            h=ca.diagcat(H2, ca.MX(rho)), g=ca.vertcat(g2, 0), lbx=ca.vertcat(lbm, 0),
-                            ubx=ca.vertcat(ubm, ca.fmax(w1, gap)),
-                            a=ca.vertcat(ca.horzcat(Aeq, ca.MX.zeros(ne, 1)), ca.horzcat(Jd, ca.MX.ones(n_c))),
-                            lba=ca.vertcat(beq, lbd), uba=ca.vertcat(beq, ca.inf * ca.DM.ones(n_c)))["x"]
-                        dq2 = x[:n]
-                    else:
-                        dq2 = self._qp(f"orig{i + 2}", n, ne)(h=H2, g=g2, lbx=lbm, ubx=ubm, a=Aeq,
-                                                              lba=beq, uba=beq)["x"]
-                    # Keep the higher levels' optimum: a solve that broke the equality (daqp can, on
-                    # degenerate active sets) is rejected and the level contributes nothing this time.
-                    viol = ca.norm_inf(ca.mtimes(Aeq, dq2) - beq)
-                    delta = ca.if_else(viol <= 1e-10 * (1 + ca.norm_inf(beq)), dq2 - dq, ca.MX.zeros(n))
-                    dq = self._feasible_step(dq, delta, lbm, ubm)
-                    Aeq = ca.vertcat(Aeq, Jl)
-                    beq = ca.vertcat(beq, ca.mtimes(Jl, dq))
-            # QP solvers meet bounds only to their tolerance (daqp's dual active set can overshoot
-            # after a failed solve): project onto the box so the limits hold exactly.
-            qk = qk + ca.fmin(ca.fmax(dq, lbm), ubm)
+            out = pre(qk, tm, qm, dtm, vsm)
+            qk, slack = it(qk, tm, qm, dtm, vsm, slack, *out[:n_pre], *out[n_pre:])
         self.step = ca.Function("motionc_step", [qm, tm, dtm, vsm], [qk, slack], ["q", "t", "dt", "vscale"],
                                 ["q_next", "slack"])
