@@ -73,6 +73,9 @@ def main() -> None:
               help="TOML joint map for a skeleton convention motionc does not know.")
 @click.option("--avoid-collisions/--no-avoid-collisions", "avoid", default=None,
               help="Self-collision avoidance in the HQP [default: the robot config's [collision] enabled].")
+@click.option("--scene", type=click.Path(path_type=Path), default=None,
+              help="TOML scene of obstacles (spheres, capsules) in the robot's root frame, kept clear of as "
+                   "collisions are (docs/collision.md).")
 @click.option("--backend", type=click.Choice(["compiled", "interpreted"]), default="compiled", show_default=True,
               help="Run the HQP step as generated C code, or in CasADi's interpreter.")
 @click.option("--rate", type=float, default=None, help="Control rate in Hz [default: the robot config's].")
@@ -84,8 +87,8 @@ def main() -> None:
               help="Validate by MuJoCo playback right after compiling (report beside the output).")
 @click.option("--no-video", is_flag=True, help="With --validate: skip the video.")
 @click.option("--force", is_flag=True, help="Overwrite an existing output file.")
-def compile(clip, robot_spec, output, solver, qpsol, frames, units, joint_map, avoid, backend, rate,  # noqa: A001
-            policy, rest_ends, no_smooth, do_validate, no_video, force):
+def compile(clip, robot_spec, output, solver, qpsol, frames, units, joint_map, avoid, scene, backend,  # noqa: A001
+            rate, policy, rest_ends, no_smooth, do_validate, no_video, force):
     """Compile CLIP (a BVH file) into a joint trajectory for a robot."""
     from .hqp import SolverOptions
     from .pipeline import compile_clip, to_trajectory
@@ -100,7 +103,11 @@ def compile(clip, robot_spec, output, solver, qpsol, frames, units, joint_map, a
         raise MotioncError("output exists (use --force to overwrite)", output)
     if not output.parent.is_dir():
         raise MotioncError("output folder does not exist", output.parent)
-    opts = SolverOptions.from_robot(robot, solver=solver, qpsol=qpsol, collision=avoid)
+    if scene is not None:
+        from .scene import load_scene
+
+        scene = str(load_scene(scene).path)  # checked here, so that a bad file is one line
+    opts = SolverOptions.from_robot(robot, solver=solver, qpsol=qpsol, collision=avoid, scene=scene)
     if opts.collision and not robot.config.get("collision", {}).get("pairs"):
         raise MotioncError("the robot config lists no [collision] pairs", robot.config_file)
     bar = {}
@@ -162,7 +169,7 @@ def _report_dir(path: Path) -> Path:
     return path.with_name(path.stem + ".report")
 
 
-def _run_validation(path: Path, out: Path, video: bool, fps: float = 30.0) -> int:
+def _run_validation(path: Path, out: Path, video: bool, fps: float = 30.0, scene: Path | None = None) -> int:
     from .validate import validate
 
     bar = {}
@@ -172,7 +179,8 @@ def _run_validation(path: Path, out: Path, video: bool, fps: float = 30.0) -> in
             bar["b"] = click.progressbar(length=10**9, label="rendering", file=sys.stderr)
         bar["b"].update(k)
 
-    summary = validate(path, out, video=video, fps=fps, progress=progress if sys.stderr.isatty() else None)
+    summary = validate(path, out, video=video, fps=fps, progress=progress if sys.stderr.isatty() else None,
+                       scene=scene)
     if "b" in bar:
         bar["b"].render_finish()
     click.echo(f"validation of {path} ({summary['samples']} samples):")
@@ -189,9 +197,11 @@ def _run_validation(path: Path, out: Path, video: bool, fps: float = 30.0) -> in
               help="Report folder [default: FILE without .h5, plus .report].")
 @click.option("--no-video", is_flag=True, help="Skip rendering the MP4.")
 @click.option("--fps", type=float, default=30.0, show_default=True, help="Video frame rate.")
-def validate_cmd(file, output, no_video, fps):
+@click.option("--scene", type=click.Path(path_type=Path), default=None,
+              help="Check against this scene's obstacles too [default: the scene FILE was compiled with].")
+def validate_cmd(file, output, no_video, fps, scene):
     """Play FILE back in MuJoCo: checks (exit 0 all pass, 1 any fails), plots and a video."""
-    sys.exit(_run_validation(file, output or _report_dir(file), not no_video, fps))
+    sys.exit(_run_validation(file, output or _report_dir(file), not no_video, fps, scene))
 
 
 @main.command()

@@ -36,7 +36,7 @@ CODEGEN_VERSION = "2"
 LIB_NAME = "libmotionc.so"
 # motionc's own modules that shape the generated code: a change to any of them is a new build
 _CODE_SOURCES = [Path(__file__).resolve().parent / n
-                 for n in ("hqp.py", "kinematics.py", "robot.py", "codegen.py", "collision.py")]
+                 for n in ("hqp.py", "kinematics.py", "robot.py", "codegen.py", "collision.py", "scene.py")]
 
 
 def casadi_dir() -> Path:
@@ -75,7 +75,8 @@ def build_key(robot: Robot, opts: SolverOptions) -> str:
     for part in (r.model_file.read_bytes(), r.config_file.read_bytes(), opts.key().encode(),
                  ca.__version__.encode(), " ".join(CFLAGS).encode(), _compiler_id(compiler()).encode(),
                  (RUNTIME_DIR / "motionc_clip.c").read_bytes(), (RUNTIME_DIR / "motionc_clip.h").read_bytes(),
-                 *[p.read_bytes() for p in _CODE_SOURCES], CODEGEN_VERSION.encode()):
+                 *[p.read_bytes() for p in _CODE_SOURCES], CODEGEN_VERSION.encode(),
+                 Path(opts.scene).read_bytes() if opts.scene else b""):
         h.update(hashlib.sha256(part).digest())
     return h.hexdigest()[:32]
 

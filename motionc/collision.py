@@ -19,6 +19,7 @@ import numpy as np
 from .errors import MotioncError
 from .kinematics import SymbolicKinematics
 from .robot import Robot
+from .scene import Scene
 
 
 @dataclass(frozen=True)
@@ -38,9 +39,12 @@ class CollisionConfig:
     max_rows: int = 3  # per arm, an iteration carries only the rows within influence: up to 3 (or 6), else all
 
 
-def load_collision(robot: Robot) -> CollisionConfig | None:
-    cfg = robot.config.get("collision")
-    if not cfg or not cfg.get("pairs"):
+def load_collision(robot: Robot, scene: Scene | None = None, self_pairs: bool = True) -> CollisionConfig | None:
+    """The robot config's collision pairs (unless not `self_pairs`), plus, with a scene, every listed
+    robot geom against every obstacle (fixed in the root frame). None when there is nothing to keep
+    apart."""
+    cfg = robot.config.get("collision") or {}
+    if not cfg.get("pairs") and scene is None:
         return None
     if robot.model_file.suffix.lower() != ".xml":
         raise MotioncError("collision bodies come from MJCF geoms: this robot's model is not MJCF", robot.config_file)
@@ -49,12 +53,12 @@ def load_collision(robot: Robot) -> CollisionConfig | None:
     m = mujoco.MjModel.from_xml_path(str(robot.model_file))
     caps: dict[str, Capsule] = {}
 
-    def capsule(name: str) -> Capsule:
+    def capsule(name: str, source=robot.config_file) -> Capsule:
         if name in caps:
             return caps[name]
         g = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, name)
         if g < 0:
-            raise MotioncError(f"collision geom '{name}' is not in the model", robot.config_file)
+            raise MotioncError(f"collision geom '{name}' is not in the model {robot.model_file.name}", source)
         body = mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_BODY, int(m.geom_bodyid[g]))
         if not robot.model.existFrame(body):
             raise MotioncError(f"geom '{name}' hangs on body '{body}', which is no frame of the model",
@@ -74,10 +78,25 @@ def load_collision(robot: Robot) -> CollisionConfig | None:
 
     d_safe = float(cfg.get("d_safe", 0.01))
     pairs = []
-    for p in cfg["pairs"]:
+    for p in cfg.get("pairs", []):
         if len(p) not in (2, 3):
             raise MotioncError("each collision pair is [geom, geom] or [geom, geom, d_safe]", robot.config_file)
         pairs.append((capsule(p[0]), capsule(p[1]), float(p[2]) if len(p) == 3 else d_safe))
+    if scene is not None:
+        if scene.links is not None:
+            links = [capsule(n, scene.path) for n in scene.links]
+        else:
+            moving = [c.name for p in pairs for c in p[:2]
+                      if robot.model.frames[robot.model.getFrameId(c.frame)].parentJoint > 0]
+            links = [capsule(n) for n in dict.fromkeys(moving)]
+        if not self_pairs:
+            pairs = []
+        if not links:
+            raise MotioncError("the scene names no robot geoms ('links') and the robot config has no collision "
+                               "pairs to take them from", scene.path)
+        for o in scene.obstacles:
+            obstacle = Capsule(f"scene:{o.name}", robot.root_frame, o.a, o.b, o.radius)
+            pairs += [(c, obstacle, scene.d_safe) for c in links]
     return CollisionConfig(pairs, float(cfg.get("d_influence", 0.05)), float(cfg.get("xi", 0.5)),
                            int(cfg.get("max_rows", 3)))
 

@@ -49,6 +49,7 @@ class SolverOptions:
     posture_gain: float = 0.0  # per iteration, pull of the damping term towards q_calibration
     collision: bool = True  # self-collision avoidance, when the robot config lists collision pairs
     slack_weight: float = 1e4  # cost of the collision constraints' slack of last resort (1/m^2)
+    scene: str | None = None  # a scene file (motionc.scene): obstacles kept clear of, as collisions are
     posture: bool = False
     qpsol_options: dict = field(default_factory=dict)
 
@@ -438,10 +439,11 @@ class HQP:
         pre_out = [H, g, lb, ub]
         self._blocks = self._components(H)
         self.collision = None
-        if o.collision:
+        if o.collision or o.scene:
             from .collision import distance_rows, load_collision
+            from .scene import load_scene
 
-            cc = load_collision(self.robot)
+            cc = load_collision(self.robot, load_scene(o.scene) if o.scene else None, self_pairs=o.collision)
             if cc is not None:
                 d, Jd, bound = distance_rows(self.tasks.kin, cc)
                 ds = ca.DM([p[2] for p in cc.pairs])
@@ -471,7 +473,7 @@ class HQP:
                 # the iteration's rows, linearised where it starts: J_d dq >= lb_d; each with a last
                 # row, zero and inactive, that the gathered rows are padded with
                 per_block = []
-                for b in range(len(self._blocks)):
+                for b in range(len(self._blocks) if K > 0 else 0):
                     per_block += [idx[b], ca.vertcat(ca.DM(self._row_share[b]) * lbd, -1e3)]
                 self.collision_rows = ca.Function("motionc_collision_rows", [q, dt_sym], [
                     ca.vertcat(Jd, ca.SX.zeros(1, n)), ca.vertcat(lbd, -1e3), most, *per_block])
@@ -526,20 +528,23 @@ class HQP:
             Jd, lb0, most, *per_block = self.collision_rows(x[0], x[3])
             K = self.collision.max_rows
             rows = []
-            for b, cols in enumerate(self._blocks):
+            for b, cols in enumerate(self._blocks if K > 0 else []):
                 ib, lbb = per_block[2 * b], per_block[2 * b + 1]
                 rows += [Jd[ib, cols], lbb[ib]]  # the rows of the pairs within influence, gathered
             m = len(x)
             a = [ca.MX.sym(f"a{i}", v.sparsity()) for i, v in enumerate(x + [Jd, lb0] + rows)]
             full = self._iteration(n_c + 1, post_levels)
             branches = [ca.Function("it_all", a, full(*a[:m + 2]))]
-            for k in (2 * K, K):  # the gathered rows, all 2K of them or the first K
+            for k in (2 * K, K) if K > 0 else ():  # the gathered rows, all 2K of them or the first K
                 near = self._iteration(k, post_levels, split=True)
                 sub = [v[:k, :] if j % 2 == 0 else v[:k] for j, v in enumerate(a[m + 2:])]
                 branches.append(ca.Function(f"it_near{k}", a, near(*a[:m], *sub)))
-            pick = ca.Function.conditional("motionc_iteration_rows", branches[:-1], branches[-1])
-            with_c = ca.Function("motionc_iteration_collision", x, pick(
-                ca.if_else(most > 2 * K, 0, ca.if_else(most > K, 1, 2)), *x, Jd, lb0, *rows))
+            if K > 0:
+                pick = ca.Function.conditional("motionc_iteration_rows", branches[:-1], branches[-1])
+                which = ca.if_else(most > 2 * K, 0, ca.if_else(most > K, 1, 2))
+                with_c = ca.Function("motionc_iteration_collision", x, pick(which, *x, Jd, lb0, *rows))
+            else:  # max_rows = 0: always all rows
+                with_c = ca.Function("motionc_iteration_collision", x, branches[0](*x, Jd, lb0, *rows))
             # A pair's damper only acts within d_influence; farther, its row is inactive and the slack
             # stays 0. While the capsules' bounding spheres say every pair is farther than that, the
             # iteration is solved without the collision rows (the same optimum: only inactive rows

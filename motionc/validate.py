@@ -23,6 +23,7 @@ import numpy as np
 from . import so3
 from .errors import MotioncError
 from .robot import SIDES, load_robot
+from .scene import load_scene
 from .trajectory import read_trajectory
 
 if not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
@@ -48,7 +49,9 @@ def _body_pose(d, bid):
 class Playback:
     """A robot's MuJoCo model with the file's joint order and locked joints."""
 
-    def __init__(self, traj):
+    def __init__(self, traj, scene: str | Path | None = None):
+        """`scene`: a scene file whose obstacles are added to the world (environment) for the checks;
+        default: the one the file was compiled with, if any."""
         import mujoco
 
         self.mj = mujoco
@@ -59,7 +62,11 @@ class Playback:
             raise MotioncError("validation needs an MJCF model (this robot's model is URDF)", model_file)
         if not model_file.is_file():
             raise MotioncError("robot model file not found", model_file)
+        scene = scene or (a.get("scene") or None)
+        self.scene = load_scene(scene) if scene else None
         self.m = mujoco.MjModel.from_xml_path(str(model_file))
+        if self.scene is not None:
+            self.m = self._with_scene(model_file, traj)
         self.d = mujoco.MjData(self.m)
         self.robot = robot
         self.cfg = {**DEFAULTS, **((robot.config.get("validation", {})) if robot else {})}
@@ -84,6 +91,40 @@ class Playback:
         env = set(self.cfg["environment_bodies"])
         self.env_body = np.array([mujoco.mj_id2name(self.m, mujoco.mjtObj.mjOBJ_BODY, b) in env or b == 0
                                   for b in range(self.m.nbody)])
+
+    def _with_scene(self, model_file: Path, traj) -> object:
+        """The model with the scene's obstacles as world geoms (environment: they collide with the
+        robot's geoms as the floor does), placed by the root frame's pose in the locked configuration."""
+        mj = self.mj
+        d = mj.MjData(self.m)
+        q = self.m.qpos0.copy()
+        for jn, val in (traj.attrs.get("locked_joints") or {}).items():
+            j = mj.mj_name2id(self.m, mj.mjtObj.mjOBJ_JOINT, jn)
+            if j >= 0:
+                q[self.m.jnt_qposadr[j]] = val
+        d.qpos[:] = q
+        mj.mj_kinematics(self.m, d)
+        root = mj.mj_name2id(self.m, mj.mjtObj.mjOBJ_BODY, traj.attrs["root_frame"])
+        p0, R0 = _body_pose(d, root)
+        spec = mj.MjSpec.from_file(str(model_file))
+        env = [g for g in range(self.m.ngeom) if self.m.geom_bodyid[g] == 0]
+        contype = int(self.m.geom_contype[env[0]]) if env else 1
+        conaffinity = int(self.m.geom_conaffinity[env[0]]) if env else 1
+        for o in self.scene.obstacles:
+            a, b = p0 + R0 @ o.a, p0 + R0 @ o.b
+            g = spec.worldbody.add_geom()
+            g.name = f"scene:{o.name}"
+            g.contype, g.conaffinity = contype, conaffinity
+            g.rgba = [0.85, 0.45, 0.2, 0.6]
+            if np.allclose(a, b):
+                g.type = mj.mjtGeom.mjGEOM_SPHERE
+                g.size = [o.radius, 0, 0]
+                g.pos = a
+            else:
+                g.type = mj.mjtGeom.mjGEOM_CAPSULE
+                g.size = [o.radius, 0, 0]
+                g.fromto = np.concatenate([a, b])
+        return spec.compile()
 
     def set(self, q):
         self.d.qpos[:] = self.q_base
@@ -146,11 +187,12 @@ def _stats(e: dict) -> dict:
 
 
 def validate(path: str | Path, out_dir: str | Path | None = None, video: bool = True, fps: float = 30.0,
-             progress=None) -> dict:
-    """Validate a trajectory file; returns the summary (also written to out_dir/summary.json)."""
+             progress=None, scene: str | Path | None = None) -> dict:
+    """Validate a trajectory file; returns the summary (also written to out_dir/summary.json).
+    `scene`: check against this scene's obstacles too [default: the file's scene, if any]."""
     path = Path(path)
     traj = read_trajectory(path)
-    pb = Playback(traj)
+    pb = Playback(traj, scene)
     mj, m, d, cfg = pb.mj, pb.m, pb.d, pb.cfg
     Q = traj["q"]
     T = traj["time"]
@@ -240,6 +282,7 @@ def validate(path: str | Path, out_dir: str | Path | None = None, video: bool = 
     err_dyn = _errors(pb.poses(sim_q[sidx]), tgt)
     summary = {
         "file": str(path), "robot": traj.attrs.get("robot"), "model_file": str(traj.attrs.get("model_file")),
+        "scene": str(pb.scene.path) if pb.scene else None,
         "passed": all(c.passed for c in checks), "checks": [asdict(c) for c in checks],
         "kinematic": {"ik": _stats(err_ik), "trajectory": _stats(err_tr)},
         "dynamic": {"task": _stats(err_dyn), "joint_tracking_max_rad": tmax,

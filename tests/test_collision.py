@@ -94,3 +94,97 @@ def test_our_colliding_clip_is_clean_with_avoidance(ruina, tmp_path):
         if on:
             assert c.summary["collision_avoidance"] and np.isfinite(c.solution.q).all()
     assert passed == {False: False, True: True}
+
+
+def _ruina_variant(tmp_path, ruina, extra: str):
+    """Ruina with lines added to its [collision] section."""
+    import shutil
+
+    from motionc.robot import load_robot
+
+    shutil.copy(ruina.model_file, tmp_path / ruina.model_file.name)
+    text = ruina.config_file.read_text()
+    (tmp_path / "robot.toml").write_text(text.replace("\n[collision]\n", f"\n[collision]\n{extra}\n", 1))
+    return load_robot(tmp_path / "robot.toml")
+
+
+@pytest.mark.slow
+def test_rows_within_influence_only_give_the_all_rows_solution(shared, ruina, tmp_path):
+    """The iteration carries only the rows of pairs within influence, per arm (or none while the
+    bounding spheres are far): the same solution as with every row in one QP (max_rows = 0), to the
+    QP solver's tolerance; compiled and interpreted agree exactly."""
+    from motionc.codegen import CompiledStepper, InterpretedStepper
+
+    every = _ruina_variant(tmp_path, ruina, "max_rows = 0")
+    for clip, tol in ((ROOT / "mocap" / "box_lift.bvh", 1e-9), (shared / "mocap" / "cmu_max_131_03.bvh", 1e-5)):
+        c = compile_clip(clip, ruina, SolverOptions.from_robot(ruina, collision=True))
+        T, q0, dt = c.targets.packed(), c.solution.q_start, c.clip.frame_time
+        Q = CompiledStepper(ruina, SolverOptions.from_robot(ruina, collision=True)).run(q0, T, dt)
+        Q_all = CompiledStepper(every, SolverOptions.from_robot(every, collision=True)).run(q0, T, dt)
+        assert np.abs(Q - Q_all).max() < tol, (clip.name, np.abs(Q - Q_all).max())
+    clip = ROOT / "mocap" / "cross_chest.bvh"  # every branch: free, a few rows, more rows, all rows
+    c = compile_clip(clip, ruina, SolverOptions.from_robot(ruina, collision=True))
+    T, q0, dt = c.targets.packed(), c.solution.q_start, c.clip.frame_time
+    Q = CompiledStepper(ruina, SolverOptions.from_robot(ruina, collision=True)).run(q0, T, dt)
+    Qi = InterpretedStepper(ruina, SolverOptions.from_robot(ruina, collision=True)).run(q0, T, dt)
+    assert np.abs(Q - Qi).max() < 1e-9
+
+
+def test_distance_gradients_match_differentiation(ruina):
+    """The envelope-theorem gradient against CasADi's own derivative of the distance."""
+    from motionc.collision import distance_rows, load_collision
+    from motionc.kinematics import SymbolicKinematics
+
+    k = SymbolicKinematics(ruina.model)
+    d, J, bound = distance_rows(k, load_collision(ruina))
+    f = ca.Function("f", [k.q], [d, J, ca.jacobian(d, k.q), bound])
+    rng = np.random.default_rng(3)
+    for _ in range(50):
+        dd, J1, J2, b = (np.asarray(x) for x in f(rng.uniform(ruina.limits.lower, ruina.limits.upper)))
+        assert np.abs(J1 - J2).max() < 1e-6
+        assert np.all(b <= dd + 1e-12)  # the bounding-sphere bound is a lower bound
+
+
+SCENE = ROOT / "mocap" / "box_lift.scene.toml"
+
+
+@pytest.mark.parametrize("text, what", [
+    ("", "at least one"), ("[[obstacle]]\ntype = 'box'\nradius = 0.1\n", "type must be"),
+    ("[[obstacle]]\ntype = 'sphere'\ncentre = [0, 0]\nradius = 0.1\n", "3 finite numbers"),
+    ("[[obstacle]]\ntype = 'capsule'\nfrom = [0, 0, 0]\nto = [1, 0, 0]\nradius = -1\n", "positive"),
+    ("d_safe = 'x'\n[[obstacle]]\ntype = 'sphere'\ncentre = [0, 0, 0]\nradius = 0.1\n", "d_safe"),
+    ("[[obstacle\n", "TOML"),
+])
+def test_bad_scene_files_are_one_line_errors(tmp_path, text, what):
+    import subprocess
+    import sys
+
+    from motionc.errors import MotioncError
+    from motionc.scene import load_scene
+
+    p = tmp_path / "s.toml"
+    p.write_text(text)
+    with pytest.raises(MotioncError, match=what):
+        load_scene(p)
+    r = subprocess.run([sys.executable, "-m", "motionc.cli", "compile", str(ROOT / "mocap" / "ellipse.bvh"),
+                        "-o", str(tmp_path / "o.h5"), "--scene", str(p)], capture_output=True, text=True)
+    assert r.returncode == 2 and len(r.stderr.strip().splitlines()) == 1 and str(p) in r.stderr
+    assert not (tmp_path / "o.h5").exists()
+
+
+@pytest.mark.slow
+def test_scene_obstacles_bite_both_ways(ruina, tmp_path):
+    """box_lift's right arm swings through the scene's lamp; with the scene it keeps clear (the wrist
+    still tracks, the elbow gives way), and validation against the scene tells the two apart."""
+    clip = ROOT / "mocap" / "box_lift.bvh"
+    c = compile_clip(clip, ruina, SolverOptions.from_robot(ruina))
+    plain = write_trajectory(tmp_path / "plain.h5", to_trajectory(c))
+    s = validate(plain, tmp_path / "plain.report", video=False, scene=SCENE)
+    env = next(ch for ch in s["checks"] if ch["name"] == "environment_collision")
+    assert not env["passed"] and "scene:lamp" in env["detail"]
+    c = compile_clip(clip, ruina, SolverOptions.from_robot(ruina, scene=str(SCENE)))
+    p = write_trajectory(tmp_path / "scene.h5", to_trajectory(c))
+    s = validate(p, tmp_path / "scene.report", video=False)  # the file's own scene
+    assert s["scene"] == str(SCENE) and s["passed"], s["checks"]
+    w = np.concatenate([c.errors[f"{x}_wrist_pos"] for x in ("left", "right")])
+    assert w.max() < 1e-3 and c.summary["elbow_pos_err_max"] > 0.03  # the elbow went round the lamp
