@@ -130,7 +130,9 @@ def compile_clip(clip_path: str | Path, robot: Robot, options: SolverOptions, fr
     bad = np.flatnonzero(np.max([err[f"{s}_wrist_pos"] for s in SIDES], axis=0) > tol)
     n_unreachable = 0
     if bad.size:
-        Qs = static_ik(st, T[bad], sol.q[bad])
+        # from the tracked configuration, near the solution: 15 iterations converge (shared clips:
+        # the same frames and poses as 40 iterations)
+        Qs = static_ik(st, T[bad], sol.q[bad], iterations=15)
         ach_s = achieved_poses(st, Qs)
         sub = replace(targets, wrist_pos={s: targets.wrist_pos[s][bad] for s in SIDES},
                       wrist_rot={s: targets.wrist_rot[s][bad] for s in SIDES},
@@ -153,7 +155,9 @@ def compile_clip(clip_path: str | Path, robot: Robot, options: SolverOptions, fr
             ach = achieved_poses(st, sol.q)
             err = tracking_errors(ach, targets)
             notes.append(f"{n_unreachable} frame(s) had wrist targets the robot could not reach from its "
-                         "tracked configuration, even without velocity limits; clamped to the nearest pose reached")
+                         "tracked configuration, even without velocity limits"
+                         + (" (nor without touching itself: collision avoidance is on)" if options.collision else "")
+                         + "; clamped to the nearest pose reached")
     eased = np.zeros(len(kp.frames), dtype=bool)
     if options.solver != "qp" and rcfg.get("wrist_first", True):
         targets, sol, ach, err, eased = _wrist_first(robot, options, backend, st, targets, sol, err,
@@ -350,6 +354,10 @@ def to_trajectory(c: Compiled) -> Trajectory:
         "notes": c.notes,
         "smoothed": c.smoothed is not None,
     }
+    if c.options.scene:
+        from .scene import load_scene
+
+        attrs.update({"scene": str(c.options.scene), "scene_sha256": load_scene(c.options.scene).sha256})
     if c.smoothed is not None:
         attrs.update({"control_rate": c.smoothed.rate, "limits_policy": c.smoothed.policy})
     for s in SIDES:

@@ -89,3 +89,46 @@ def test_sample_clips_compile(ruina, tmp_path):
         w = np.concatenate([e[f"{s}_wrist_pos"] for s in SIDES])
         assert w.mean() < 1e-3 and e["limit_violation"] == 0.0
         assert c.summary["frames"] == c.clip.n_frames
+
+
+def _solver_errors(robot, ref, solver):
+    """Errors of `solver` on the default pipeline's targets, from its start (the benchmark's setup)."""
+    from motionc.codegen import CompiledStepper
+    from motionc.metrics import achieved_poses, tracking_errors
+
+    st = CompiledStepper(robot, SolverOptions.from_robot(robot, solver=solver))
+    Q = st.run(ref.solution.q_start, ref.targets.packed(), ref.clip.frame_time)
+    e = tracking_errors(achieved_poses(st, Q), ref.targets)
+    return {k: np.concatenate([e[f"{s}_{k}"] for s in SIDES]) for k in ("wrist_pos", "wrist_rot", "elbow_pos")}
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", SHARED_CLIPS + ["box_lift.bvh", "ellipse.bvh"])
+def test_hqp_wrist_no_worse_than_qp_and_elbow_clearly_lower(shared, ruina, name):
+    """Issue 6's criterion, as `make bench` measures it: the same targets (elbow errors against the
+    retargeted elbow, not the eased one), the same start. "No worse" at a resolution of 0.01 mm for
+    the mean, 0.05 mm for the max (mocap itself is good to about 1 mm) and 0.01 deg."""
+    clip = (shared / "mocap" / name) if name in SHARED_CLIPS else ROOT / "mocap" / name
+    ref = compile_clip(clip, ruina, SolverOptions.from_robot(ruina))
+    h, q = _solver_errors(ruina, ref, "hqp-nullspace"), _solver_errors(ruina, ref, "qp")
+    for stat, res in ((np.mean, 1e-5), (np.max, 5e-5)):
+        assert stat(h["wrist_pos"]) <= stat(q["wrist_pos"]) + res, (stat.__name__, stat(h["wrist_pos"]))
+    assert h["wrist_rot"].mean() <= q["wrist_rot"].mean() + np.radians(0.01)
+    assert h["elbow_pos"].mean() < 0.5 * q["elbow_pos"].mean()
+
+
+@pytest.mark.slow
+def test_elbow_easing_is_reported_and_errors_stay_against_the_retargeted_elbow(shared, ruina, tmp_path):
+    """cmu_iclone_006_15: following its elbow drives the left wrist into its joint limits a few frames
+    later; the look-ahead eases those elbow targets, flags the frames (64) and keeps both targets."""
+    from motionc.pipeline import STATUS_ELBOW_EASED
+
+    c = compile_clip(shared / "mocap" / "cmu_iclone_006_15.bvh", ruina, SolverOptions.from_robot(ruina))
+    n = c.summary["frames_elbow_eased"]
+    assert n > 0 and int(((c.status & STATUS_ELBOW_EASED) > 0).sum()) == n
+    t = read_trajectory(write_trajectory(tmp_path / "e.h5", to_trajectory(c)))
+    eased = (t["ik/status"] & STATUS_ELBOW_EASED) > 0
+    moved = np.linalg.norm(t["targets/left_elbow_tracked"] - t["targets/left_elbow_pos"], axis=1) > 1e-9
+    assert moved.any() and not (moved & ~eased).any()
+    e = recompute(tmp_path / "e.h5")  # recompute measures against targets/*_elbow_pos
+    np.testing.assert_allclose(t["ik/errors/left_elbow_pos"], e["left_elbow_pos"], atol=1e-9)
