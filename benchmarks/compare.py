@@ -185,7 +185,7 @@ def compare_clip(robot, clip: Path, repeats: int = 3, peers: bool = True) -> dic
             rows["mink"] = {**_errors(robot, stepper, Q, targets), "us_per_frame_compiled": t_m / N * 1e6}
         except ImportError as exc:
             rows["mink"] = {"error": f"not installed ({exc.name}); pip install -e .[bench]"}
-    return {"clip": clip.name, "frames": N, "solvers": rows}
+    return {"clip": clip.name, "frames": N, "solvers": rows, "frames_elbow_eased": ref.summary["frames_elbow_eased"]}
 
 
 def markdown(results: list[dict]) -> str:
@@ -203,6 +203,25 @@ def markdown(results: list[dict]) -> str:
             lines.append(f"| {r['clip']} | {name} | {s['wrist_max_cm']:.2f} / {s['wrist_mean_cm']:.3f} | "
                          f"{s['elbow_max_cm']:.2f} / {s['elbow_mean_cm']:.2f} | {s['wrist_rot_mean_deg']:.3f} | "
                          f"{s['us_per_frame_compiled']:.1f} | {interp} | {ratio} |")
+    return "\n".join(lines)
+
+
+def criteria(results: list[dict]) -> str:
+    """Issue 6's acceptance per clip: hqp-nullspace's wrist error no worse than qp's (at a resolution of
+    0.01 mm for the mean, 0.05 mm for the max, 0.01 deg for the orientation mean), elbow clearly lower."""
+    lines = ["| clip | wrist mean hqp / qp (mm) | wrist max hqp / qp (mm) | rot mean hqp / qp (deg) | "
+             "elbow mean hqp / qp (cm) | elbow targets eased (frames) | wrist no worse, elbow lower |",
+             "| --- | ---: | ---: | ---: | ---: | ---: | --- |"]
+    for r in results:
+        h, q = r["solvers"]["hqp-nullspace"], r["solvers"]["qp"]
+        ok = (h["wrist_mean_cm"] <= q["wrist_mean_cm"] + 1e-3 and h["wrist_max_cm"] <= q["wrist_max_cm"] + 5e-3
+              and h["wrist_rot_mean_deg"] <= q["wrist_rot_mean_deg"] + 0.01
+              and h["elbow_mean_cm"] < 0.5 * q["elbow_mean_cm"])
+        lines.append(f"| {r['clip']} | {h['wrist_mean_cm'] * 10:.4f} / {q['wrist_mean_cm'] * 10:.4f} | "
+                     f"{h['wrist_max_cm'] * 10:.3f} / {q['wrist_max_cm'] * 10:.3f} | "
+                     f"{h['wrist_rot_mean_deg']:.4f} / {q['wrist_rot_mean_deg']:.4f} | "
+                     f"{h['elbow_mean_cm']:.2f} / {q['elbow_mean_cm']:.2f} | {r['frames_elbow_eased']} | "
+                     f"{'yes' if ok else 'NO'} |")
     return "\n".join(lines)
 
 

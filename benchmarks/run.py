@@ -124,6 +124,52 @@ def bench_codegen(robot) -> dict:
     return {"seconds_median": statistics.median(times), "seconds_all": times}
 
 
+def bench_collision(robot, clips: list[Path], work: Path, counted: tuple[str, ...]) -> list[dict]:
+    """Per-frame cost of self-collision avoidance: the compiled frame loop with and without it, on the
+    same targets and start (the pipeline's, avoidance on). Wall clock: medians of 15 interleaved runs.
+    Where valgrind is installed, also callgrind's instruction count per frame for the clips in
+    `counted` (deterministic: this machine's clock rate wanders)."""
+    import struct
+
+    import numpy as np
+
+    from motionc.codegen import CompiledStepper
+
+    steppers = {on: CompiledStepper(robot, SolverOptions.from_robot(robot, collision=on)) for on in (False, True)}
+    drv = None
+    if shutil.which("valgrind") and shutil.which("cc"):
+        drv = work / "run_clip"
+        subprocess.run(["cc", "-O2", "-o", str(drv), str(ROOT / "benchmarks" / "run_clip.c"), "-ldl"], check=True)
+    out = []
+    for clip in clips:
+        c = compile_clip(clip, robot, SolverOptions.from_robot(robot, collision=True))
+        T, q0, dt = c.targets.packed(), c.solution.q_start, c.clip.frame_time
+        N = len(T)
+        ts = {False: [], True: []}
+        for _ in range(15):
+            for on in (False, True):
+                t0 = time.perf_counter()
+                steppers[on].run(q0, T, dt)
+                ts[on].append(time.perf_counter() - t0)
+        r = {"clip": clip.name, "frames": N, "us_off": statistics.median(ts[False]) / N * 1e6,
+             "us_on": statistics.median(ts[True]) / N * 1e6,
+             "frames_with_slack": int(c.summary["frames_collision_slack"])}
+        r["ratio"] = r["us_on"] / r["us_off"]
+        if drv is not None and clip.name in counted:
+            b = work / "clip.bin"
+            b.write_bytes(struct.pack("iid", N, robot.nq, dt) + q0.astype(np.float64).tobytes()
+                          + np.ascontiguousarray(T, dtype=np.float64).tobytes())
+            ir = {}
+            for on in (False, True):
+                p = subprocess.run(["valgrind", "--tool=callgrind", f"--callgrind-out-file={work / 'cg.out'}",
+                                    "--toggle-collect=motionc_run_clip", str(drv), str(steppers[on].build.library),
+                                    str(b)], capture_output=True, text=True, check=True)
+                ir[on] = int(p.stderr.split("Collected : ")[1].split()[0]) / N
+            r.update({"kinstr_off": ir[False] / 1e3, "kinstr_on": ir[True] / 1e3, "instr_ratio": ir[True] / ir[False]})
+        out.append(r)
+    return out
+
+
 def main() -> int:
     if hasattr(os, "sched_setaffinity"):
         os.sched_setaffinity(0, {sorted(os.sched_getaffinity(0))[0]})
@@ -144,8 +190,11 @@ def main() -> int:
     with tempfile.TemporaryDirectory() as d:
         res["c_step"] = bench_c_step(clips[0], Path(d))
     res["codegen"] = bench_codegen(robot)
+    with tempfile.TemporaryDirectory() as d:
+        res["collision"] = bench_collision(robot, clips + [ROOT / "mocap" / "cross_chest.bvh"], Path(d),
+                                           counted=("box_lift.bvh", "cmu_max_131_03.bvh", "cross_chest.bvh"))
     res["smooth"] = bench_smooth(robot, clips[0])
-    from compare import charts, compare_clip, markdown
+    from compare import charts, compare_clip, criteria, markdown
 
     res["compare"] = [compare_clip(robot, clip, repeats=3) for clip in clips]
     res["compare_charts"] = [p.name for p in charts(res["compare"], out)]
@@ -165,6 +214,16 @@ def main() -> int:
         print(f"\nHQP step in C (bundle example, {c['clip']}, {c['frames']} frames): "
               f"{c['us_per_frame_median']:.2f} us/frame (median of {c['runs']} whole-clip runs)")
     print(f"One-off generation + compilation of the step: {res['codegen']['seconds_median']:.2f} s (median of 3)")
+    print("\nSelf-collision avoidance, cost per frame (compiled frame loop, same targets and start; wall clock: "
+          "median of 15 interleaved runs; instructions: callgrind):\n")
+    print("| clip | frames | us/frame off | us/frame on | ratio | k instructions/frame off / on | ratio |"
+          " frames using slack |")
+    print("| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: |")
+    for r in res["collision"]:
+        ins = (f"{r['kinstr_off']:.1f} / {r['kinstr_on']:.1f} | {r['instr_ratio']:.2f}" if "instr_ratio" in r
+               else "- | -")
+        print(f"| {r['clip']} | {r['frames']} | {r['us_off']:.1f} | {r['us_on']:.1f} | {r['ratio']:.2f} | {ins} | "
+              f"{r['frames_with_slack']} |")
     sm = res["smooth"]
     for policy in ("time-scale", "track"):
         p = sm[policy]
@@ -174,6 +233,8 @@ def main() -> int:
     print("\nThe paper's comparison: same targets, same start, same limits, 2 iterations per frame "
           "(errors against the tracked targets; time: the frame loop alone):\n")
     print(markdown(res["compare"]))
+    print("\nIssue 6's acceptance, from the table above (elbow: HQP under half of QP's):\n")
+    print(criteria(res["compare"]))
     print(f"\nwritten: {out / 'bench.json'} and charts {', '.join(res['compare_charts'])}")
     return 0
 
