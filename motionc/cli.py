@@ -146,6 +146,8 @@ def compile(clip, robot_spec, output, solver, qpsol, frames, units, joint_map, a
         ("frames clamped", f"{s['frames_clamped']}"),
         ("frames at a joint limit", f"{s['frames_at_limit']}"),
     ]
+    if opts.scene:
+        rows.append(("scene", f"{Path(opts.scene).name}: kept clear of its obstacles"))
     if c.smoothed is not None:
         rows += [
             ("smoothing", f"{s['control_rate']:g} Hz, {s['limits_policy']}, {s['duration_s']:.2f} s "

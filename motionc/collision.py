@@ -36,7 +36,7 @@ class CollisionConfig:
     pairs: list[tuple[Capsule, Capsule, float]]  # (capsule, capsule, d_safe m)
     d_influence: float  # m
     xi: float  # m/s
-    max_rows: int = 3  # per arm, an iteration carries only the rows within influence: up to 3 (or 6), else all
+    max_rows: int = 2  # per arm, an iteration carries only the rows within influence: up to 2 (or 4), else all
 
 
 def load_collision(robot: Robot, scene: Scene | None = None, self_pairs: bool = True) -> CollisionConfig | None:
@@ -98,7 +98,7 @@ def load_collision(robot: Robot, scene: Scene | None = None, self_pairs: bool = 
             obstacle = Capsule(f"scene:{o.name}", robot.root_frame, o.a, o.b, o.radius)
             pairs += [(c, obstacle, scene.d_safe) for c in links]
     return CollisionConfig(pairs, float(cfg.get("d_influence", 0.05)), float(cfg.get("xi", 0.5)),
-                           int(cfg.get("max_rows", 3)))
+                           int(cfg.get("max_rows", 2)))
 
 
 def segment_distance(A, B, C, D) -> ca.SX:

@@ -96,15 +96,17 @@ def test_our_colliding_clip_is_clean_with_avoidance(ruina, tmp_path):
     assert passed == {False: False, True: True}
 
 
-def _ruina_variant(tmp_path, ruina, extra: str):
-    """Ruina with lines added to its [collision] section."""
+def _ruina_variant(tmp_path, ruina, key: str, value: str):
+    """Ruina with one setting of its [collision] section changed."""
+    import re
     import shutil
 
     from motionc.robot import load_robot
 
     shutil.copy(ruina.model_file, tmp_path / ruina.model_file.name)
-    text = ruina.config_file.read_text()
-    (tmp_path / "robot.toml").write_text(text.replace("\n[collision]\n", f"\n[collision]\n{extra}\n", 1))
+    text, n = re.subn(rf"^{key} = .*$", f"{key} = {value}", ruina.config_file.read_text(), count=1, flags=re.M)
+    assert n == 1
+    (tmp_path / "robot.toml").write_text(text)
     return load_robot(tmp_path / "robot.toml")
 
 
@@ -115,7 +117,7 @@ def test_rows_within_influence_only_give_the_all_rows_solution(shared, ruina, tm
     QP solver's tolerance; compiled and interpreted agree exactly."""
     from motionc.codegen import CompiledStepper, InterpretedStepper
 
-    every = _ruina_variant(tmp_path, ruina, "max_rows = 0")
+    every = _ruina_variant(tmp_path, ruina, "max_rows", "0")
     for clip, tol in ((ROOT / "mocap" / "box_lift.bvh", 1e-9), (shared / "mocap" / "cmu_max_131_03.bvh", 1e-5)):
         c = compile_clip(clip, ruina, SolverOptions.from_robot(ruina, collision=True))
         T, q0, dt = c.targets.packed(), c.solution.q_start, c.clip.frame_time
