@@ -476,7 +476,11 @@ class HQP:
                 for b in range(len(self._blocks) if K > 0 else 0):
                     per_block += [idx[b], ca.vertcat(ca.DM(self._row_share[b]) * lbd, -1e3)]
                 self.collision_rows = ca.Function("motionc_collision_rows", [q, dt_sym], [
-                    ca.vertcat(Jd, ca.SX.zeros(1, n)), ca.vertcat(lbd, -1e3), most, *per_block])
+                    ca.vertcat(Jd, ca.SX.zeros(1, n)), ca.vertcat(lbd, -1e3), most, d, *per_block])
+                # the first 4K rows within influence per block, computed only when that many are
+                dd = ca.SX.sym("d", len(cc.pairs))
+                self.collision_rows_4k = ca.Function("motionc_collision_rows_4k", [dd], [
+                    self._compact(dd < cc.d_influence, 4 * K, [i for i, x in enumerate(tc) if x]) for tc in touch])
                 bound_margin = ca.mmin(bound) - cc.d_influence
         n_c = 0 if self.collision is None else len(self.collision.pairs)
         post_levels = []  # per lower level: the SX quantities its QP needs
@@ -525,26 +529,33 @@ class HQP:
             # each arm keeping its side of it to half the damper's bound (conservative). With more
             # pairs within influence, all rows.
             x = [ca.MX.sym(f"x{i}", it.sparsity_in(i)) for i in range(it.n_in())]  # q, t, q0, dt, vscale, slack, *pre
-            Jd, lb0, most, *per_block = self.collision_rows(x[0], x[3])
+            Jd, lb0, most, d, *per_block = self.collision_rows(x[0], x[3])
             K = self.collision.max_rows
-            rows = []
-            for b, cols in enumerate(self._blocks if K > 0 else []):
-                ib, lbb = per_block[2 * b], per_block[2 * b + 1]
-                rows += [Jd[ib, cols], lbb[ib]]  # the rows of the pairs within influence, gathered
             m = len(x)
-            a = [ca.MX.sym(f"a{i}", v.sparsity()) for i, v in enumerate(x + [Jd, lb0] + rows)]
+            a = [ca.MX.sym(f"a{i}", v.sparsity()) for i, v in enumerate(x + [Jd, lb0, d] + per_block)]
+            a_x, a_J, a_d, a_pb = a[:m], a[m], a[m + 2], a[m + 3:]
             full = self._iteration(n_c + 1, post_levels)
             branches = [ca.Function("it_all", a, full(*a[:m + 2]))]
-            for k in (2 * K, K) if K > 0 else ():  # the gathered rows, all 2K of them or the first K
-                near = self._iteration(k, post_levels, split=True)
-                sub = [v[:k, :] if j % 2 == 0 else v[:k] for j, v in enumerate(a[m + 2:])]
-                branches.append(ca.Function(f"it_near{k}", a, near(*a[:m], *sub)))
+
+            def gathered(idx: list, k: int) -> list:
+                """Per block, the rows of the first k pairs within influence (idx: per block, indices)."""
+                out = []
+                for b, cols in enumerate(self._blocks):
+                    out += [a_J[idx[b][:k], cols], a_pb[2 * b + 1][idx[b][:k]]]
+                return out
+
             if K > 0:
+                idx2 = [a_pb[2 * b] for b in range(len(self._blocks))]
+                idx4 = self.collision_rows_4k(a_d)
+                idx4 = [idx4] if isinstance(idx4, ca.MX) else list(idx4)
+                for k, idx in ((4 * K, idx4), (2 * K, idx2), (K, idx2)):
+                    near = self._iteration(k, post_levels, split=True)
+                    branches.append(ca.Function(f"it_near{k}", a, near(*a_x, *gathered(idx, k))))
                 pick = ca.Function.conditional("motionc_iteration_rows", branches[:-1], branches[-1])
-                which = ca.if_else(most > 2 * K, 0, ca.if_else(most > K, 1, 2))
-                with_c = ca.Function("motionc_iteration_collision", x, pick(which, *x, Jd, lb0, *rows))
+                which = ca.if_else(most > 4 * K, 0, ca.if_else(most > 2 * K, 1, ca.if_else(most > K, 2, 3)))
+                with_c = ca.Function("motionc_iteration_collision", x, pick(which, *x, Jd, lb0, d, *per_block))
             else:  # max_rows = 0: always all rows
-                with_c = ca.Function("motionc_iteration_collision", x, branches[0](*x, Jd, lb0, *rows))
+                with_c = ca.Function("motionc_iteration_collision", x, branches[0](*x, Jd, lb0, d, *per_block))
             # A pair's damper only acts within d_influence; farther, its row is inactive and the slack
             # stays 0. While the capsules' bounding spheres say every pair is farther than that, the
             # iteration is solved without the collision rows (the same optimum: only inactive rows
