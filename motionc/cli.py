@@ -243,8 +243,12 @@ def view(file):
               help="QP solver: daqp (static library, x86-64 Linux) or qrqp (C sources only).")
 @click.option("--clip", type=click.Path(path_type=Path), default=None,
               help="Also write this clip's targets.csv, q0.csv and expected_q.csv for the example.")
+@click.option("--avoid-collisions/--no-avoid-collisions", "avoid", default=None,
+              help="Self-collision avoidance in the step [default: the robot config's [collision] enabled].")
+@click.option("--scene", type=click.Path(path_type=Path), default=None,
+              help="TOML scene of obstacles the step keeps clear of (docs/collision.md).")
 @click.option("--force", is_flag=True, help="Write into a folder that is not empty.")
-def codegen(robot_spec, output, solver, qpsol, clip, force):
+def codegen(robot_spec, output, solver, qpsol, clip, avoid, scene, force):
     """Write an embeddable C library of the HQP step (sources, CMakeLists.txt, example, README)."""
     from .codegen import TARGET_COLUMNS, write_bundle, write_csv
     from .hqp import HQP, SolverOptions
@@ -253,7 +257,13 @@ def codegen(robot_spec, output, solver, qpsol, clip, force):
     robot = load_robot(robot_spec)
     if output.exists() and (not output.is_dir() or (any(output.iterdir()) and not force)):
         raise MotioncError("output exists and is not an empty folder (use --force)", output)
-    opts = SolverOptions.from_robot(robot, solver=solver, qpsol=qpsol)
+    if scene is not None:
+        from .scene import load_scene
+
+        scene = str(load_scene(scene).path)
+    opts = SolverOptions.from_robot(robot, solver=solver, qpsol=qpsol, collision=avoid, scene=scene)
+    if opts.collision and not robot.config.get("collision", {}).get("pairs"):
+        raise MotioncError("the robot config lists no [collision] pairs", robot.config_file)
     hqp = HQP(robot, opts)
     write_bundle(hqp, output)
     click.echo(f"wrote {output}/ (robot {robot.name}, {opts.solver}, {opts.qpsol}); build it with:")

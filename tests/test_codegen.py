@@ -100,13 +100,17 @@ def test_compile_reports_the_build(tmp_path):
 
 @pytest.mark.slow
 @pytest.mark.skipif(shutil.which("cmake") is None, reason="cmake is not installed")
-@pytest.mark.parametrize("qp", ["daqp", "qrqp"])
-def test_bundle_builds_with_cmake_and_matches_python(tmp_path, qp):
+@pytest.mark.parametrize("qp, scene", [("daqp", False), ("qrqp", False), ("daqp", True)])
+def test_bundle_builds_with_cmake_and_matches_python(tmp_path, qp, scene):
+    """The bundle, built outside Python, equals the Python path; also with avoidance and a scene."""
     clip = ROOT / "mocap" / "box_lift.bvh"
     out = tmp_path / "bundle"
+    scene_file = ROOT / "mocap" / "box_lift.scene.toml"
+    extra = ["--avoid-collisions", "--scene", str(scene_file)] if scene else []
     r = subprocess.run([sys.executable, "-m", "motionc.cli", "codegen", "--robot", "ruina", "--qp", qp, "-o", str(out),
-                        "--clip", str(clip)], capture_output=True, text=True, cwd=ROOT)
+                        "--clip", str(clip), *extra], capture_output=True, text=True, cwd=ROOT)
     assert r.returncode == 0, r.stderr
+    assert ("scene:lamp" in (out / "README.md").read_text()) == scene
     for f in ("motionc_step.c", "motionc_step.h", "motionc_clip.c", "motionc_clip.h", "example.c",
               "CMakeLists.txt", "README.md"):
         assert (out / f).is_file(), f
@@ -129,5 +133,6 @@ def test_bundle_builds_with_cmake_and_matches_python(tmp_path, qp):
     assert np.abs(q_c - q_py).max() < 1e-9
     # and the Python path's interpreted backend agrees too
     robot = load_robot("ruina")
-    c = compile_clip(clip, robot, SolverOptions.from_robot(robot, qpsol=qp), backend="interpreted")
+    opts = SolverOptions.from_robot(robot, qpsol=qp, collision=scene or None, scene=str(scene_file) if scene else None)
+    c = compile_clip(clip, robot, opts, backend="interpreted")
     assert np.abs(c.solution.q - q_c).max() < 1e-9
