@@ -315,11 +315,10 @@ class HQP:
             extra_in = [x for r in rows_b for x in r]
             dq_parts, Jd, lbd, w1 = [None] * n, ca.MX(len(blocks) * n_c, n), [], ca.MX(0)
             for b, (idx, (Jb, lb0)) in enumerate(zip(blocks, rows_b, strict=True)):
-                lbb = lb0
                 k = len(idx)
                 x = self._qp(f"level1c_b{b}", k + 1, n_c)(
                     h=ca.diagcat(H[idx, idx], ca.MX(rho)), g=ca.vertcat(g[idx], 0), lbx=ca.vertcat(lbm[idx], 0),
-                    ubx=ca.vertcat(ubm[idx], ca.inf), a=ca.horzcat(Jb, ca.MX.ones(n_c)), lba=lbb,
+                    ubx=ca.vertcat(ubm[idx], ca.inf), a=ca.horzcat(Jb, ca.MX.ones(n_c)), lba=lb0,
                     uba=ca.inf * ca.DM.ones(n_c))["x"]
                 for i, j in enumerate(idx):
                     dq_parts[j] = x[i]
