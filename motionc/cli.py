@@ -56,6 +56,30 @@ def main() -> None:
     """motionc - compile human motion capture into humanoid robot joint trajectories."""
 
 
+def _collision_options(f):
+    """--avoid-collisions and --scene, for every command that builds the HQP step."""
+    f = click.option("--scene", type=click.Path(path_type=Path), default=None,
+                     help="TOML scene of obstacles (spheres, capsules) in the robot's root frame, kept clear of as "
+                          "collisions are (docs/collision.md).")(f)
+    return click.option("--avoid-collisions/--no-avoid-collisions", "avoid", default=None,
+                        help="Self-collision avoidance in the HQP step [default: the robot config's [collision] "
+                             "enabled].")(f)
+
+
+def _solver_options(robot, solver, qpsol, avoid, scene):
+    """SolverOptions from the robot config and the command line; a bad scene file is one line here."""
+    from .hqp import SolverOptions
+
+    if scene is not None:
+        from .scene import load_scene
+
+        scene = str(load_scene(scene).path)
+    opts = SolverOptions.from_robot(robot, solver=solver, qpsol=qpsol, collision=avoid, scene=scene)
+    if opts.collision and not robot.config.get("collision", {}).get("pairs"):
+        raise MotioncError("the robot config lists no [collision] pairs", robot.config_file)
+    return opts
+
+
 @main.command()
 @click.argument("clip", type=click.Path(path_type=Path))
 @click.option("--robot", "robot_spec", default="ruina", show_default=True,
@@ -71,11 +95,7 @@ def main() -> None:
               help="Length unit of the clip: m, cm, mm, inch, cmu, or metres per unit [default: inferred].")
 @click.option("--joint-map", type=click.Path(path_type=Path), default=None,
               help="TOML joint map for a skeleton convention motionc does not know.")
-@click.option("--avoid-collisions/--no-avoid-collisions", "avoid", default=None,
-              help="Self-collision avoidance in the HQP [default: the robot config's [collision] enabled].")
-@click.option("--scene", type=click.Path(path_type=Path), default=None,
-              help="TOML scene of obstacles (spheres, capsules) in the robot's root frame, kept clear of as "
-                   "collisions are (docs/collision.md).")
+@_collision_options
 @click.option("--backend", type=click.Choice(["compiled", "interpreted"]), default="compiled", show_default=True,
               help="Run the HQP step as generated C code, or in CasADi's interpreter.")
 @click.option("--rate", type=float, default=None, help="Control rate in Hz [default: the robot config's].")
@@ -90,7 +110,6 @@ def main() -> None:
 def compile(clip, robot_spec, output, solver, qpsol, frames, units, joint_map, avoid, scene, backend,  # noqa: A001
             rate, policy, rest_ends, no_smooth, do_validate, no_video, force):
     """Compile CLIP (a BVH file) into a joint trajectory for a robot."""
-    from .hqp import SolverOptions
     from .pipeline import compile_clip, to_trajectory
     from .robot import load_robot
     from .trajectory import write_trajectory
@@ -103,13 +122,7 @@ def compile(clip, robot_spec, output, solver, qpsol, frames, units, joint_map, a
         raise MotioncError("output exists (use --force to overwrite)", output)
     if not output.parent.is_dir():
         raise MotioncError("output folder does not exist", output.parent)
-    if scene is not None:
-        from .scene import load_scene
-
-        scene = str(load_scene(scene).path)  # checked here, so that a bad file is one line
-    opts = SolverOptions.from_robot(robot, solver=solver, qpsol=qpsol, collision=avoid, scene=scene)
-    if opts.collision and not robot.config.get("collision", {}).get("pairs"):
-        raise MotioncError("the robot config lists no [collision] pairs", robot.config_file)
+    opts = _solver_options(robot, solver, qpsol, avoid, scene)
     bar = {}
 
     def on_start(n):
@@ -243,27 +256,18 @@ def view(file):
               help="QP solver: daqp (static library, x86-64 Linux) or qrqp (C sources only).")
 @click.option("--clip", type=click.Path(path_type=Path), default=None,
               help="Also write this clip's targets.csv, q0.csv and expected_q.csv for the example.")
-@click.option("--avoid-collisions/--no-avoid-collisions", "avoid", default=None,
-              help="Self-collision avoidance in the step [default: the robot config's [collision] enabled].")
-@click.option("--scene", type=click.Path(path_type=Path), default=None,
-              help="TOML scene of obstacles the step keeps clear of (docs/collision.md).")
+@_collision_options
 @click.option("--force", is_flag=True, help="Write into a folder that is not empty.")
 def codegen(robot_spec, output, solver, qpsol, clip, avoid, scene, force):
     """Write an embeddable C library of the HQP step (sources, CMakeLists.txt, example, README)."""
     from .codegen import TARGET_COLUMNS, write_bundle, write_csv
-    from .hqp import HQP, SolverOptions
+    from .hqp import HQP
     from .robot import load_robot
 
     robot = load_robot(robot_spec)
     if output.exists() and (not output.is_dir() or (any(output.iterdir()) and not force)):
         raise MotioncError("output exists and is not an empty folder (use --force)", output)
-    if scene is not None:
-        from .scene import load_scene
-
-        scene = str(load_scene(scene).path)
-    opts = SolverOptions.from_robot(robot, solver=solver, qpsol=qpsol, collision=avoid, scene=scene)
-    if opts.collision and not robot.config.get("collision", {}).get("pairs"):
-        raise MotioncError("the robot config lists no [collision] pairs", robot.config_file)
+    opts = _solver_options(robot, solver, qpsol, avoid, scene)
     hqp = HQP(robot, opts)
     write_bundle(hqp, output)
     click.echo(f"wrote {output}/ (robot {robot.name}, {opts.solver}, {opts.qpsol}); build it with:")

@@ -454,10 +454,10 @@ class HQP:
                 lbd = ca.if_else(d < cc.d_influence, damper, -1e3)
                 self.collision = cc
                 self.distance_fun = ca.Function("distances", [q], [d])
-                # the frame's constraint rows J_d (q_next - q0) >= lb_d, linearised at the frame start
                 # per block of level 1 (arm): which rows touch its joints, and its share of each
                 touch = [[any(not Jd[i, j].is_zero() for j in idx) for i in range(len(cc.pairs))]
                          for idx in self._blocks]
+                members = [[i for i, x in enumerate(tc) if x] for tc in touch]
                 self._row_share = [[tc[i] / max(1, sum(tb[i] for tb in touch)) for i in range(len(cc.pairs))]
                                    for tc in touch]
                 # which pairs are within influence (per block, the first 2 `max_rows` of them), and
@@ -465,8 +465,7 @@ class HQP:
                 active = d < cc.d_influence
                 K = cc.max_rows
                 idx, most = [], 0
-                for tc in touch:
-                    mine = [i for i, x in enumerate(tc) if x]
+                for mine in members:
                     idx.append(self._compact(active, 2 * K, mine))
                     most = ca.fmax(most, sum(active[i] for i in mine))
                 # the iteration's rows, linearised where it starts: J_d dq >= lb_d; each with a last
@@ -479,7 +478,7 @@ class HQP:
                 # the first 4K rows within influence per block, computed only when that many are
                 dd = ca.SX.sym("d", len(cc.pairs))
                 self.collision_rows_4k = ca.Function("motionc_collision_rows_4k", [dd], [
-                    self._compact(dd < cc.d_influence, 4 * K, [i for i, x in enumerate(tc) if x]) for tc in touch])
+                    self._compact(dd < cc.d_influence, 4 * K, mine) for mine in members])
                 bound_margin = ca.mmin(bound) - cc.d_influence
         n_c = 0 if self.collision is None else len(self.collision.pairs)
         post_levels = []  # per lower level: the SX quantities its QP needs

@@ -160,7 +160,7 @@ def compile_clip(clip_path: str | Path, robot: Robot, options: SolverOptions, fr
                          + "; clamped to the nearest pose reached")
     eased = np.zeros(len(kp.frames), dtype=bool)
     if options.solver != "qp" and rcfg.get("wrist_first", True):
-        targets, sol, ach, err, eased = _wrist_first(robot, options, backend, st, targets, sol, err,
+        targets, sol, ach, err, eased = _wrist_first(robot, options, backend, st, targets, sol, ach, err,
                                                      clip.frame_time, rcfg)
         if eased.any():
             notes.append(f"{int(eased.sum())} frame(s): elbow targets eased towards the wrist-only solution, "
@@ -226,7 +226,7 @@ def _wrist_errors(err: dict) -> tuple[np.ndarray, np.ndarray]:
 
 
 def _wrist_first(robot: Robot, options: SolverOptions, backend: str, st, targets: RobotTargets,
-                 sol: IKSolution, err: dict, frame_time: float, rcfg: dict):
+                 sol: IKSolution, ach: dict, err: dict, frame_time: float, rcfg: dict):
     """Strict priority across frames. The elbow level lives in the wrist level's null space at every
     frame, but it can lead an arm where, some frames later, joint position and velocity limits cost
     wrist accuracy that the wrist-only solver keeps. This tool sees the whole clip, so it looks ahead:
@@ -243,7 +243,6 @@ def _wrist_first(robot: Robot, options: SolverOptions, backend: str, st, targets
     N = len(sol.q)
     eased = np.zeros(N, dtype=bool)
     ep, er = _wrist_errors(err)
-    ach = achieved_poses(st, sol.q)
     if ep.max() <= float(rcfg.get("wrist_first_abs", 1e-4)) and \
             er.max() <= float(rcfg.get("wrist_first_abs_rot", 1e-3)):
         return targets, sol, ach, err, eased
@@ -254,17 +253,17 @@ def _wrist_first(robot: Robot, options: SolverOptions, backend: str, st, targets
     w_rot = options.orientation_weight
     worse = (ep > ep_qp + tol_p) | (er > er_qp + tol_r)  # (2, N)
     any_worse = worse.any(axis=0)
-    elbow = {s: (targets.elbow_tracked or targets.elbow_pos)[s].copy() for s in SIDES}
+    elbow = {s: targets.tracked_elbow[s].copy() for s in SIDES}
     Q = sol.q.copy()
     failed, slack = sol.failed.copy(), sol.slack.copy()
+    lead = max(1, int(round(lead_s / frame_time)))
     k = 0
-    while True:
+    while k < N:
         bad = np.flatnonzero(any_worse[k:])
         if not bad.size:
             break
         k0 = k + int(bad[0])
         # the stretch: flagged frames closer than the lead to one another
-        lead = max(1, int(round(lead_s / frame_time)))
         k1 = k0
         while k1 + 1 < N and any_worse[k1 + 1:min(N, k1 + 1 + lead)].any():
             k1 += 1 + int(np.argmax(any_worse[k1 + 1:min(N, k1 + 1 + lead)]))
@@ -295,8 +294,6 @@ def _wrist_first(robot: Robot, options: SolverOptions, backend: str, st, targets
                 any_worse = worse.any(axis=0)
                 break
         k = k1 + 1
-        if k >= N:
-            break
     if not eased.any():
         return targets, sol, ach, err, eased
     targets = replace(targets, elbow_tracked=elbow)
@@ -331,7 +328,7 @@ def to_trajectory(c: Compiled) -> Trajectory:
         d[f"targets/{s}_wrist_pos"] = c.targets.wrist_pos[s]
         d[f"targets/{s}_wrist_rot"] = c.targets.wrist_rot[s]
         d[f"targets/{s}_elbow_pos"] = c.targets.elbow_pos[s]
-        d[f"targets/{s}_elbow_tracked"] = (c.targets.elbow_tracked or c.targets.elbow_pos)[s]
+        d[f"targets/{s}_elbow_tracked"] = c.targets.tracked_elbow[s]
         for k in ("wrist_pos", "wrist_rot", "elbow_pos"):
             d[f"ik/errors/{s}_{k}"] = c.errors[f"{s}_{k}"]
     if c.smoothed is not None:

@@ -81,11 +81,16 @@ class RobotTargets:
     elbow_tracked: dict[str, np.ndarray] | None = None  # (N, 3) m, when the solver tracked other elbow
     # targets than `elbow_pos` (eased where the elbow cost wrist accuracy); errors are against elbow_pos
 
+    @property
+    def tracked_elbow(self) -> dict[str, np.ndarray]:
+        """The elbow targets the solver tracks: `elbow_tracked` where set, else `elbow_pos`."""
+        return self.elbow_tracked or self.elbow_pos
+
     def packed(self) -> np.ndarray:
         """(N, 30) per-frame target vectors of what the solver tracks (hqp.N_TARGET layout)."""
         from .hqp import pack_targets
 
-        return pack_targets(self.wrist_pos, self.wrist_rot, self.elbow_tracked or self.elbow_pos)
+        return pack_targets(self.wrist_pos, self.wrist_rot, self.tracked_elbow)
 
 
 def _root_frame_function(robot: Robot) -> ca.Function:

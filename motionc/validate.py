@@ -65,8 +65,13 @@ class Playback:
         scene = scene or (a.get("scene") or None)
         self.scene = load_scene(scene) if scene else None
         self.m = mujoco.MjModel.from_xml_path(str(model_file))
-        if self.scene is not None:
-            self.m = self._with_scene(model_file, traj)
+        self.q_base = self.m.qpos0.copy()
+        for jn, val in (a.get("locked_joints") or {}).items():
+            j = mujoco.mj_name2id(self.m, mujoco.mjtObj.mjOBJ_JOINT, jn)
+            if j >= 0 and self.m.jnt_type[j] in (mujoco.mjtJoint.mjJNT_HINGE, mujoco.mjtJoint.mjJNT_SLIDE):
+                self.q_base[self.m.jnt_qposadr[j]] = val
+        if self.scene is not None:  # world geoms only: the joints and q_base stay as they are
+            self.m = self._with_scene(model_file, a["root_frame"])
         self.d = mujoco.MjData(self.m)
         self.robot = robot
         self.cfg = {**DEFAULTS, **((robot.config.get("validation", {})) if robot else {})}
@@ -78,11 +83,6 @@ class Playback:
         self.dadr = np.array([self.m.jnt_dofadr[j] for j in jid])
         self.lower = np.array([self.m.jnt_range[j][0] for j in jid])
         self.upper = np.array([self.m.jnt_range[j][1] for j in jid])
-        self.q_base = self.m.qpos0.copy()
-        for jn, val in (a.get("locked_joints") or {}).items():
-            j = mujoco.mj_name2id(self.m, mujoco.mjtObj.mjOBJ_JOINT, jn)
-            if j >= 0 and self.m.jnt_type[j] in (mujoco.mjtJoint.mjJNT_HINGE, mujoco.mjtJoint.mjJNT_SLIDE):
-                self.q_base[self.m.jnt_qposadr[j]] = val
         self.body = {k: mujoco.mj_name2id(self.m, mujoco.mjtObj.mjOBJ_BODY, a[k]) for k in
                      [f"{s}_{f}_frame" for s in SIDES for f in ("wrist", "elbow")]}
         self.body["root"] = mujoco.mj_name2id(self.m, mujoco.mjtObj.mjOBJ_BODY, a["root_frame"])
@@ -92,19 +92,14 @@ class Playback:
         self.env_body = np.array([mujoco.mj_id2name(self.m, mujoco.mjtObj.mjOBJ_BODY, b) in env or b == 0
                                   for b in range(self.m.nbody)])
 
-    def _with_scene(self, model_file: Path, traj) -> object:
+    def _with_scene(self, model_file: Path, root_frame: str) -> object:
         """The model with the scene's obstacles as world geoms (environment: they collide with the
         robot's geoms as the floor does), placed by the root frame's pose in the locked configuration."""
         mj = self.mj
         d = mj.MjData(self.m)
-        q = self.m.qpos0.copy()
-        for jn, val in (traj.attrs.get("locked_joints") or {}).items():
-            j = mj.mj_name2id(self.m, mj.mjtObj.mjOBJ_JOINT, jn)
-            if j >= 0:
-                q[self.m.jnt_qposadr[j]] = val
-        d.qpos[:] = q
+        d.qpos[:] = self.q_base
         mj.mj_kinematics(self.m, d)
-        root = mj.mj_name2id(self.m, mj.mjtObj.mjOBJ_BODY, traj.attrs["root_frame"])
+        root = mj.mj_name2id(self.m, mj.mjtObj.mjOBJ_BODY, root_frame)
         p0, R0 = _body_pose(d, root)
         spec = mj.MjSpec.from_file(str(model_file))
         env = [g for g in range(self.m.ngeom) if self.m.geom_bodyid[g] == 0]
