@@ -18,11 +18,11 @@ from pathlib import Path
 
 import numpy as np
 
-from motionc.codegen import CompiledStepper, InterpretedStepper
-from motionc.hqp import SOLVERS, SolverOptions
+from motionc.compiler import compile_clip
 from motionc.metrics import achieved_poses, tracking_errors
-from motionc.pipeline import compile_clip
 from motionc.robot import SIDES
+from motionc.solver.backends import CompiledStepper, InterpretedStepper
+from motionc.solver.options import SOLVERS, SolverOptions
 
 ITERATIONS = 2
 

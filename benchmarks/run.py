@@ -24,10 +24,10 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / 'benchmarks'))
 
-from motionc.hqp import SolverOptions  # noqa: E402
-from motionc.pipeline import compile_clip, to_trajectory  # noqa: E402
+from motionc.compiler import compile_clip, to_trajectory  # noqa: E402
+from motionc.export.trajectory import write_trajectory  # noqa: E402
 from motionc.robot import load_robot  # noqa: E402
-from motionc.trajectory import write_trajectory  # noqa: E402
+from motionc.solver.options import SolverOptions  # noqa: E402
 
 REPEATS = int(os.environ.get("MOTIONC_BENCH_REPEATS", "7"))
 
@@ -75,7 +75,7 @@ def bench_c_step(clip: Path, work: Path) -> dict | None:
                    check=True, capture_output=True, cwd=ROOT)
     subprocess.run(["cmake", "-S", str(b), "-B", str(work / "build")], check=True, capture_output=True)
     subprocess.run(["cmake", "--build", str(work / "build")], check=True, capture_output=True)
-    from motionc.bvh import read_bvh
+    from motionc.sources.bvh import read_bvh
 
     dt = read_bvh(clip).frame_time
     r = subprocess.run([str(work / "build" / "motionc_example"), str(b / "targets.csv"), str(b / "q0.csv"), repr(dt),
@@ -110,7 +110,7 @@ def bench_smooth(robot, clip: Path) -> dict:
 
 def bench_codegen(robot) -> dict:
     """Generation plus compilation into an empty cache, median of 3."""
-    from motionc.codegen import CompiledStepper
+    from motionc.solver.backends import CompiledStepper
 
     times = []
     for _ in range(3):
@@ -133,7 +133,7 @@ def bench_collision(robot, clips: list[Path], work: Path, counted: tuple[str, ..
 
     import numpy as np
 
-    from motionc.codegen import CompiledStepper
+    from motionc.solver.backends import CompiledStepper
 
     steppers = {on: CompiledStepper(robot, SolverOptions.from_robot(robot, collision=on)) for on in (False, True)}
     drv = None

@@ -9,9 +9,9 @@ from pathlib import Path
 import click
 import numpy as np
 
-from . import __version__
-from .errors import MotioncError
-from .hqp import QP_BACKENDS, SOLVERS
+from motionc import __version__
+from motionc.errors import MotioncError
+from motionc.solver.options import QP_BACKENDS, SOLVERS
 
 MAX_LINE = 300
 
@@ -68,10 +68,10 @@ def _collision_options(f):
 
 def _solver_options(robot, solver, qpsol, avoid, scene):
     """SolverOptions from the robot config and the command line; a bad scene file is one line here."""
-    from .hqp import SolverOptions
+    from motionc.solver.options import SolverOptions
 
     if scene is not None:
-        from .scene import load_scene
+        from motionc.robot.scene import load_scene
 
         scene = str(load_scene(scene).path)
     opts = SolverOptions.from_robot(robot, solver=solver, qpsol=qpsol, collision=avoid, scene=scene)
@@ -110,9 +110,9 @@ def _solver_options(robot, solver, qpsol, avoid, scene):
 def compile(clip, robot_spec, output, solver, qpsol, frames, units, joint_map, avoid, scene, backend,  # noqa: A001
             rate, policy, rest_ends, no_smooth, do_validate, no_video, force):
     """Compile CLIP (a BVH file) into a joint trajectory for a robot."""
-    from .pipeline import compile_clip, to_trajectory
-    from .robot import load_robot
-    from .trajectory import write_trajectory
+    from motionc.compiler import compile_clip, to_trajectory
+    from motionc.export.trajectory import write_trajectory
+    from motionc.robot import load_robot
 
     robot = load_robot(robot_spec)
     if output is None:
@@ -185,7 +185,7 @@ def _report_dir(path: Path) -> Path:
 
 
 def _run_validation(path: Path, out: Path, video: bool, fps: float = 30.0, scene: Path | None = None) -> int:
-    from .validate import validate
+    from motionc.validate import validate
 
     bar = {}
 
@@ -226,8 +226,8 @@ def view(file):
     import os
     import time as _time
 
-    from .trajectory import read_trajectory
-    from .validate import Playback
+    from motionc.export.trajectory import read_trajectory
+    from motionc.validate import Playback
 
     if not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
         raise MotioncError("the viewer needs a display (none here: DISPLAY is not set); render a video "
@@ -260,9 +260,9 @@ def view(file):
 @click.option("--force", is_flag=True, help="Write into a folder that is not empty.")
 def codegen(robot_spec, output, solver, qpsol, clip, avoid, scene, force):
     """Write an embeddable C library of the HQP step (sources, CMakeLists.txt, example, README)."""
-    from .codegen import TARGET_COLUMNS, write_bundle, write_csv
-    from .hqp import HQP
-    from .robot import load_robot
+    from motionc.export.bundle import TARGET_COLUMNS, write_bundle, write_csv
+    from motionc.robot import load_robot
+    from motionc.solver.hqp import HQP
 
     robot = load_robot(robot_spec)
     if output.exists() and (not output.is_dir() or (any(output.iterdir()) and not force)):
@@ -273,7 +273,7 @@ def codegen(robot_spec, output, solver, qpsol, clip, avoid, scene, force):
     click.echo(f"wrote {output}/ (robot {robot.name}, {opts.solver}, {opts.qpsol}); build it with:")
     click.echo(f"  cmake -S {output} -B {output}/build && cmake --build {output}/build")
     if clip is not None:
-        from .pipeline import compile_clip
+        from motionc.compiler import compile_clip
 
         c = compile_clip(clip, robot, opts)
         T = c.targets.packed()
@@ -288,7 +288,7 @@ def codegen(robot_spec, output, solver, qpsol, clip, avoid, scene, force):
 @click.argument("file", type=click.Path(path_type=Path))
 def inspect(file):
     """Show what a trajectory FILE holds."""
-    from .trajectory import read_trajectory
+    from motionc.export.trajectory import read_trajectory
 
     t = read_trajectory(file)
     a = t.attrs
@@ -303,7 +303,7 @@ def inspect(file):
     if "limits/velocity" in t.datasets and len(time) > 3:
         import numpy as np
 
-        from .smooth import fd_derivatives
+        from motionc.smooth import fd_derivatives
 
         dt = float(np.median(np.diff(time)))
         v, acc, j = fd_derivatives(t["q"], dt)
@@ -324,7 +324,7 @@ def inspect(file):
 @main.command()
 def robots():
     """List the bundled robots."""
-    from .robot import bundled_robots, load_robot
+    from motionc.robot import bundled_robots, load_robot
 
     for name in bundled_robots():
         r = load_robot(name)
@@ -336,7 +336,7 @@ def robots():
 @click.option("--fps", type=float, default=60.0, show_default=True)
 def samples(output, fps):
     """Write motionc's own sample clips (box lift, ellipse) as BVH."""
-    from .mocapgen import write_samples
+    from motionc.mocapgen import write_samples
 
     for p in write_samples(output, fps):
         click.echo(str(p))

@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from . import so3
-from .retarget import RobotTargets
-from .robot import SIDES, Robot
+from motionc import layout, so3
+from motionc.retarget import RobotTargets
+from motionc.robot import SIDES, Robot
 
 
 def achieved_poses(fk, q: np.ndarray) -> dict[str, np.ndarray]:
@@ -14,12 +14,9 @@ def achieved_poses(fk, q: np.ndarray) -> dict[str, np.ndarray]:
     Function) or a stepper (whose `poses` may run in C)."""
     N = q.shape[0]
     out = fk.poses(q) if hasattr(fk, "poses") else [np.asarray(o) for o in fk.map(N)(q.T)]
-    res = {}
-    for i, s in enumerate(SIDES):
-        res[f"{s}_wrist_pos"] = out[i].T
-        res[f"{s}_wrist_rot"] = out[2 + i].reshape(3, N, 3).transpose(1, 0, 2)  # (3, 3N) -> (N, 3, 3)
-        res[f"{s}_elbow_pos"] = out[4 + i].T
-    return res
+    # (rows, N) per output; rotations (3, 3N) -> (N, 3, 3)
+    return {name: (o.reshape(3, N, 3).transpose(1, 0, 2) if name.endswith("_rot") else o.T)
+            for name, o in zip(layout.FK_OUTPUTS, out, strict=True)}
 
 
 def tracking_errors(achieved: dict, targets: RobotTargets) -> dict[str, np.ndarray]:

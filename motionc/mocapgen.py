@@ -5,7 +5,7 @@ chest with the elbows flared out, then put it down - and `ellipse` - the right h
 in a plane in front of the body while the left arm hangs. Hand paths are smooth (minimum-jerk
 blends), elbows come from analytic two-link IK with a swivel direction, the pelvis sways a little.
 
-The skeleton (convention "motionc", joint map `motionc/skeletons/motionc.toml`) is Y-up, facing +Z,
+The skeleton (convention "motionc", joint map `motionc/sources/skeletons/motionc.toml`) is Y-up, facing +Z,
 left = +X, in centimetres, with its rest pose standing with the arms hanging. Rotation channels are
 written in the order `Zrotation Xrotation Yrotation` (pelvis, arms) and `Zrotation Yrotation
 Xrotation` (the rest), so the reader's per-joint orders are exercised.
@@ -18,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .so3 import euler
+from motionc.so3 import euler
 
 # name, parent, offset (cm, Y-up, facing +Z, left = +X), channel order ("" = End Site only)
 _SKELETON = [

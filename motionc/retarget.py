@@ -39,11 +39,11 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
-from . import so3
-from .cache import atomic_write_bytes, cache_dir
-from .kinematics import SymbolicKinematics
-from .operator import SIDES, OperatorKeypoints
-from .robot import Robot
+from motionc import so3
+from motionc.cache import atomic_write_bytes, cache_dir
+from motionc.robot import Robot
+from motionc.robot.kinematics import SymbolicKinematics
+from motionc.sources.keypoints import SIDES, OperatorKeypoints
 
 # Anatomical hand frame (columns x: to the fingers, y: to the thumb, z = x cross y) of either hand
 # hanging at the side with the palm facing the thigh, in the pelvis frame (x fwd, y left, z up).
@@ -87,10 +87,10 @@ class RobotTargets:
         return self.elbow_tracked or self.elbow_pos
 
     def packed(self) -> np.ndarray:
-        """(N, 30) per-frame target vectors of what the solver tracks (hqp.N_TARGET layout)."""
-        from .hqp import pack_targets
+        """(N, 30) per-frame target vectors of what the solver tracks (motionc.layout)."""
+        from motionc.layout import pack
 
-        return pack_targets(self.wrist_pos, self.wrist_rot, self.tracked_elbow)
+        return pack(self.wrist_pos, self.wrist_rot, self.tracked_elbow)
 
 
 def _root_frame_function(robot: Robot) -> ca.Function:

@@ -30,8 +30,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .errors import MotioncError
-from .robot import JointLimits
+from motionc.errors import MotioncError
+from motionc.robot import JointLimits
 
 POLICIES = ("time-scale", "track")
 

@@ -19,8 +19,8 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from motionc.bvh import read_bvh  # noqa: E402
 from motionc.errors import MotioncError  # noqa: E402
+from motionc.sources.bvh import read_bvh  # noqa: E402
 
 TOKENS = [b"HIERARCHY", b"ROOT", b"JOINT", b"End", b"Site", b"{", b"}", b"OFFSET", b"CHANNELS", b"MOTION",
           b"Frames:", b"Frame", b"Time:", b"Xrotation", b"Yposition", b"nan", b"inf", b"-1", b"1e308", b"0",

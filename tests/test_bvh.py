@@ -7,9 +7,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from motionc.bvh import format_bvh, forward_kinematics, read_bvh, rest_positions
 from motionc.errors import MotioncError
 from motionc.so3 import axis_rotation
+from motionc.sources.bvh import format_bvh, forward_kinematics, read_bvh, rest_positions
 
 TINY = """HIERARCHY
 ROOT Hips

@@ -118,6 +118,6 @@ def test_robot_folder_and_h1_2(shared, tmp_path):
             "-o", str(out), "--frames", "0:120")
     assert r.returncode == 0, r.stderr
     assert "Visual material" not in r.stderr  # urdfdom's noise is silenced
-    r = run("compile", str(BOX), "--robot", str(ROOT / "models" / "ruina"), "-o", str(out), "--force",
-            "--frames", "0:60")
+    r = run("compile", str(BOX), "--robot", str(ROOT / "motionc" / "robot" / "bundled" / "ruina"), "-o", str(out),
+            "--force", "--frames", "0:60")
     assert r.returncode == 0, r.stderr

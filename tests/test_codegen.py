@@ -11,10 +11,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from motionc.codegen import CompiledStepper, InterpretedStepper, build_key, cached_build
-from motionc.hqp import SolverOptions
-from motionc.pipeline import compile_clip
+from motionc.compiler import compile_clip
 from motionc.robot import load_robot
+from motionc.solver.backends import CompiledStepper, InterpretedStepper
+from motionc.solver.build import build_key, cached_build
+from motionc.solver.options import SolverOptions
 
 from conftest import SHARED_CLIPS
 
@@ -73,8 +74,8 @@ def test_cache_key_and_reuse(ruina, tmp_path, monkeypatch):
 
 
 def test_concurrent_builds_do_not_corrupt_the_cache(tmp_path):
-    code = ("from motionc.robot import load_robot; from motionc.hqp import SolverOptions; "
-            "from motionc.codegen import CompiledStepper; import numpy as np; r = load_robot('ruina'); "
+    code = ("from motionc.robot import load_robot; from motionc.solver.options import SolverOptions; "
+            "from motionc.solver.backends import CompiledStepper; import numpy as np; r = load_robot('ruina'); "
             "s = CompiledStepper(r, SolverOptions.from_robot(r, gain=0.95)); "
             "print(s.build.key, s.build.cached, float(np.asarray(s.fk(r.q_calibration)[0])[2, 0]))")
     env = {**os.environ, "MOTIONC_CACHE": str(tmp_path)}
@@ -120,7 +121,7 @@ def test_bundle_builds_with_cmake_and_matches_python(tmp_path, qp, scene):
     env = {"PATH": "/usr/bin:/bin", "HOME": str(tmp_path)}
     subprocess.run(["cmake", "-S", str(out), "-B", str(build)], check=True, capture_output=True, env=env)
     subprocess.run(["cmake", "--build", str(build)], check=True, capture_output=True, env=env)
-    from motionc.bvh import read_bvh
+    from motionc.sources.bvh import read_bvh
 
     dt = read_bvh(clip).frame_time
     res = subprocess.run([str(build / "motionc_example"), str(out / "targets.csv"), str(out / "q0.csv"), repr(dt),

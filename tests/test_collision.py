@@ -8,10 +8,11 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from motionc.collision import segment_distance
-from motionc.hqp import HQP, SolverOptions
-from motionc.pipeline import compile_clip, to_trajectory
-from motionc.trajectory import write_trajectory
+from motionc.compiler import compile_clip, to_trajectory
+from motionc.export.trajectory import write_trajectory
+from motionc.robot.collision import segment_distance
+from motionc.solver.hqp import HQP
+from motionc.solver.options import SolverOptions
 from motionc.validate import validate
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -115,7 +116,7 @@ def test_rows_within_influence_only_give_the_all_rows_solution(shared, ruina, tm
     """The iteration carries only the rows of pairs within influence, per arm (or none while the
     bounding spheres are far): the same solution as with every row in one QP (max_rows = 0), to the
     QP solver's tolerance; compiled and interpreted agree exactly."""
-    from motionc.codegen import CompiledStepper, InterpretedStepper
+    from motionc.solver.backends import CompiledStepper, InterpretedStepper
 
     every = _ruina_variant(tmp_path, ruina, "max_rows", "0")
     for clip, tol in ((ROOT / "mocap" / "box_lift.bvh", 1e-9), (shared / "mocap" / "cmu_max_131_03.bvh", 1e-5)):
@@ -134,8 +135,8 @@ def test_rows_within_influence_only_give_the_all_rows_solution(shared, ruina, tm
 
 def test_distance_gradients_match_differentiation(ruina):
     """The envelope-theorem gradient against CasADi's own derivative of the distance."""
-    from motionc.collision import distance_rows, load_collision
-    from motionc.kinematics import SymbolicKinematics
+    from motionc.robot.collision import distance_rows, load_collision
+    from motionc.robot.kinematics import SymbolicKinematics
 
     k = SymbolicKinematics(ruina.model)
     d, J, bound = distance_rows(k, load_collision(ruina))
@@ -162,7 +163,7 @@ def test_bad_scene_files_are_one_line_errors(tmp_path, text, what):
     import sys
 
     from motionc.errors import MotioncError
-    from motionc.scene import load_scene
+    from motionc.robot.scene import load_scene
 
     p = tmp_path / "s.toml"
     p.write_text(text)

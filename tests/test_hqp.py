@@ -8,8 +8,11 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from motionc.hqp import HQP, SolverOptions, null_space_basis, pack_targets
+from motionc.layout import pack as pack_targets
 from motionc.robot import SIDES
+from motionc.solver.hqp import HQP
+from motionc.solver.options import SolverOptions
+from motionc.solver.tasks import null_space_basis
 
 
 @pytest.fixture(scope="module")

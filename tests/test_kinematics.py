@@ -8,8 +8,8 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from motionc.kinematics import SymbolicKinematics
 from motionc.robot import load_robot
+from motionc.robot.kinematics import SymbolicKinematics
 
 TOL = 1e-10
 

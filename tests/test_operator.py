@@ -9,10 +9,10 @@ import numpy as np
 import pytest
 
 from motionc import so3
-from motionc.bvh import Clip, Skeleton, format_bvh, forward_kinematics, read_bvh
 from motionc.errors import MotioncError
-from motionc.operator import SIDES, detect_joint_map, infer_scale, load_joint_map, operator_keypoints
 from motionc.retarget import retarget, robot_workspace
+from motionc.sources.bvh import Clip, Skeleton, format_bvh, forward_kinematics, read_bvh
+from motionc.sources.keypoints import SIDES, detect_joint_map, infer_scale, load_joint_map, operator_keypoints
 
 from conftest import SHARED_CLIPS
 
@@ -183,7 +183,7 @@ def test_user_joint_map(tmp_path):
     text = (ROOT / "mocap" / "box_lift.bvh").read_text().replace("l_forearm", "LeftLowerArm")
     p = tmp_path / "renamed.bvh"
     p.write_text(text)
-    src = (ROOT / "motionc" / "skeletons" / "motionc.toml").read_text()
+    src = (ROOT / "motionc" / "sources" / "skeletons" / "motionc.toml").read_text()
     jm = tmp_path / "map.toml"
     jm.write_text(src.replace('left_elbow = "l_forearm"', 'left_elbow = "LeftLowerArm"').replace("detect", "# detect"))
     c = read_bvh(p)

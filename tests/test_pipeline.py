@@ -7,10 +7,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from motionc.hqp import SolverOptions
-from motionc.pipeline import compile_clip, to_trajectory
+from motionc.compiler import compile_clip, to_trajectory
+from motionc.export.trajectory import read_trajectory, write_trajectory
 from motionc.robot import load_robot
-from motionc.trajectory import read_trajectory, write_trajectory
+from motionc.solver.options import SolverOptions
 
 from conftest import SHARED_CLIPS
 from recompute import SIDES, recompute
@@ -93,8 +93,8 @@ def test_sample_clips_compile(ruina, tmp_path):
 
 def _solver_errors(robot, ref, solver):
     """Errors of `solver` on the default pipeline's targets, from its start (the benchmark's setup)."""
-    from motionc.codegen import CompiledStepper
     from motionc.metrics import achieved_poses, tracking_errors
+    from motionc.solver.backends import CompiledStepper
 
     st = CompiledStepper(robot, SolverOptions.from_robot(robot, solver=solver))
     Q = st.run(ref.solution.q_start, ref.targets.packed(), ref.clip.frame_time)
@@ -121,7 +121,7 @@ def test_hqp_wrist_no_worse_than_qp_and_elbow_clearly_lower(shared, ruina, name)
 def test_elbow_easing_is_reported_and_errors_stay_against_the_retargeted_elbow(shared, ruina, tmp_path):
     """cmu_iclone_006_15: following its elbow drives the left wrist into its joint limits a few frames
     later; the look-ahead eases those elbow targets, flags the frames (64) and keeps both targets."""
-    from motionc.pipeline import STATUS_ELBOW_EASED
+    from motionc.compiler import STATUS_ELBOW_EASED
 
     c = compile_clip(shared / "mocap" / "cmu_iclone_006_15.bvh", ruina, SolverOptions.from_robot(ruina))
     n = c.summary["frames_elbow_eased"]

@@ -15,11 +15,12 @@ from fuzz_bvh import fuzz
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from motionc.bvh import read_bvh
-from motionc.codegen import CompiledStepper, InterpretedStepper
+from motionc.compiler import compile_clip, to_trajectory
 from motionc.errors import MotioncError
-from motionc.hqp import SolverOptions, pack_targets
-from motionc.pipeline import compile_clip, to_trajectory
+from motionc.layout import pack as pack_targets
+from motionc.solver.backends import CompiledStepper, InterpretedStepper
+from motionc.solver.options import SolverOptions
+from motionc.sources.bvh import read_bvh
 
 ROOT = Path(__file__).resolve().parent.parent
 BOX = ROOT / "mocap" / "box_lift.bvh"

@@ -7,9 +7,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from motionc.hqp import SolverOptions
-from motionc.pipeline import compile_clip
+from motionc.compiler import compile_clip
 from motionc.smooth import fd_derivatives, smooth
+from motionc.solver.options import SolverOptions
 
 from conftest import SHARED_CLIPS
 

@@ -8,9 +8,9 @@ import h5py
 import numpy as np
 import pytest
 
-from motionc.hqp import SolverOptions
-from motionc.pipeline import compile_clip, to_trajectory
-from motionc.trajectory import Trajectory, read_trajectory, write_trajectory
+from motionc.compiler import compile_clip, to_trajectory
+from motionc.export.trajectory import Trajectory, read_trajectory, write_trajectory
+from motionc.solver.options import SolverOptions
 
 ROOT = Path(__file__).resolve().parent.parent
 

@@ -93,14 +93,15 @@ int motionc_run_clip(int n_frames, double dt, double vscale, const double* q0, c
 }
 
 int motionc_fk_frames(int n_frames, const double* q, double* out) {
-  /* Root-frame poses per frame: p_wl(3) p_wr(3) R_wl(9) R_wr(9) p_el(3) p_er(3), column-major R. */
+  /* Root-frame poses per frame in the target layout; fk_root's outputs are p_wl p_wr R_wl R_wr p_el p_er. */
   casadi_int sz_arg, sz_res, sz_iw, sz_w;
   const casadi_real* arg[16];
   casadi_real* res[16];
   casadi_int* iw;
   casadi_real* w;
   int k, i, mem, flag = 0, nq = motionc_nq();
-  static const int offs[6] = {0, 3, 6, 15, 24, 27};
+  static const int offs[6] = {MOTIONC_LEFT_WRIST_POS, MOTIONC_RIGHT_WRIST_POS, MOTIONC_LEFT_WRIST_ROT,
+                              MOTIONC_RIGHT_WRIST_ROT, MOTIONC_LEFT_ELBOW_POS, MOTIONC_RIGHT_ELBOW_POS};
   if (fk_root_work(&sz_arg, &sz_res, &sz_iw, &sz_w) || sz_arg > 16 || sz_res > 16) return -1;
   iw = (casadi_int*)calloc((size_t)sz_iw + 1, sizeof(casadi_int));
   w = (casadi_real*)calloc((size_t)sz_w + 1, sizeof(casadi_real));

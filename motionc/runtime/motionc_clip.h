@@ -13,7 +13,7 @@
 extern "C" {
 #endif
 
-#define MOTIONC_TARGET_SIZE 30
+#include "motionc_layout.h" /* MOTIONC_TARGET_SIZE and the offsets of each task in a frame */
 
 typedef struct motionc_workspace motionc_workspace;
 
@@ -43,9 +43,9 @@ int motionc_run_clip(int n_frames, double dt, double vscale, const double* q0, c
  * collision pair kept its minimum distance as the velocity damper asks; > 0 only as a last resort. */
 double motionc_last_slack(const motionc_workspace* ws);
 
-/* Root-frame poses of n_frames configurations q (n_frames x nq): per frame 30 values, left wrist
- * position (3), right wrist position (3), left wrist rotation (9), right wrist rotation (9, both
- * column-major), left elbow position (3), right elbow position (3). Returns 0 on success. */
+/* Root-frame poses of n_frames configurations q (n_frames x nq): per frame MOTIONC_TARGET_SIZE
+ * values in the target layout (motionc_layout.h), so a pose row compares with a target row.
+ * Returns 0 on success. */
 int motionc_fk_frames(int n_frames, const double* q, double* out);
 
 #ifdef __cplusplus

@@ -1,4 +1,4 @@
-/* Forward kinematics of a BVH skeleton over all frames (used by motionc.bvh when a C compiler is
+/* Forward kinematics of a BVH skeleton over all frames (used by motionc.sources.bvh when a C compiler is
  * available; numpy computes the same otherwise). Row-major arrays:
  *   parents[J] (-1 for the root), offsets[J*3] (already scaled to metres), need[J] (0/1),
  *   absolute[J] (1: position channels replace the OFFSET), chan_start[J+1], chan_type[C] (0 position,

@@ -1,4 +1,4 @@
-/* Fast, strict parsing of the numbers of a BVH motion section (used by motionc.bvh when a C
+/* Fast, strict parsing of the numbers of a BVH motion section (used by motionc.sources.bvh when a C
  * compiler is available; numpy parses otherwise). Tokens are separated by ASCII whitespace and must
  * be decimal numbers: [+-] digits [. digits] [(e|E) [+-] digits] (or [+-] . digits ...).
  *

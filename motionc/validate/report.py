@@ -20,11 +20,11 @@ from pathlib import Path
 
 import numpy as np
 
-from . import so3
-from .errors import MotioncError
-from .robot import SIDES, load_robot
-from .scene import load_scene
-from .trajectory import read_trajectory
+from motionc import so3
+from motionc.errors import MotioncError
+from motionc.export.trajectory import read_trajectory
+from motionc.robot import SIDES, load_robot
+from motionc.robot.scene import load_scene
 
 if not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
     os.environ.setdefault("MUJOCO_GL", "egl")  # before mujoco is imported: offscreen rendering

@@ -11,8 +11,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .codegen import InterpretedStepper
-from .robot import SIDES
+from motionc import layout
+from motionc.robot import SIDES
+from motionc.solver.backends import InterpretedStepper
 
 START_CANDIDATES = 12
 START_ITERATIONS = 40
@@ -40,10 +41,9 @@ def start_pose(stepper: InterpretedStepper, t0: np.ndarray, seed: int = 0) -> tu
     Q = stepper.run_last(cands, np.ascontiguousarray(T), 1.0, 1e6)
     out = stepper.poses(Q)
     err = np.zeros(START_CANDIDATES)
-    off = 0
-    for i in range(len(SIDES)):
-        err += np.linalg.norm(np.asarray(out[i]).T - t0[off:off + 3], axis=1)
-        off += 12
+    for s in SIDES:
+        p = np.asarray(out[layout.FK_OUTPUTS.index(f"{s}_wrist_pos")]).T
+        err += np.linalg.norm(p - t0[layout.SLICES[f"{s}_wrist_pos"]], axis=1)
     dev = np.sum(((Q - r.q_calibration) / (hi - lo)) ** 2, axis=1)
     # among the starts within 5 mm of the best, the one nearest the calibration pose: a start in an
     # odd branch (joints at their limits) makes the whole clip track badly

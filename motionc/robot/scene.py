@@ -28,7 +28,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import MotioncError
+from motionc.errors import MotioncError
 
 TYPES = ("sphere", "capsule")
 

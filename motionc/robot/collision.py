@@ -16,10 +16,10 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
-from .errors import MotioncError
-from .kinematics import SymbolicKinematics
-from .robot import Robot
-from .scene import Scene
+from motionc.errors import MotioncError
+from motionc.robot import Robot
+from motionc.robot.kinematics import SymbolicKinematics
+from motionc.robot.scene import Scene
 
 
 @dataclass(frozen=True)

@@ -24,131 +24,12 @@ it drift along the singular manifold into a joint limit.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
-
 import casadi as ca
-import numpy as np
 
-from .kinematics import SymbolicKinematics
-from .robot import SIDES, Robot
-
-SOLVERS = ("qp", "wqp", "hqp-original", "hqp-nullspace")
-QP_BACKENDS = ("daqp", "qrqp")
-N_TARGET = 30  # per frame: p_wl(3) R_wl(9, column-major) p_wr(3) R_wr(9) p_el(3) p_er(3)
-
-
-@dataclass(frozen=True)
-class SolverOptions:
-    solver: str = "hqp-nullspace"
-    qpsol: str = "daqp"
-    gain: float = 1.0
-    iterations: int = 2
-    damping: float = 1e-6
-    orientation_weight: float = 0.3  # m/rad
-    elbow_weight: float = 0.3  # wqp only: weight of the elbow task relative to the wrist task
-    posture_gain: float = 0.0  # per iteration, pull of the damping term towards q_calibration
-    collision: bool = True  # self-collision avoidance, when the robot config lists collision pairs
-    slack_weight: float = 1e4  # cost of the collision constraints' slack of last resort (1/m^2)
-    scene: str | None = None  # a scene file (motionc.scene): obstacles kept clear of, as collisions are
-    posture: bool = False
-    qpsol_options: dict = field(default_factory=dict)
-
-    @staticmethod
-    def from_robot(robot: Robot, **overrides) -> SolverOptions:
-        cfg = {k: v for k, v in robot.solver.items() if k in SolverOptions.__dataclass_fields__}
-        cfg.setdefault("collision", bool(robot.config.get("collision", {}).get("enabled", False)))
-        cfg.update({k: v for k, v in overrides.items() if v is not None})
-        return SolverOptions(**cfg)
-
-    def key(self) -> str:
-        return repr(sorted((k, v) for k, v in self.__dict__.items()))
-
-
-def null_space_basis(A: ca.SX) -> ca.SX:
-    """Orthonormal basis (k, k - m) of the null space of A (m, k), m < k, by Householder QR of A^T.
-
-    Exact (to rounding) when A has full row rank; when it does not, still a subset of the null
-    space (conservative). Branch-free but for the reflector's sign, so it code-generates.
-    """
-    m, k = A.shape
-    R = ca.SX(A.T)
-    Q = ca.SX.eye(k)
-    for j in range(m):
-        x = R[j:, j]
-        nx = ca.sqrt(ca.dot(x, x))
-        s = ca.if_else(x[0] >= 0, 1.0, -1.0)
-        v = ca.vertcat(x[0] + s * nx, x[1:])
-        beta = 2.0 / (ca.dot(v, v) + 1e-300)
-        R[j:, :] = R[j:, :] - beta * ca.mtimes(v, ca.mtimes(v.T, R[j:, :]))
-        Q[:, j:] = Q[:, j:] - beta * ca.mtimes(ca.mtimes(Q[:, j:], v), v.T)
-    return Q[:, m:]
-
-
-def null_space_basis_blocks(A: ca.SX, blocks: list[list[int]]) -> tuple[ca.SX, list[list[int]]]:
-    """`null_space_basis` per column block of A when every row of A touches one block only
-    (structurally): block-diagonal, so the levels below split per block as level 1 does. Returns
-    the basis (k, k - m) and, per block, the indices of its basis columns. Falls back to one block."""
-    m, k = A.shape
-    owner = []
-    for i in range(m):
-        bs = {b for b, idx in enumerate(blocks) for j in idx if not A[i, j].is_zero()}
-        if len(bs) != 1:
-            return null_space_basis(A), [list(range(k - m))]
-        owner.append(bs.pop())
-    cols, c0 = [], 0
-    N = ca.SX(k, k - m)
-    for b, idx in enumerate(blocks):
-        rows = [i for i in range(m) if owner[i] == b]
-        if len(rows) >= len(idx):
-            return null_space_basis(A), [list(range(k - m))]
-        Nb = null_space_basis(A[rows, idx]) if rows else ca.SX.eye(len(idx))
-        kb = Nb.shape[1]
-        N[idx, c0:c0 + kb] = Nb
-        cols.append(list(range(c0, c0 + kb)))
-        c0 += kb
-    return N, cols
-
-
-def rotation_error(R_target: ca.SX, R: ca.SX) -> ca.SX:
-    """Angular error (rad, world/root axes) rotating R onto R_target: log(R_target R^T) as a vector."""
-    E = ca.mtimes(R_target, R.T)
-    s = 0.5 * ca.vertcat(E[2, 1] - E[1, 2], E[0, 2] - E[2, 0], E[1, 0] - E[0, 1])
-    c = 0.5 * (E[0, 0] + E[1, 1] + E[2, 2] - 1.0)
-    n = ca.sqrt(ca.dot(s, s) + 1e-30)
-    return s * (ca.atan2(n, c) / n)
-
-
-class TaskModel:
-    """Symbolic task Jacobians and errors of a robot, in its root frame."""
-
-    def __init__(self, robot: Robot):
-        self.robot = robot
-        k = SymbolicKinematics(robot.model)
-        self.kin = k
-        self.q = k.q
-        root = k.frame(robot.root_frame)
-        Rt = root.R.T
-        rot6 = ca.diagcat(Rt, Rt)
-        self.wrist, self.elbow = {}, {}
-        for s in SIDES:
-            a = robot.arms[s]
-            w, e = k.frame(a.wrist_frame), k.frame(a.elbow_frame)
-            self.wrist[s] = (ca.mtimes(Rt, w.p - root.p), ca.mtimes(Rt, w.R), ca.mtimes(rot6, w.J))
-            self.elbow[s] = (ca.mtimes(Rt, e.p - root.p), ca.mtimes(Rt, e.J[0:3, :]))
-        self.fk = ca.Function(
-            "fk_root", [self.q],
-            [self.wrist[s][0] for s in SIDES] + [self.wrist[s][1] for s in SIDES]
-            + [self.elbow[s][0] for s in SIDES],
-            ["q"], ["p_wl", "p_wr", "R_wl", "R_wr", "p_el", "p_er"])
-
-
-def pack_targets(wrist_pos: dict, wrist_rot: dict, elbow_pos: dict) -> np.ndarray:
-    """(N, 30) rows of the per-frame target vector (see N_TARGET)."""
-    cols = []
-    for s in SIDES:
-        cols += [wrist_pos[s], wrist_rot[s].transpose(0, 2, 1).reshape(-1, 9)]
-    cols += [elbow_pos[s] for s in SIDES]
-    return np.ascontiguousarray(np.concatenate(cols, axis=1))
+from motionc.layout import N_TARGET
+from motionc.robot import SIDES, Robot
+from motionc.solver.options import SOLVERS, SolverOptions
+from motionc.solver.tasks import TaskModel, null_space_basis_blocks, rotation_error
 
 
 def _qp(name: str, opts: SolverOptions, nx: int, na: int) -> ca.Function:
@@ -439,8 +320,8 @@ class HQP:
         self._blocks = self._components(H)
         self.collision = None
         if o.collision or o.scene:
-            from .collision import distance_rows, load_collision
-            from .scene import load_scene
+            from motionc.robot.collision import distance_rows, load_collision
+            from motionc.robot.scene import load_scene
 
             cc = load_collision(self.robot, load_scene(o.scene) if o.scene else None, self_pairs=o.collision)
             if cc is not None:

@@ -21,14 +21,15 @@ from __future__ import annotations
 
 import tomllib
 from dataclasses import dataclass
+from importlib.resources import files
 from pathlib import Path
 
 import numpy as np
 
-from .bvh import Clip, forward_kinematics, rest_positions
-from .errors import MotioncError
+from motionc.errors import MotioncError
+from motionc.sources.bvh import Clip, forward_kinematics, rest_positions
 
-SKELETON_DIR = Path(__file__).resolve().parent / "skeletons"
+SKELETON_DIR = Path(str(files("motionc.sources").joinpath("skeletons")))  # package data
 SIDES = ("left", "right")
 REQUIRED = ["pelvis", "left_hip", "right_hip", "neck"] + [
     f"{s}_{k}" for s in SIDES for k in ("shoulder", "elbow", "wrist", "hand", "hand_tip", "hand_radial")]

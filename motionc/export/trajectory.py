@@ -15,7 +15,7 @@ from pathlib import Path
 import h5py
 import numpy as np
 
-from .errors import MotioncError
+from motionc.errors import MotioncError
 
 FORMAT = "motionc.trajectory"
 FORMAT_VERSION = 1

@@ -14,13 +14,19 @@ from pathlib import Path
 
 import numpy as np
 
-from . import __version__
-from .bvh import Clip, read_bvh
-from .codegen import stepper
-from .errors import MotioncError
-from .hqp import SolverOptions
-from .metrics import achieved_poses, summarise, tracking_errors
-from .operator import (
+from motionc import __version__
+from motionc.errors import MotioncError
+from motionc.export.trajectory import FORMAT, FORMAT_VERSION, Trajectory
+from motionc.metrics import achieved_poses, summarise, tracking_errors
+from motionc.retarget import RobotTargets, ease_elbow_targets, retarget, robot_workspace
+from motionc.robot import Robot
+from motionc.smooth import Smoothed, fd_derivatives, smooth
+from motionc.solver.backends import stepper
+from motionc.solver.options import SolverOptions
+from motionc.solver.tracking import IKSolution, solve_clip, static_ik
+from motionc.sources import load_clip
+from motionc.sources.bvh import Clip
+from motionc.sources.keypoints import (
     SIDES,
     JointMap,
     OperatorKeypoints,
@@ -29,11 +35,6 @@ from .operator import (
     load_joint_map,
     operator_keypoints,
 )
-from .retarget import RobotTargets, ease_elbow_targets, retarget, robot_workspace
-from .robot import Robot
-from .smooth import Smoothed, fd_derivatives, smooth
-from .solve import IKSolution, solve_clip, static_ik
-from .trajectory import FORMAT, FORMAT_VERSION, Trajectory
 
 # /ik/status flags (a frame may carry several)
 STATUS_CLAMPED = 1  # a wrist target was clamped into the workspace / reach
@@ -83,13 +84,6 @@ def parse_frames(spec: str | None, n: int) -> slice:
     if len(idx) < 1:
         raise MotioncError(f"'{spec}' selects no frames of the clip's {n}", "--frames")
     return slice(idx.start, idx.stop)
-
-
-def load_clip(path: str | Path) -> Clip:
-    p = Path(path)
-    if p.suffix.lower() == ".c3d":
-        raise MotioncError("C3D marker files are not supported yet (BVH only)", p)
-    return read_bvh(p)
 
 
 def compile_clip(clip_path: str | Path, robot: Robot, options: SolverOptions, frames: str | None = None,
@@ -352,7 +346,7 @@ def to_trajectory(c: Compiled) -> Trajectory:
         "smoothed": c.smoothed is not None,
     }
     if c.options.scene:
-        from .scene import load_scene
+        from motionc.robot.scene import load_scene
 
         attrs.update({"scene": str(c.options.scene), "scene_sha256": load_scene(c.options.scene).sha256})
     if c.smoothed is not None:

@@ -14,15 +14,17 @@ import tempfile
 import tomllib
 from contextlib import contextmanager
 from dataclasses import dataclass, field
+from importlib.resources import files
 from pathlib import Path
 
 import numpy as np
 import pinocchio as pin
 
-from .errors import MotioncError
+from motionc.errors import MotioncError
+from motionc.layout import SIDES
 
-MODELS_DIR = Path(__file__).resolve().parent.parent / "models"
-SIDES = ("left", "right")
+# bundled robots ship inside the package (package data), found through importlib.resources
+MODELS_DIR = Path(str(files("motionc.robot").joinpath("bundled")))
 
 
 @dataclass(frozen=True)

@@ -1,0 +1,159 @@
+"""Steppers: the HQP step run over whole clips, interpreted (CasADi's VM, `mapaccum`) or compiled
+(the generated C library, one ctypes call per clip). Both expose `run`, `run_last` and `poses`."""
+
+from __future__ import annotations
+
+import ctypes
+
+import casadi as ca
+import numpy as np
+
+from motionc import layout
+from motionc.errors import MotioncError
+from motionc.layout import N_TARGET
+from motionc.robot import Robot
+from motionc.solver.build import build, cached_build
+from motionc.solver.hqp import HQP
+from motionc.solver.options import SolverOptions
+
+
+class InterpretedStepper:
+    """The step evaluated by CasADi's virtual machine; the frame loop is a `mapaccum`.
+
+    `step(q, t, dt, vscale) -> q_next` and `fk(q) -> root-frame poses` are CasADi Functions."""
+
+    backend = "interpreted"
+    CHUNK = 512
+
+    def __init__(self, robot: Robot, opts: SolverOptions, hqp: HQP | None = None):
+        self.robot, self.opts = robot, opts
+        self.n = robot.nq
+        if hqp is not None or self.backend == "interpreted":
+            self.hqp = hqp or HQP(robot, opts)
+            self.step, self.fk = self.hqp.step, self.hqp.tasks.fk
+        self._maps: dict[int, ca.Function] = {}
+
+    def poses(self, q: np.ndarray) -> list[np.ndarray]:
+        """`fk` over frames (N, n): the six outputs, each (rows, N) (rotations (3, 3N))."""
+        return [np.asarray(o) for o in self.fk.map(q.shape[0])(q.T)]
+
+    def _accum(self, m: int) -> ca.Function:
+        if m not in self._maps:
+            self._maps[m] = self.step.mapaccum(m)
+        return self._maps[m]
+
+    def run(self, q0: np.ndarray, targets: np.ndarray, dt: float, vscale: float = 1.0, progress=None) -> np.ndarray:
+        N = targets.shape[0]
+        Q = np.empty((N, self.n))
+        q = np.asarray(q0, dtype=float)
+        failed = np.zeros(N, dtype=bool)
+        slack = np.zeros(N)
+        bad_t = ~np.all(np.isfinite(targets), axis=1)
+        if bad_t.any():  # as the C runtime does: a frame with a non-finite target holds the configuration
+            k = int(np.argmax(bad_t))
+            if k:
+                Q[:k] = self.run(q, targets[:k], dt, vscale)
+                failed[:k], slack[:k] = self.last_failed, self.last_slack
+            Q[k] = Q[k - 1] if k else q
+            failed[k] = True
+            if k + 1 < N:
+                Q[k + 1:] = self.run(Q[k], targets[k + 1:], dt, vscale)
+                failed[k + 1:], slack[k + 1:] = self.last_failed, self.last_slack
+            self.last_failed, self.last_slack = failed, slack
+            return Q
+        for i in range(0, N, self.CHUNK):
+            m = min(self.CHUNK, N - i)
+            qo, so = self._accum(m)(q, targets[i:i + m].T, dt, vscale)
+            Q[i:i + m] = np.asarray(qo).T
+            slack[i:i + m] = np.asarray(so).ravel()
+            bad = ~np.all(np.isfinite(Q[i:i + m]), axis=1)
+            if bad.any():  # hold the configuration from the first failed frame on, then go on from there
+                k = i + int(np.argmax(bad))
+                failed[k] = True
+                Q[k] = Q[k - 1] if k > 0 else q
+                if k + 1 < N:
+                    Q[k + 1:] = self.run(Q[k], targets[k + 1:], dt, vscale)
+                    failed[k + 1:], slack[k + 1:] = self.last_failed, self.last_slack
+                self.last_failed, self.last_slack = failed, slack
+                return Q
+            q = Q[i + m - 1]
+            if progress:
+                progress(m)
+        self.last_failed, self.last_slack = failed, slack
+        return Q
+
+    def run_last(self, Q0: np.ndarray, targets: np.ndarray, dt: float, vscale: float) -> np.ndarray:
+        """Batch (B, n) starts, each run over its own (M, 30) targets (B, M, 30): last configurations."""
+        B, M = targets.shape[0], targets.shape[1]
+        f = self._accum(M).map(B)
+        out = np.asarray(f(Q0.T, targets.transpose(2, 0, 1).reshape(N_TARGET, B * M), dt, vscale)[0])
+        return out.reshape(self.n, B, M)[:, :, -1].T
+
+
+class CompiledStepper(InterpretedStepper):
+    """The generated C step; a whole clip is one call into C. A cached build needs no symbolic
+    construction at all: `step` and `fk` are `casadi.external` Functions of the library."""
+
+    backend = "compiled"
+
+    def __init__(self, robot: Robot, opts: SolverOptions):
+        b = cached_build(robot, opts)
+        super().__init__(robot, opts, hqp=None if b else HQP(robot, opts))
+        self.build = b or build(self.hqp)
+        self.lib = ctypes.CDLL(str(self.build.library))
+        dp = ctypes.POINTER(ctypes.c_double)
+        self.lib.motionc_run_clip.argtypes = [ctypes.c_int, ctypes.c_double, ctypes.c_double, dp, dp, dp,
+                                              ctypes.c_void_p, ctypes.c_void_p]
+        self.lib.motionc_run_clip.restype = ctypes.c_int
+        if self.lib.motionc_nq() != self.n:
+            raise MotioncError(f"compiled library {self.build.library} does not match the robot")
+        self.step = ca.external("motionc_step", str(self.build.library))
+        self.fk = ca.external("fk_root", str(self.build.library))
+        self.failed_steps = 0  # frames whose step failed (held their configuration), over all runs
+        self.lib.motionc_fk_frames.argtypes = [ctypes.c_int, ctypes.c_void_p, ctypes.c_void_p]
+        self.lib.motionc_fk_frames.restype = ctypes.c_int
+
+    def poses(self, q: np.ndarray) -> list[np.ndarray]:
+        """`fk` over frames (N, n) in one C call: the six outputs, each (rows, N) as fk.map would give."""
+        q = np.ascontiguousarray(q, dtype=np.float64)
+        N = q.shape[0]
+        out = np.empty((N, N_TARGET))
+        if self.lib.motionc_fk_frames(N, q.ctypes.data, out.ctypes.data) != 0:
+            raise MotioncError("forward kinematics failed in the compiled library")
+        res = []
+        for name in layout.FK_OUTPUTS:
+            v = out[:, layout.SLICES[name]]
+            # fk.map gives R as (3, 3N) with frame k's matrix in columns 3k..3k+2
+            res.append(v.reshape(N, 3, 3).transpose(2, 0, 1).reshape(3, 3 * N) if name.endswith("_rot") else v.T)
+        return res
+
+    def run(self, q0: np.ndarray, targets: np.ndarray, dt: float, vscale: float = 1.0, progress=None) -> np.ndarray:
+        N = targets.shape[0]
+        T = np.ascontiguousarray(targets, dtype=np.float64)
+        q0 = np.ascontiguousarray(q0, dtype=np.float64)
+        Q = np.empty((N, self.n))
+        dp = ctypes.POINTER(ctypes.c_double)
+        status = np.zeros(N, dtype=np.intc)
+        slack = np.zeros(N)
+        failed = self.lib.motionc_run_clip(N, float(dt), float(vscale), q0.ctypes.data_as(dp), T.ctypes.data_as(dp),
+                                           Q.ctypes.data_as(dp), status.ctypes.data, slack.ctypes.data)
+        if failed < 0:
+            raise MemoryError("motionc_run_clip: out of memory")
+        self.failed_steps += failed
+        self.last_failed = status.astype(bool)
+        self.last_slack = slack
+        if progress:
+            progress(N)
+        return Q
+
+    def run_last(self, Q0: np.ndarray, targets: np.ndarray, dt: float, vscale: float) -> np.ndarray:
+        return np.stack([self.run(Q0[b], targets[b], dt, vscale)[-1] for b in range(Q0.shape[0])])
+
+
+def stepper(robot: Robot, opts: SolverOptions, backend: str = "compiled") -> InterpretedStepper:
+    if backend == "interpreted":
+        return InterpretedStepper(robot, opts)
+    if backend == "compiled":
+        return CompiledStepper(robot, opts)
+    raise MotioncError(f"unknown backend '{backend}' (compiled or interpreted)", "--backend")
+

@@ -1,0 +1,123 @@
+"""Generated code: the HQP step as C (CasADi `Function.generate`), built once and cached.
+
+`build(hqp)` writes `motionc_step.c/.h` for the configured robot and solver options, adds the
+runtime (`runtime/motionc_clip.c`: the frame loop), compiles them with the system C compiler
+(`-O3 -fPIC -shared`) and caches the library under the user cache directory, keyed by a hash of
+everything that changes the code. Concurrent builds of one key are safe: each builds in its own
+temporary folder and renames it into place; the loser of the race discards its copy.
+The steppers that run the library are in `motionc.solver.backends`.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import shutil
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import casadi as ca
+
+from motionc import layout
+from motionc.cache import cache_dir
+from motionc.errors import MotioncError
+from motionc.native import RUNTIME_DIR, build_folder, compiler, compiler_id, run_compiler
+from motionc.robot import Robot
+from motionc.solver.hqp import HQP
+from motionc.solver.options import SolverOptions
+
+CFLAGS = ("-O3", "-fPIC", "-shared", "-Wl,-Bsymbolic")  # -Bsymbolic: calls bind inside the library
+CODEGEN_VERSION = "2"
+LIB_NAME = "libmotionc.so"
+# motionc's own modules that shape the generated code: a change to any of them is a new build
+_PKG = Path(__file__).resolve().parent.parent
+_CODE_SOURCES = [_PKG / n for n in ("solver/hqp.py", "solver/tasks.py", "solver/options.py", "robot/kinematics.py",
+                                     "robot/model.py", "solver/build.py", "robot/collision.py", "robot/scene.py",
+                                     "layout.py")]
+
+
+def casadi_dir() -> Path:
+    return Path(ca.__file__).resolve().parent
+
+
+def qp_build_inputs(qpsol: str) -> tuple[list[str], list[Path]]:
+    """(include flags, static libraries) the QP solver's generated code needs."""
+    if qpsol == "daqp":
+        lib = casadi_dir() / "libdaqpstat.a"
+        inc = casadi_dir() / "include"
+        if not lib.is_file() or not (inc / "daqp" / "api.h").is_file():
+            raise MotioncError("the casadi wheel lacks daqp's static library or headers; use --qp qrqp")
+        return [f"-I{inc}"], [lib]
+    return [], []
+
+
+
+def build_key(robot: Robot, opts: SolverOptions) -> str:
+    """Hash of everything that changes the generated code or its build."""
+    h = hashlib.sha256()
+    r = robot
+    for part in (r.model_file.read_bytes(), r.config_file.read_bytes(), opts.key().encode(),
+                 ca.__version__.encode(), " ".join(CFLAGS).encode(), compiler_id(compiler()).encode(),
+                 (RUNTIME_DIR / "motionc_clip.c").read_bytes(), (RUNTIME_DIR / "motionc_clip.h").read_bytes(),
+                 *[p.read_bytes() for p in _CODE_SOURCES], CODEGEN_VERSION.encode(),
+                 Path(opts.scene).read_bytes() if opts.scene else b""):
+        h.update(hashlib.sha256(part).digest())
+    return h.hexdigest()[:32]
+
+
+def write_sources(hqp: HQP, folder: Path) -> list[Path]:
+    """Generated step (`motionc_step.c/.h`) and the runtime (`motionc_clip.c/.h`) into `folder`."""
+    folder.mkdir(parents=True, exist_ok=True)
+    cg = ca.CodeGenerator("motionc_step.c", {"with_header": True})
+    cg.add(hqp.step)
+    cg.add(hqp.tasks.fk.expand() if hasattr(hqp.tasks.fk, "expand") else hqp.tasks.fk)
+    cg.generate(f"{folder}{os.sep}")  # a prefix: no chdir, safe in threads
+    for name in ("motionc_clip.c", "motionc_clip.h"):
+        shutil.copyfile(RUNTIME_DIR / name, folder / name)
+    (folder / "motionc_layout.h").write_text(layout.c_header())
+    return [folder / n for n in ("motionc_step.c", "motionc_step.h", "motionc_clip.c", "motionc_clip.h",
+                                 "motionc_layout.h")]
+
+
+@dataclass(frozen=True)
+class Build:
+    library: Path
+    key: str
+    cached: bool
+    seconds: float  # generation + compilation, or the cache lookup
+
+
+
+def cached_build(robot: Robot, opts: SolverOptions) -> Build | None:
+    """The cached library for this robot and these options, if it was built before."""
+    t0 = time.perf_counter()
+    key = build_key(robot, opts)
+    lib = cache_dir("codegen") / key / LIB_NAME
+    return Build(lib, key, True, time.perf_counter() - t0) if lib.is_file() else None
+
+
+def build(hqp: HQP) -> Build:
+    """The compiled library for this HQP: from the cache, or generated, compiled and cached."""
+    t0 = time.perf_counter()
+    key = build_key(hqp.robot, hqp.opts)
+    root = cache_dir("codegen")
+    final = root / key
+    lib = final / LIB_NAME
+    if lib.is_file():
+        return Build(lib, key, True, time.perf_counter() - t0)
+
+    def make(tmp: Path) -> None:
+        write_sources(hqp, tmp)
+        inc, libs = qp_build_inputs(hqp.opts.qpsol)
+        cmd = [compiler(), *CFLAGS, *inc, "-o", str(tmp / LIB_NAME), str(tmp / "motionc_step.c"),
+               str(tmp / "motionc_clip.c"), *map(str, libs), "-lm"]
+        run_compiler(cmd, "the generated step")
+        (tmp / "build.json").write_text(json.dumps({"key": key, "command": cmd, "casadi": ca.__version__,
+                                                    "robot": hqp.robot.name, "options": hqp.opts.key()}))
+
+    build_folder(final, lib, make)
+    return Build(lib, key, False, time.perf_counter() - t0)
+
+
