@@ -20,6 +20,9 @@ r = posture_gain * (q_calibration - q). It keeps each QP strictly convex, and ne
 stretched elbow, the shoulder's gimbal with the arm held sideways) it acts only along the directions
 the tasks barely constrain, steering the arm back towards its calibration posture instead of letting
 it drift along the singular manifold into a joint limit.
+
+Over 400 lines because one builder composes four formulations with three collision modes (to be
+split into formulation objects).
 """
 
 from __future__ import annotations

@@ -11,6 +11,9 @@ Root position channels: BVH exporters disagree whether they replace the OFFSET o
 them as replacing the OFFSET when the first frame's position is closer to the OFFSET than to zero, as
 added to it otherwise (this only moves the whole skeleton; everything downstream is pelvis-relative).
 Position channels on non-root joints are added to the OFFSET.
+
+Over 400 lines because the strict reader (every malformed case reported with its line), its C fast
+path and the FK that consumes its arrays share one data layout; the writer (`format_bvh`) is its inverse.
 """
 
 from __future__ import annotations
