@@ -132,3 +132,25 @@ def test_elbow_easing_is_reported_and_errors_stay_against_the_retargeted_elbow(s
     assert moved.any() and not (moved & ~eased).any()
     e = recompute(tmp_path / "e.h5")  # recompute measures against targets/*_elbow_pos
     np.testing.assert_allclose(t["ik/errors/left_elbow_pos"], e["left_elbow_pos"], atol=1e-9)
+
+
+def test_compiler_session_builds_once_and_matches_compile_clip(shared, ruina):
+    """A `Compiler` session compiles many clips with one workspace and one stepper (and one wrist-only
+    QP stepper, built only when wrist first needs it); each clip's result equals `compile_clip`'s."""
+    from motionc.compiler import Compiler
+
+    opts = SolverOptions.from_robot(ruina)
+    session = Compiler(ruina, opts)
+    clips = [shared / "mocap" / "cmu_iclone_006_15.bvh", ROOT / "mocap" / "box_lift.bvh"]
+    st = None
+    for clip in clips:
+        c = session.compile(clip)
+        st = st or session.stepper
+        assert session.stepper is st
+        ref = compile_clip(clip, ruina, opts)
+        np.testing.assert_array_equal(c.solution.q, ref.solution.q)
+        np.testing.assert_array_equal(c.status, ref.status)
+        for s in SIDES:
+            np.testing.assert_array_equal(c.targets.tracked_elbow[s], ref.targets.tracked_elbow[s])
+    # cmu_iclone_006_15 needs wrist first: the wrist-only stepper was built, once
+    assert session._wrist_only is not None and session.wrist_only() is session._wrist_only

@@ -1,0 +1,173 @@
+"""Passes over a tracked clip: reachability (static IK of badly tracked frames, clamping what the robot
+cannot reach, re-tracking) and wrist first (look-ahead easing of elbow targets).
+
+Each pass takes a `Tracked` (targets, joint solution, achieved poses, errors) and returns a new one
+plus a per-frame mask; steppers are passed in (`motionc.solver.backends`), so the passes never build
+code themselves.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from motionc.metrics import achieved_poses, tracking_errors
+from motionc.retarget import RobotTargets, ease_elbow_targets
+from motionc.robot import SIDES
+from motionc.solver.backends import InterpretedStepper
+from motionc.solver.tracking import IKSolution, solve_clip, static_ik
+
+
+@dataclass(frozen=True)
+class Tracked:
+    """A clip tracked against its targets (root frame)."""
+
+    targets: RobotTargets
+    solution: IKSolution
+    achieved: dict  # metrics.achieved_poses of solution.q
+    errors: dict  # metrics.tracking_errors against targets (m, rad), per side
+
+
+@dataclass(frozen=True)
+class WristFirstParams:
+    """Thresholds of the wrist-first pass (`[retarget]` keys of the same names)."""
+
+    abs_pos: float = 1e-4  # m, wrist_first_abs: run the pass when a wrist is tracked worse than this
+    abs_rot: float = 1e-3  # rad, wrist_first_abs_rot
+    tol_pos: float = 1e-4  # m, wrist_first_tol: worse than the wrist-only QP by more than this
+    tol_rot: float = 1e-3  # rad, wrist_first_rot_tol
+    lead: float = 0.2  # s, wrist_first_lead: ease from this long before a stretch (then 2x, 4x)
+
+
+def track(st: InterpretedStepper, targets: RobotTargets, frame_time: float,
+          progress: Callable[[int], None] | None = None) -> Tracked:
+    """Track `targets` from a start pose: solution, achieved poses and errors."""
+    sol = solve_clip(st, targets.packed(), frame_time, progress)
+    ach = achieved_poses(st, sol.q)
+    return Tracked(targets, sol, ach, tracking_errors(ach, targets))
+
+
+def wrist_errors(err: dict) -> tuple[np.ndarray, np.ndarray]:
+    """Per side (2, N): wrist position error (m) and orientation error (rad)."""
+    return (np.stack([err[f"{s}_wrist_pos"] for s in SIDES]), np.stack([err[f"{s}_wrist_rot"] for s in SIDES]))
+
+
+def frames(t: RobotTargets, sl: slice) -> RobotTargets:
+    """The targets of frames `sl`."""
+    def cut(d):
+        return None if d is None else {s: v[sl] for s, v in d.items()}
+    return RobotTargets(cut(t.wrist_pos), cut(t.wrist_rot), cut(t.elbow_pos), t.clamped[sl], t.rate_limited[sl],
+                        t.bend_limited[sl], cut(t.elbow_tracked))
+
+
+def reachability(st: InterpretedStepper, tr: Tracked, frame_time: float, tol: float,
+                 iterations: int = 15) -> tuple[Tracked, np.ndarray]:
+    """Frames tracked worse than `tol` (m, wrist position) get a static IK (no velocity limits) from
+    where the tracker was; if even that cannot reach the wrist targets, the robot cannot, and those
+    targets are replaced by the nearest pose it reaches (clamped), and the clip is tracked again.
+    Returns the (re)tracked clip and the (N,) mask of frames found unreachable."""
+    targets, sol, err = tr.targets, tr.solution, tr.errors
+    unreachable_mask = np.zeros(len(sol.q), dtype=bool)
+    bad = np.flatnonzero(np.max([err[f"{s}_wrist_pos"] for s in SIDES], axis=0) > tol)
+    if not bad.size:
+        return tr, unreachable_mask
+    # from the tracked configuration, near the solution: 15 iterations converge (shared clips: the
+    # same frames and poses as 40 iterations)
+    T = targets.packed()
+    Qs = static_ik(st, T[bad], sol.q[bad], iterations=iterations)
+    ach_s = achieved_poses(st, Qs)
+    sub = replace(targets, wrist_pos={s: targets.wrist_pos[s][bad] for s in SIDES},
+                  wrist_rot={s: targets.wrist_rot[s][bad] for s in SIDES},
+                  elbow_pos={s: targets.elbow_pos[s][bad] for s in SIDES})
+    err_s = tracking_errors(ach_s, sub)
+    unreachable = np.max([err_s[f"{s}_wrist_pos"] for s in SIDES], axis=0) > tol
+    if not np.any(unreachable):
+        return tr, unreachable_mask
+    idx = bad[unreachable]
+    wp = {s: targets.wrist_pos[s].copy() for s in SIDES}
+    wr = {s: targets.wrist_rot[s].copy() for s in SIDES}
+    for s in SIDES:
+        wp[s][idx] = ach_s[f"{s}_wrist_pos"][unreachable]
+        wr[s][idx] = ach_s[f"{s}_wrist_rot"][unreachable]
+    clamped = targets.clamped.copy()
+    clamped[idx] = True
+    unreachable_mask[idx] = True
+    return track(st, replace(targets, wrist_pos=wp, wrist_rot=wr, clamped=clamped), frame_time), unreachable_mask
+
+
+def wrist_first(st: InterpretedStepper, wrist_only: Callable[[], InterpretedStepper], tr: Tracked,
+                frame_time: float, orientation_weight: float,
+                p: WristFirstParams = WristFirstParams()) -> tuple[Tracked, np.ndarray]:
+    """Strict priority across frames. The elbow level lives in the wrist level's null space at every
+    frame, but it can lead an arm where, some frames later, joint position and velocity limits cost
+    wrist accuracy that the wrist-only solver keeps. This tool sees the whole clip, so it looks ahead:
+    when a wrist is tracked worse than `p.abs_pos` m / `p.abs_rot` rad somewhere, it runs the wrist-only
+    QP (`wrist_only()`, called only then) from the same start; around each stretch of frames where
+    ours tracks a wrist worse than that (by `p.tol_pos` m or `p.tol_rot` rad), it eases that side's
+    elbow target towards the wrist-only solution's elbow, from `p.lead` s before (then twice, four
+    times that), and keeps the easing only if the wrist error (position m + `orientation_weight` m/rad
+    x orientation) from there to the end drops.
+    Returns the tracked clip and the (N,) eased mask; errors stay against the retargeted elbow
+    (`targets.elbow_pos`), the eased ones are `targets.elbow_tracked`."""
+    targets, sol, err = tr.targets, tr.solution, tr.errors
+    N = len(sol.q)
+    eased = np.zeros(N, dtype=bool)
+    ep, er = wrist_errors(err)
+    if ep.max() <= p.abs_pos and er.max() <= p.abs_rot:
+        return tr, eased
+    qp = wrist_only()
+    Q_qp = qp.run(sol.q_start, targets.packed(), frame_time)
+    ach_qp = achieved_poses(qp, Q_qp)
+    ep_qp, er_qp = wrist_errors(tracking_errors(ach_qp, targets))
+    w_rot = orientation_weight
+    worse = (ep > ep_qp + p.tol_pos) | (er > er_qp + p.tol_rot)  # (2, N)
+    any_worse = worse.any(axis=0)
+    elbow = {s: targets.tracked_elbow[s].copy() for s in SIDES}
+    Q = sol.q.copy()
+    failed, slack = sol.failed.copy(), sol.slack.copy()
+    lead = max(1, int(round(p.lead / frame_time)))
+    k = 0
+    while k < N:
+        bad = np.flatnonzero(any_worse[k:])
+        if not bad.size:
+            break
+        k0 = k + int(bad[0])
+        # the stretch: flagged frames closer than the lead to one another
+        k1 = k0
+        while k1 + 1 < N and any_worse[k1 + 1:min(N, k1 + 1 + lead)].any():
+            k1 += 1 + int(np.argmax(any_worse[k1 + 1:min(N, k1 + 1 + lead)]))
+        for r in range(3):
+            L = lead * 2**r
+            a = max(0, k0 - 2 * L)
+            base_cost = float(np.sum(ep[:, a:] + w_rot * er[:, a:]))
+            mask = np.zeros((2, N), dtype=bool)
+            mask[:, k0:k1 + 1] = worse[:, k0:k1 + 1]
+            trial = {}
+            changed_any = np.zeros(N, dtype=bool)
+            for i, s in enumerate(SIDES):
+                trial[s], changed = ease_elbow_targets(elbow[s], ach_qp[f"{s}_elbow_pos"], mask[i], L, L)
+                changed_any |= changed
+            new = replace(targets, elbow_tracked=trial)
+            q_from = Q[a - 1] if a else sol.q_start
+            Qn = Q.copy()
+            Qn[a:] = st.run(q_from, new.packed()[a:], frame_time)
+            e_new = tracking_errors(achieved_poses(st, Qn[a:]), frames(new, slice(a, N)))
+            ep_n, er_n = wrist_errors(e_new)
+            cost = float(np.sum(ep_n + w_rot * er_n))
+            if cost < base_cost - 1e-12:
+                elbow, Q = trial, Qn
+                failed[a:], slack[a:] = st.last_failed, st.last_slack
+                ep[:, a:], er[:, a:] = ep_n, er_n
+                eased |= changed_any
+                worse = (ep > ep_qp + p.tol_pos) | (er > er_qp + p.tol_rot)
+                any_worse = worse.any(axis=0)
+                break
+        k = k1 + 1
+    if not eased.any():
+        return tr, eased
+    targets = replace(targets, elbow_tracked=elbow)
+    sol = IKSolution(Q, sol.q_start, sol.start_error, failed, slack)
+    ach = achieved_poses(st, Q)
+    return Tracked(targets, sol, ach, tracking_errors(ach, targets)), eased
