@@ -113,9 +113,9 @@ class Compiler:
         return self._stepper
 
     def wrist_only(self) -> InterpretedStepper:
-        """The wrist-only QP stepper (solver "qp", else the same options), built on first use."""
+        """The wrist-only QP stepper (`SolverOptions.wrist_only`), built on first use."""
         if self._wrist_only is None:
-            self._wrist_only = stepper(self.robot, replace(self.options, solver="qp"), self.backend)
+            self._wrist_only = stepper(self.robot, self.options.wrist_only(), self.backend)
         return self._wrist_only
 
     def compile(self, clip_path: str | Path, frames: str | None = None, units: str | None = None,

@@ -137,3 +137,38 @@ def test_bundle_builds_with_cmake_and_matches_python(tmp_path, qp, scene):
     opts = SolverOptions.from_robot(robot, qpsol=qp, collision=scene or None, scene=str(scene_file) if scene else None)
     c = compile_clip(clip, robot, opts, backend="interpreted")
     assert np.abs(c.solution.q - q_c).max() < 1e-9
+
+
+GENERATED_C = ROOT / "tests" / "data" / "generated_c.json"
+_MODES = {"none": dict(collision=False), "self": dict(collision=True), "self+scene": dict(collision=True, scene=True),
+          "scene": dict(collision=False, scene=True)}
+
+
+def test_generated_c_is_pinned(ruina, tmp_path):
+    """The generated step C (every solver x collision mode, and qrqp) is byte-identical to the pinned
+    hashes: a refactoring of the solver must not change the code it generates. The hashes belong to
+    one casadi version; with another installed, the test skips and says so."""
+    import hashlib
+    import json
+
+    import casadi
+
+    from motionc.solver.build import write_sources
+    from motionc.solver.hqp import HQP
+
+    pinned = json.loads(GENERATED_C.read_text())
+    if casadi.__version__ != pinned["casadi"]:
+        pytest.skip(f"the pinned hashes are of casadi {pinned['casadi']}, {casadi.__version__} is installed")
+    scene = str(ROOT / pinned["scene"])
+    cases = {f"{s}/{m}": dict(solver=s, **{k: (scene if k == "scene" else v) for k, v in kw.items()})
+             for s in ("qp", "wqp", "hqp-original", "hqp-nullspace") for m, kw in _MODES.items()}
+    cases["hqp-nullspace/qrqp"] = dict(qpsol="qrqp", collision=False)
+    assert set(cases) == set(pinned["hashes"])
+    changed = []
+    for name, kw in cases.items():
+        d = tmp_path / name.replace("/", "_")
+        write_sources(HQP(ruina, SolverOptions.from_robot(ruina, **kw)), d)
+        got = {f: hashlib.sha256((d / f).read_bytes()).hexdigest() for f in ("motionc_step.c", "motionc_step.h")}
+        if got != pinned["hashes"][name]:
+            changed.append(name)
+    assert not changed, f"generated C changed for {changed}"

@@ -33,7 +33,8 @@ CODEGEN_VERSION = "2"
 LIB_NAME = "libmotionc.so"
 # motionc's own modules that shape the generated code: a change to any of them is a new build
 _PKG = Path(__file__).resolve().parent.parent
-_CODE_SOURCES = [_PKG / n for n in ("solver/hqp.py", "solver/tasks.py", "solver/options.py", "robot/kinematics.py",
+_CODE_SOURCES = [_PKG / n for n in ("solver/hqp.py", "solver/formulations.py", "solver/collision_rows.py",
+                                     "solver/tasks.py", "solver/options.py", "robot/kinematics.py",
                                      "robot/model.py", "solver/build.py", "robot/collision.py", "robot/scene.py",
                                      "layout.py")]
 

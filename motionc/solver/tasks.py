@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import casadi as ca
 
+from motionc.layout import SLICES
 from motionc.robot import SIDES, Robot
 from motionc.robot.kinematics import SymbolicKinematics
 
@@ -85,3 +86,33 @@ class TaskModel:
             + [self.elbow[s][0] for s in SIDES],
             ["q"], ["p_wl", "p_wr", "R_wl", "R_wr", "p_el", "p_er"])
 
+
+
+def task_rows(T: TaskModel, task: str, side: str, t: ca.SX, gain: float, orientation_weight: float
+              ) -> tuple[ca.SX, ca.SX]:
+    """One side's rows of a task (`options.TASKS`) at T.q against the target vector t (motionc.layout):
+    (J, e) with e = gain * (target - current); wrist orientation rows (rad) weighted by
+    `orientation_weight` (m/rad) so they weigh like metres."""
+    if task == "wrist_position":
+        p, _, J = T.wrist[side]
+        return J[0:3, :], gain * (t[SLICES[f"{side}_wrist_pos"]] - p)
+    if task == "wrist_orientation":
+        _, R, J = T.wrist[side]
+        R_t = ca.reshape(t[SLICES[f"{side}_wrist_rot"]], 3, 3)
+        return orientation_weight * J[3:6, :], orientation_weight * gain * rotation_error(R_t, R)
+    if task == "elbow_position":
+        p, J = T.elbow[side]
+        return J, gain * (t[SLICES[f"{side}_elbow_pos"]] - p)
+    raise ValueError(f"unknown task {task!r}")
+
+
+def level_rows(T: TaskModel, tasks: tuple[str, ...], t: ca.SX, gain: float, orientation_weight: float
+               ) -> tuple[ca.SX, ca.SX]:
+    """A priority level's stacked (J, e): per side (SIDES order), its tasks in the given order."""
+    J, e = [], []
+    for s in SIDES:
+        for task in tasks:
+            Jt, et = task_rows(T, task, s, t, gain, orientation_weight)
+            J.append(Jt)
+            e.append(et)
+    return ca.vertcat(*J), ca.vertcat(*e)
