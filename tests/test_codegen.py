@@ -172,3 +172,62 @@ def test_generated_c_is_pinned(ruina, tmp_path):
         if got != pinned["hashes"][name]:
             changed.append(name)
     assert not changed, f"generated C changed for {changed}"
+
+
+def _ruina_with(tmp_path: Path, solver_lines: str) -> Path:
+    """A copy of Ruina's robot.toml (model path made absolute) with extra `[solver]` lines."""
+    from importlib.resources import files
+
+    src = Path(str(files("motionc.robot") / "bundled" / "ruina" / "robot.toml"))
+    txt = src.read_text().replace('model = "ruina.xml"', f'model = "{src.parent / "ruina.xml"}"')
+    assert "[solver]\n" in txt
+    (tmp_path / "robot.toml").write_text(txt.replace("[solver]\n", "[solver]\n" + solver_lines + "\n"))
+    return tmp_path / "robot.toml"
+
+
+def test_three_level_robot_config_compiles_and_matches_the_interpreter(tmp_path):
+    """`[solver] levels` in robot.toml: [wrist position] > [wrist orientation] > [elbow], code-generated;
+    the generated step equals the interpreter on a clip (1e-9), and the file records the levels."""
+    from motionc.compiler import to_trajectory
+    from motionc.export.trajectory import read_trajectory, write_trajectory
+
+    cfg = _ruina_with(tmp_path, 'levels = [["wrist_position"], ["wrist_orientation"], ["elbow_position"]]')
+    robot = load_robot(cfg)
+    opts = SolverOptions.from_robot(robot)
+    assert opts.levels == (("wrist_position",), ("wrist_orientation",), ("elbow_position",))
+    assert build_key(robot, opts) != build_key(robot, SolverOptions.from_robot(robot, levels=opts.levels[:2]))
+    clip = ROOT / "mocap" / "box_lift.bvh"
+    a = compile_clip(clip, robot, opts, frames="0:150", backend="interpreted")
+    b = compile_clip(clip, robot, opts, frames="0:150", backend="compiled")
+    assert b.codegen["backend"] == "compiled"
+    assert np.abs(a.solution.q - b.solution.q).max() < 1e-9
+    assert b.summary["wrist_pos_err_max"] < 1e-3
+    t = read_trajectory(write_trajectory(tmp_path / "t.h5", to_trajectory(b)))
+    assert "wrist_orientation" in str(t.attrs["solver_options"])
+
+
+def test_bad_levels_in_robot_config_exit_2_naming_file_and_key(tmp_path):
+    cfg = _ruina_with(tmp_path, 'levels = [["wrist_position", "elbow"]]')
+    r = subprocess.run([sys.executable, "-m", "motionc.cli", "compile", str(ROOT / "mocap" / "box_lift.bvh"),
+                        "--robot", str(cfg), "-o", str(tmp_path / "x.h5")], capture_output=True, text=True)
+    assert r.returncode == 2, r.stderr
+    err = r.stderr.strip()
+    assert len(err.splitlines()) == 1 and str(cfg) in err and "[solver] levels" in err and "'elbow'" in err, err
+    assert not (tmp_path / "x.h5").exists()
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("solver", ["hqp-nullspace", "hqp-original"])
+def test_three_levels_with_collision_rows_compiled_equals_interpreted(ruina, solver):
+    """N levels compose with the collision rows (per-arm and all-rows variants): the generated step
+    equals the interpreter over cross_chest's frames 100-220, where the arms come within influence,
+    with [wrist position] > [wrist orientation] > [elbow]. (The step over fixed targets: the passes'
+    threshold decisions, e.g. which frame is unreachable, may flip on a last-bit difference.)"""
+    levels = (("wrist_position",), ("wrist_orientation",), ("elbow_position",))
+    opts = SolverOptions.from_robot(ruina, solver=solver, collision=True, levels=levels)
+    c = compile_clip(ROOT / "mocap" / "cross_chest.bvh", ruina, opts, frames="100:220", backend="compiled")
+    assert c.summary["frames_collision_slack"] > 0  # the collision rows were active
+    T, q0, dt = c.targets.packed(), c.solution.q_start, c.clip.frame_time
+    a = InterpretedStepper(ruina, opts).run(q0, T, dt)
+    b = CompiledStepper(ruina, opts).run(q0, T, dt)
+    assert np.abs(a - b).max() < 1e-9

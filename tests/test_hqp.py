@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import casadi as ca
 import numpy as np
 import pytest
@@ -112,3 +114,79 @@ def test_null_space_basis_is_exact():
     a[5] = a[4]
     N = np.asarray(f(a))
     assert np.abs(a @ N).max() < 1e-12
+
+
+THREE = (("wrist_position",), ("wrist_orientation",), ("elbow_position",))
+
+
+@pytest.fixture(scope="module")
+def three_levels(ruina):
+    """[wrist position] > [wrist orientation] > [elbow], and the same hierarchy cut after level 2."""
+    one = dict(iterations=1)
+    out = {"qp": HQP(ruina, SolverOptions.from_robot(ruina, solver="qp", levels=THREE, **one))}
+    for name in ("hqp-nullspace", "hqp-original"):
+        for n in (2, 3):
+            out[name, n] = HQP(ruina, SolverOptions.from_robot(ruina, solver=name, levels=THREE[:n], **one))
+    return out
+
+
+def _residuals(h: HQP, q, t, dq) -> list[float]:
+    """|J_l dq - e_l| per level l of h."""
+    out = h.task_fun(q, t)
+    return [float(np.linalg.norm(np.asarray(out[2 * i]) @ dq - np.asarray(out[2 * i + 1]).ravel()))
+            for i in range(len(h.levels))]
+
+
+def test_three_levels_are_built_as_configured(three_levels):
+    h = three_levels["hqp-nullspace", 3]
+    assert [int(J.shape[0]) for J, _ in h.levels] == [6, 6, 6]  # 3 rows per arm each
+    assert len(three_levels["qp"].levels) == 1 and int(three_levels["qp"].levels[0][0].shape[0]) == 6
+    assert h.form.sizes == [8, 2]  # per arm: 7 joints - 3 (position) = 4, then - 3 (orientation) = 1
+
+
+@settings(max_examples=100, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(seed=st.integers(0, 2**31 - 1), spread=st.sampled_from([0.02, 0.2, 1.0]))
+def test_three_levels_keep_a_strict_priority(ruina, solvers, three_levels, seed, spread):
+    """Level 1's residual equals the level-1-only QP's, and level 2's is unchanged by level 3, within
+    1e-9, for both strict formulations."""
+    q, t, dt = _problem(ruina, solvers, seed, spread)
+    h3 = three_levels["hqp-nullspace", 3]
+
+    def step(h):
+        return np.asarray(h.step(q, t, dt, 1.0)[0]).ravel() - q
+
+    r1 = _residuals(h3, q, t, step(three_levels["qp"]))[0]
+    for name in ("hqp-nullspace", "hqp-original"):
+        r_2 = _residuals(h3, q, t, step(three_levels[name, 2]))
+        r_3 = _residuals(h3, q, t, step(three_levels[name, 3]))
+        assert abs(r_2[0] - r1) <= 1e-9 and abs(r_3[0] - r1) <= 1e-9, (name, r1, r_2[0], r_3[0])
+        assert abs(r_3[1] - r_2[1]) <= 1e-9, (name, r_2[1], r_3[1])
+
+
+def test_level3_improves_the_elbow(ruina, solvers, three_levels):
+    """The third level is not a no-op: it lowers the elbow error against level 2's solution on average."""
+    gains = []
+    for seed in range(30):
+        q, t, dt = _problem(ruina, solvers, seed, 0.05)
+        h2, h3 = three_levels["hqp-nullspace", 2], three_levels["hqp-nullspace", 3]
+        e = [_residuals(h3, q, t, np.asarray(h.step(q, t, dt, 1.0)[0]).ravel() - q)[2] for h in (h2, h3)]
+        gains.append(e[0] - e[1])
+    assert np.mean(gains) > 0 and np.mean(np.array(gains) < -1e-6) <= 0.1
+
+
+def test_levels_config_is_checked(ruina):
+    from motionc.errors import MotioncError
+    from motionc.solver.options import DEFAULT_LEVELS
+
+    assert SolverOptions().levels == DEFAULT_LEVELS
+    assert SolverOptions(levels=[list(lv) for lv in THREE]).levels == THREE
+    for bad, why in (([["wrist_position", "wrist_pos"]], "unknown task 'wrist_pos'"),
+                     ([["wrist_position"], ["wrist_position"]], "more than one level"),
+                     ([["elbow_position"], ["wrist_position"]], "level 1 must hold a wrist task"),
+                     ([], "non-empty"), ("wrist_position", "non-empty"), ([[]], "level 1")):
+        with pytest.raises(ValueError, match=why):
+            SolverOptions(levels=bad)
+    robot = dataclasses.replace(ruina, solver={**ruina.solver, "levels": [["wrist_position", "wrist_orientatoin"]]})
+    with pytest.raises(MotioncError, match=r"\[solver\] levels: unknown task 'wrist_orientatoin'") as e:
+        SolverOptions.from_robot(robot)
+    assert str(ruina.config_file) in str(e.value)
