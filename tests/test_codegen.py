@@ -163,6 +163,10 @@ def test_generated_c_is_pinned(ruina, tmp_path):
     cases = {f"{s}/{m}": dict(solver=s, **{k: (scene if k == "scene" else v) for k, v in kw.items()})
              for s in ("qp", "wqp", "hqp-original", "hqp-nullspace") for m, kw in _MODES.items()}
     cases["hqp-nullspace/qrqp"] = dict(qpsol="qrqp", collision=False)
+    three = (("wrist_position",), ("wrist_orientation",), ("elbow_position",))
+    for s in ("hqp-original", "hqp-nullspace"):  # N levels (pinned when they were added)
+        cases[f"{s}/levels3"] = dict(solver=s, collision=False, levels=three)
+        cases[f"{s}/levels3+self"] = dict(solver=s, collision=True, levels=three)
     assert set(cases) == set(pinned["hashes"])
     changed = []
     for name, kw in cases.items():

@@ -46,9 +46,10 @@ class Formulation:
     name = "qp"
     level1_qp = "level1"  # name of level 1's bounds-only QP
     posture = False  # whether an optional posture level joins the hierarchy
+    max_levels: int | None = 1  # how many of the configured levels it uses (None: all)
 
     def levels(self, levels: list[Level]) -> list[Level]:
-        return levels[:1]
+        return levels if self.max_levels is None else levels[:self.max_levels]
 
     def objective(self, levels: list[Level], lam: float, r: ca.SX, I: ca.SX) -> tuple[ca.SX, ca.SX]:  # noqa: E741
         """Level 1's Hessian and gradient: |J1 dq - e1|^2 + lam |dq - r|^2."""
@@ -69,12 +70,10 @@ class WeightedQP(Formulation):
 
     name = "wqp"
     level1_qp = "wqp"
+    max_levels = None
 
     def __init__(self, elbow_weight: float):
         self.w = elbow_weight
-
-    def levels(self, levels: list[Level]) -> list[Level]:
-        return levels
 
     def objective(self, levels, lam, r, I):  # noqa: E741
         J1, e1 = levels[0]
@@ -89,11 +88,7 @@ class WeightedQP(Formulation):
 class HQPOriginal(Formulation):
     """Strict priority by equality constraints: level t's QP keeps J_s dq = J_s dq*_{t-1} for s < t."""
 
-    name = "hqp-original"
-    posture = True
-
-    def levels(self, levels):
-        return levels
+    name, posture, max_levels = "hqp-original", True, None
 
     def prepare(self, h, levels, lam, r, I):  # noqa: E741
         self.n_eq = []
@@ -134,11 +129,7 @@ class HQPOriginal(Formulation):
 class HQPNullspace(Formulation):
     """Strict priority by null-space projection: level t solves for u in dq*_{t-1} + N_{t-1} u."""
 
-    name = "hqp-nullspace"
-    posture = True
-
-    def levels(self, levels):
-        return levels
+    name, posture, max_levels = "hqp-nullspace", True, None
 
     def prepare(self, h, levels, lam, r, I):  # noqa: E741
         self.sizes = []  # per lower level: the size of its u
