@@ -254,3 +254,173 @@ if __name__ == "__main__":
 
     for p in write_samples(sys.argv[1] if len(sys.argv) > 1 else "mocap"):
         print(p)
+
+
+# ---- the same motion in other skeleton conventions (tests of automatic role detection) ----------
+
+def _names(table: str) -> dict[str, str]:
+    """'motionc_name=new_name ...' (left side; right derived by the swap pairs below)."""
+    return dict(kv.split("=") for kv in table.split())
+
+
+_NAMINGS = {
+    "mixamo": "pelvis=mixamorig:Hips l_thigh=mixamorig:LeftUpLeg l_shin=mixamorig:LeftLeg "
+              "l_foot=mixamorig:LeftFoot spine=mixamorig:Spine chest=mixamorig:Spine1 neck=mixamorig:Neck "
+              "head=mixamorig:Head l_clavicle=mixamorig:LeftShoulder l_upperarm=mixamorig:LeftArm "
+              "l_forearm=mixamorig:LeftForeArm l_hand=mixamorig:LeftHand l_hand_tip=mixamorig:LeftHandMiddle1 "
+              "l_thumb=mixamorig:LeftHandThumb1 l_uptwist=mixamorig:LeftArmTwist "
+              "l_foretwist=mixamorig:LeftForeArmTwist",
+    "xsens": "pelvis=Pelvis l_thigh=LeftUpperLeg l_shin=LeftLowerLeg l_foot=LeftFoot spine=L5 chest=T8 "
+             "neck=Neck head=Head l_clavicle=LeftShoulder l_upperarm=LeftUpperArm l_forearm=LeftForeArm "
+             "l_hand=LeftHand l_hand_tip=LeftFingers l_thumb=LeftThumb l_uptwist=LeftUpperArmRoll "
+             "l_foretwist=LeftForeArmRoll",
+    "lafan1": "pelvis=Hips l_thigh=LeftUpLeg l_shin=LeftLeg l_foot=LeftFoot spine=Spine chest=Spine1 neck=Neck "
+              "head=Head l_clavicle=LeftShoulder l_upperarm=LeftArm l_forearm=LeftForeArm l_hand=LeftHand "
+              "l_hand_tip=LeftHandMiddle1 l_thumb=LeftHandThumb1 l_uptwist=LeftArmTwist l_foretwist=LeftForeArmTwist",
+    "suffix": "pelvis=pelvis l_thigh=thigh_L l_shin=calf_L l_foot=foot_L spine=spine_01 chest=spine_02 "
+              "neck=neck_01 head=head l_clavicle=clavicle_L l_upperarm=upperarm_L l_forearm=lowerarm_L "
+              "l_hand=hand_L l_hand_tip=middle_01_L l_thumb=thumb_01_L l_uptwist=upperarm_twist_01_L "
+              "l_foretwist=lowerarm_twist_01_L",
+    "dotted": "pelvis=Root l_thigh=Thigh.L l_shin=Shin.L l_foot=Foot.L spine=Spine chest=Chest neck=Neck head=Head "
+              "l_clavicle=Clavicle.L l_upperarm=Humerus.L l_forearm=Elbow.L l_hand=Wrist.L l_hand_tip=Finger.L "
+              "l_thumb=Thumb.L l_uptwist=HumerusTwist.L l_foretwist=ForearmTwist.L",
+}
+_SWAPS = [("Left", "Right"), ("_L", "_R"), (".L", ".R"), ("l_", "r_")]
+
+
+def _rename(naming: str | None):
+    if naming is None:
+        return lambda n: n
+    left = _names(_NAMINGS[naming])
+
+    def f(n: str) -> str:
+        if n in left:
+            return left[n]
+        if n.startswith("r_") and "l_" + n[2:] in left:
+            out = left["l_" + n[2:]]
+            for a, b in _SWAPS:
+                if a in out:
+                    return out.replace(a, b, 1) if a != "l_" else "r_" + out[2:]
+            return out
+        return n
+    return f
+
+
+VARIANTS = {  # name -> keyword arguments of `convention_variant`
+    "motionc": {},
+    "mixamo": {"naming": "mixamo"},
+    "xsens": {"naming": "xsens"},
+    "lafan1": {"naming": "lafan1", "fingers": False},
+    "suffix": {"naming": "suffix"},
+    "dotted": {"naming": "dotted"},
+    "local_x": {"naming": "lafan1", "local_x": True, "static_root": True, "six_channels": True},
+    "z_up": {"naming": "xsens", "z_up": True},
+    "twist": {"naming": "mixamo", "twist": True},
+    "mm": {"naming": "suffix", "unit_scale": 10.0},
+    "studio": {"naming": "lafan1", "fingers": False, "local_x": True, "static_root": True, "six_channels": True,
+               "z_up": True, "twist": True, "unit_scale": 10.0},
+}
+
+
+def _axis_frame(d: np.ndarray) -> np.ndarray:
+    """A rotation whose x axis is along d (y: the component of a fixed hint orthogonal to it)."""
+    x = d / np.linalg.norm(d)
+    hint = np.array([0.0, 0.0, 1.0]) if abs(x[2]) < 0.9 else np.array([0.0, 1.0, 0.0])
+    return _frame(x[None], hint[None])[0]
+
+
+def convention_variant(clip, naming: str | None = None, fingers: bool = True, local_x: bool = False,
+                       static_root: bool = False, six_channels: bool = False, z_up: bool = False,
+                       twist: bool = False, unit_scale: float = 1.0) -> str:
+    """BVH text of the same world motion as `clip` (a parsed motionc-convention clip) in another
+    convention: renamed joints, no finger joints (the hands end in zero-length End Sites), bones
+    along each joint's local x axis (the rest pose is then a straight line), a static root above the
+    pelvis, 6 channels on every joint (positions = the OFFSET), Z-up, twist joints inside the upper
+    arm and forearm (rotating about the bone, so positions stay), another length unit."""
+    from motionc.sources.bvh import Skeleton, format_bvh, forward_kinematics
+
+    sk = clip.skeleton
+    g = forward_kinematics(clip, 1.0)
+    F = clip.n_frames
+    t = np.arange(F) * clip.frame_time
+    name = _rename(naming)
+    W = np.array([[1.0, 0, 0], [0, 0, -1.0], [0, 1.0, 0]]) if z_up else np.eye(3)
+    finger = {"l_hand_tip", "l_thumb", "r_hand_tip", "r_thumb"}
+    nodes: list[dict] = []  # name, parent (node index), R (F,3,3) and p (F,3) world, original units
+    if static_root:
+        nodes.append({"name": "Reference", "parent": -1, "R": np.broadcast_to(np.eye(3), (F, 3, 3)),
+                      "p": np.zeros((F, 3)), "static": True})
+    index: dict[int, int] = {}
+    for j, n in enumerate(sk.names):
+        base = n[:-4] if n.endswith(".end") else n
+        par = int(sk.parents[j])
+        if not fingers and (base in finger or (par >= 0 and sk.names[par] in finger)):
+            continue
+        pn = index.get(par, 0 if static_root else -1) if par >= 0 else (0 if static_root else -1)
+        if twist and base in ("l_hand", "r_hand", "l_forearm", "r_forearm") and not n.endswith(".end"):
+            seg = base.replace("hand", "forearm") if "hand" in base else base.replace("forearm", "upperarm")
+            tw = f"{base[:2]}{'foretwist' if 'hand' in base else 'uptwist'}"
+            Rp, pp = g.R_joint[par], g.p_joint[par]
+            axis = sk.offsets[j] / np.linalg.norm(sk.offsets[j])
+            ang = 0.3 + 0.4 * np.sin(2 * np.pi * 0.3 * t)
+            assert sk.names[par] == seg
+            nodes.append({"name": name(tw), "parent": pn, "R": Rp @ so3_exp(axis[None] * ang[:, None]),
+                          "p": pp + 0.5 * (g.p_joint[j] - pp)})
+            pn = len(nodes) - 1
+        nodes.append({"name": name(base) + (".end" if n.endswith(".end") else ""), "parent": pn,
+                      "R": g.R_joint[j], "p": g.p_joint[j], "end": n.endswith(".end")})
+        index[j] = len(nodes) - 1
+        if not fingers and base in ("l_hand", "r_hand") and not n.endswith(".end"):
+            nodes.append({"name": name(base) + ".end", "parent": len(nodes) - 1, "R": g.R_joint[j],
+                          "p": g.p_joint[j], "end": True})
+    kids = [[k for k, m in enumerate(nodes) if m["parent"] == i] for i in range(len(nodes))]
+
+    def count(i):
+        return 1 + sum(count(k) for k in kids[i])
+
+    C = []
+    for i, m in enumerate(nodes):
+        main = max(kids[i], key=count) if kids[i] else None
+        if local_x and main is not None and not m.get("static"):
+            d = m["R"][0].T @ (nodes[main]["p"][0] - m["p"][0])
+            C.append(_axis_frame(d) if np.linalg.norm(d) > 1e-9 else C[m["parent"]])
+        elif local_x and m["parent"] >= 0:
+            C.append(C[m["parent"]])
+        else:
+            C.append(np.eye(3) if m.get("static") else W.T)
+    Rn = [W @ m["R"] @ C[i] for i, m in enumerate(nodes)]
+    pn_ = [(m["p"] @ W.T) * unit_scale for m in nodes]
+    offsets, channels, cols = [], [], []
+    order = "ZYX" if local_x else "ZXY"
+    for i, m in enumerate(nodes):
+        par = m["parent"]
+        if par < 0:
+            offsets.append(pn_[i][0].copy())
+            ch = ("Xposition", "Yposition", "Zposition") + tuple(f"{a}rotation" for a in order)
+            Rl = Rn[i] if not m.get("static") else np.broadcast_to(np.eye(3), (F, 3, 3))
+            cols += [pn_[i], euler(np.ascontiguousarray(Rl), order)]
+        else:
+            off = np.einsum("fba,fb->fa", Rn[par], pn_[i] - pn_[par])
+            offsets.append(off[0])
+            if m.get("end"):
+                channels.append(())
+                continue
+            Rl = np.swapaxes(Rn[par], -1, -2) @ Rn[i]
+            rot = tuple(f"{a}rotation" for a in order)
+            if six_channels:
+                ch = ("Xposition", "Yposition", "Zposition") + rot
+                cols += [np.broadcast_to(off[0], (F, 3)), euler(Rl, order)]
+            else:
+                ch = rot
+                cols.append(euler(Rl, order))
+        channels.append(ch)
+    starts = np.cumsum([0] + [len(c) for c in channels])[:-1]
+    skel = Skeleton(tuple(m["name"] for m in nodes), np.array([m["parent"] for m in nodes]), np.array(offsets),
+                    tuple(channels), starts.astype(int))
+    return format_bvh(skel, np.concatenate(cols, axis=1), clip.frame_time)
+
+
+def so3_exp(w: np.ndarray) -> np.ndarray:
+    from motionc import so3
+
+    return so3.exp(w)

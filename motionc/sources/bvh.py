@@ -10,7 +10,8 @@ R_local = Rz(a) @ Rx(b) @ Ry(c) (angles in degrees in the file).
 Root position channels: BVH exporters disagree whether they replace the OFFSET or add to it. We treat
 them as replacing the OFFSET when the first frame's position is closer to the OFFSET than to zero, as
 added to it otherwise (this only moves the whole skeleton; everything downstream is pelvis-relative).
-Position channels on non-root joints are added to the OFFSET.
+The same rule holds for position channels on any other joint (rigs with 6 channels per joint
+write the local translation, i.e. the OFFSET, there; others write a displacement).
 
 Over 400 lines because the strict reader (every malformed case reported with its line), its C fast
 path and the FK that consumes its arrays share one data layout; the writer (`format_bvh`) is its inverse.
@@ -365,8 +366,9 @@ def _needed(parents: np.ndarray, joints) -> np.ndarray:
 
 
 def _absolute(sk: Skeleton, m: np.ndarray, j: int, scale: float) -> bool:
-    """Root position channels replace the OFFSET when the first frame is nearer to it than to 0."""
-    if sk.parents[j] >= 0 or m.shape[0] == 0:
+    """Position channels replace the OFFSET when the first frame is nearer to it than to 0 (rigs that
+    give every joint 6 channels write its local translation there, i.e. the OFFSET)."""
+    if m.shape[0] == 0 or not any(c.endswith("position") for c in sk.channels[j]):
         return False
     pos = np.zeros(3)
     for k, c in enumerate(sk.channels[j]):

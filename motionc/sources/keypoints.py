@@ -20,7 +20,7 @@ Everything is expressed in the pelvis frame: `T_root_e = inv(T_world_pelvis) @ T
 from __future__ import annotations
 
 import tomllib
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from importlib.resources import files
 from pathlib import Path
 
@@ -32,8 +32,8 @@ from motionc.sources.bvh import Clip, forward_kinematics, rest_positions
 SKELETON_DIR = Path(str(files("motionc.sources").joinpath("skeletons")))  # package data
 SIDES = ("left", "right")
 REQUIRED = ["pelvis", "left_hip", "right_hip", "neck"] + [
-    f"{s}_{k}" for s in SIDES for k in ("shoulder", "elbow", "wrist", "hand", "hand_tip", "hand_radial")]
-OPTIONAL = [f"{s}_hand_ulnar" for s in SIDES]
+    f"{s}_{k}" for s in SIDES for k in ("shoulder", "elbow", "wrist", "hand")]
+OPTIONAL = [f"{s}_{k}" for s in SIDES for k in ("hand_tip", "hand_radial", "hand_ulnar")]
 
 # Length units, metres per file unit. CMU's unit: (1/0.45) inch.
 UNITS = {"m": 1.0, "cm": 0.01, "mm": 0.001, "inch": 0.0254, "cmu": 0.0254 / 0.45}
@@ -46,6 +46,8 @@ class JointMap:
     joints: dict[str, str]  # role -> BVH joint name
     detect: tuple[str, ...]
     source: str
+    reference: int | None = None  # frame whose pose defines the anatomical frames; None: the rest pose
+    why: tuple[str, ...] = ()  # how the roles were found (automatic detection)
 
 
 @dataclass(frozen=True)
@@ -95,16 +97,18 @@ def builtin_joint_maps() -> list[JointMap]:
 
 
 def detect_joint_map(clip: Clip) -> JointMap:
-    """The built-in map whose joints all exist in the clip, preferring the most `detect` names."""
+    """A built-in map whose joints all exist in the clip (preferring the most `detect` names): the
+    maps are overrides for the rigs they describe. Otherwise the roles are detected from topology,
+    names and geometry (roles.py); MotioncError names the roles that cannot be found."""
+    from motionc.sources.roles import detect_roles
+
     names = set(clip.skeleton.names)
     fits = [m for m in builtin_joint_maps() if all(v in names for v in m.joints.values())]
-    if not fits:
-        arms = [r for r in ("left_shoulder", "left_elbow", "left_wrist")]
-        raise MotioncError(
-            f"unknown skeleton convention ({len(names)} joints; no built-in joint map fits: need e.g. "
-            f"{', '.join(arms)}); pass --joint-map FILE", clip.path)
-    fits.sort(key=lambda m: -sum(d in names for d in m.detect))
-    return fits[0]
+    if fits:
+        fits.sort(key=lambda m: -sum(d in names for d in m.detect))
+        return fits[0]
+    joints, reference, why = detect_roles(clip)
+    return JointMap(name="auto", joints=joints, detect=(), source="detected", reference=reference, why=tuple(why))
 
 
 def check_joint_map(clip: Clip, jmap: JointMap) -> None:
@@ -168,21 +172,67 @@ def _frame_from_axes(x: np.ndarray, y_hint: np.ndarray, what: str, source) -> np
     return np.stack([x, y, z], axis=-1)
 
 
+def _reference_pose(clip: Clip, jmap: JointMap, scale: float, J: dict[str, int]):
+    """World rotations (J, 3, 3) and positions (J, 3, m) of the reference pose: the rest pose (all
+    channels zero), or frame `jmap.reference` for rigs whose rest pose is not shaped like a body."""
+    if jmap.reference is None:
+        return None, rest_positions(clip.skeleton, scale)
+    k = int(jmap.reference)
+    if not 0 <= k < clip.n_frames:
+        raise MotioncError(f"reference frame {k} is not in the clip ({clip.n_frames} frames)", clip.path)
+    g = forward_kinematics(replace(clip, motion=clip.motion[k:k + 1]), scale, joints=list(J.values()))
+    return g.R_joint[:, 0], g.p_joint[:, 0]
+
+
+def _pelvis_axes(X: np.ndarray, J: dict[str, int], source) -> np.ndarray:
+    """Anatomical pelvis axes (world, columns x, y, z) of a pose with joint positions X."""
+    y = X[J["left_hip"]] - X[J["right_hip"]]
+    up = X[J["neck"]] - X[J["pelvis"]]
+    R = _frame_from_axes(y, up, "reference-pose hip line", source)  # columns: y_anat, z_anat, x_anat
+    y_a, z_a = R[:, 0], R[:, 1]
+    return np.stack([np.cross(y_a, z_a), y_a, z_a], axis=-1)
+
+
 def pelvis_rest_axes(clip: Clip, jmap: JointMap) -> np.ndarray:
     """Anatomical pelvis axes in the rest pose (world), as a rotation matrix (columns x, y, z)."""
-    rest = rest_positions(clip.skeleton)
     j = clip.skeleton.index
-    y = rest[j(jmap.joints["left_hip"])] - rest[j(jmap.joints["right_hip"])]
-    up = rest[j(jmap.joints["neck"])] - rest[j(jmap.joints["pelvis"])]
-    R = _frame_from_axes(y, up, "rest-pose hip line", clip.path)  # columns: y_anat, z_anat, x_anat
-    y_a, z_a = R[:, 0], R[:, 1]
-    x_a = np.cross(y_a, z_a)
-    return np.stack([x_a, y_a, z_a], axis=-1)
+    return _pelvis_axes(rest_positions(clip.skeleton), {r: j(jmap.joints[r]) for r in REQUIRED[:4]}, clip.path)
 
 
-def operator_keypoints(clip: Clip, jmap: JointMap, scale: float, drop_rest_frame: bool = True
-                       ) -> tuple[OperatorKeypoints, list[str]]:
-    """Keypoints of every frame in the pelvis frame, and notes on what was done (for the summary).
+def _local(R_ref: np.ndarray | None, j: int, A: np.ndarray) -> np.ndarray:
+    """Axes A (world, reference pose) expressed in joint j's frame (the rest pose: world = local)."""
+    return A if R_ref is None else R_ref[j].T @ A
+
+
+def _hand_axes(clip: Clip, jmap: JointMap, J: dict[str, int], s: str, R_ref, X: np.ndarray, fwd: np.ndarray,
+               notes: list[str]) -> np.ndarray:
+    """The hand frame in the `*_hand` joint's frame (constant: virtual markers rigid on the palm).
+
+    With finger geometry: x from the wrist to the tip, y towards the radial point (minus the ulnar
+    one, default the wrist; without a radial point: the body's forward direction), all in the
+    reference pose. Without it (no tip, or a tip at the wrist such as a zero-length End Site): the
+    frame the hand has when its own rotation and those of any twist joints between it and the elbow
+    are zero, i.e. the elbow joint's: x along the forearm (elbow to wrist), y the body's forward
+    direction (the thumb side of a palm facing the thigh or the floor) made orthogonal to x, both
+    taken in the reference pose in the elbow's frame."""
+    wr = X[J[f"{s}_wrist"]]
+    tip = J.get(f"{s}_hand_tip")
+    if tip is not None and np.linalg.norm(X[tip] - wr) > 1e-9:
+        rad = J.get(f"{s}_hand_radial")
+        y = X[rad] - X[J.get(f"{s}_hand_ulnar", J[f"{s}_wrist"])] if rad is not None else fwd
+        return _local(R_ref, J[f"{s}_hand"], _frame_from_axes(X[tip] - wr, y, f"{s} hand (wrist to hand tip)",
+                                                            clip.path))
+    notes.append(f"{s} hand: no finger geometry, hand frame from the forearm and the body's forward direction")
+    A = _frame_from_axes(wr - X[J[f"{s}_elbow"]], fwd, f"{s} forearm", clip.path)
+    if R_ref is None:
+        return A
+    return R_ref[J[f"{s}_elbow"]].T @ A  # the hand's frame if it and any twist joints below the elbow were zero
+
+
+def operator_keypoints(clip: Clip, jmap: JointMap, scale: float, drop_rest_frame: bool = True,
+                       frames: slice | None = None) -> tuple[OperatorKeypoints, list[str]]:
+    """Keypoints of every frame (of `frames`, default all) in the pelvis frame, and notes on what was
+    done (for the summary). The reference pose is taken from the whole clip.
 
     If the first frame is a discontinuity (a converter-added rest pose, as in CMU conversions: the
     arms jump by more than 5 cm and 10x the largest later per-frame step), it is dropped.
@@ -192,8 +242,15 @@ def operator_keypoints(clip: Clip, jmap: JointMap, scale: float, drop_rest_frame
         raise MotioncError("clip has no frames", clip.path)
     j = clip.skeleton.index
     J = {role: j(name) for role, name in jmap.joints.items()}
-    g = forward_kinematics(clip, scale, joints=list(J.values()))
-    R_wp = g.R_joint[J["pelvis"]] @ pelvis_rest_axes(clip, jmap)  # (F, 3, 3) world <- pelvis
+    notes: list[str] = []
+    R_ref, X = _reference_pose(clip, jmap, scale, J)
+    A_pel = _pelvis_axes(X, J, clip.path)
+    fwd = A_pel[:, 0]
+    A_pel = _local(R_ref, J["pelvis"], A_pel)
+    hand_axes = {s: _hand_axes(clip, jmap, J, s, R_ref, X, fwd, notes) for s in SIDES}
+    sub = clip if frames is None else replace(clip, motion=clip.motion[frames])
+    g = forward_kinematics(sub, scale, joints=list(J.values()))
+    R_wp = g.R_joint[J["pelvis"]] @ A_pel  # (F, 3, 3) world <- pelvis
     p_wp = g.p_joint[J["pelvis"]]
 
     def to_root(p_world: np.ndarray) -> np.ndarray:
@@ -202,22 +259,18 @@ def operator_keypoints(clip: Clip, jmap: JointMap, scale: float, drop_rest_frame
     wrist_pos, wrist_rot, elbow_pos, shoulder_pos, upper, fore = {}, {}, {}, {}, {}, {}
     rest = rest_positions(clip.skeleton, scale)
     for s in SIDES:
-        wr = g.p_joint[J[f"{s}_wrist"]]
-        r_wr, r_tip, r_rad = rest[J[f"{s}_wrist"]], rest[J[f"{s}_hand_tip"]], rest[J[f"{s}_hand_radial"]]
-        r_uln = rest[J[f"{s}_hand_ulnar"]] if f"{s}_hand_ulnar" in J else r_wr
-        R_rest = _frame_from_axes(r_tip - r_wr, r_rad - r_uln, f"{s} hand (wrist to hand tip)", clip.path)
-        R_wh = g.R_joint[J[f"{s}_hand"]] @ R_rest
+        R_wh = g.R_joint[J[f"{s}_hand"]] @ hand_axes[s]
         wrist_rot[s] = np.einsum("fba,fbc->fac", R_wp, R_wh)
-        wrist_pos[s] = to_root(wr)
+        wrist_pos[s] = to_root(g.p_joint[J[f"{s}_wrist"]])
         elbow_pos[s] = to_root(g.p_joint[J[f"{s}_elbow"]])
         shoulder_pos[s] = to_root(g.p_joint[J[f"{s}_shoulder"]])
         upper[s] = float(np.linalg.norm(rest[J[f"{s}_elbow"]] - rest[J[f"{s}_shoulder"]]))
         fore[s] = float(np.linalg.norm(rest[J[f"{s}_wrist"]] - rest[J[f"{s}_elbow"]]))
         if upper[s] < 1e-6 or fore[s] < 1e-6:
             raise MotioncError(f"{s} arm has a zero-length segment in the rest pose", clip.path)
+    clip = sub
 
     frames = np.arange(clip.n_frames)
-    notes: list[str] = []
     if drop_rest_frame and clip.n_frames >= 3:
         pts = np.concatenate([wrist_pos[s] for s in SIDES] + [elbow_pos[s] for s in SIDES], axis=1)
         steps = np.linalg.norm(np.diff(pts.reshape(len(frames), -1, 3), axis=0), axis=2).max(axis=1)
