@@ -170,13 +170,16 @@ def test_units_option():
 
 
 def test_skeleton_without_arms(tmp_path):
+    """An unknown upper-arm name is found from the chain (the elbow's parent, not the clavicle); a
+    skeleton with no hand or wrist joints is no humanoid: the missing roles are named."""
     text = (ROOT / "mocap" / "box_lift.bvh").read_text()
-    text = text.replace("l_upperarm", "l_something").replace("r_upperarm", "r_something")
-    p = tmp_path / "noarms.bvh"
-    p.write_text(text)
-    c = read_bvh(p)
-    with pytest.raises(MotioncError, match="no built-in joint map fits"):
-        detect_joint_map(c)
+    p = tmp_path / "renamed.bvh"
+    p.write_text(text.replace("l_upperarm", "l_something").replace("r_upperarm", "r_something"))
+    m = detect_joint_map(read_bvh(p))
+    assert (m.name, m.joints["left_shoulder"], m.joints["right_shoulder"]) == ("auto", "l_something", "r_something")
+    p.write_text(text.replace("l_hand", "l_paw").replace("r_hand", "r_paw"))
+    with pytest.raises(MotioncError, match="missing roles left_wrist, right_wrist"):
+        detect_joint_map(read_bvh(p))
 
 
 def test_user_joint_map(tmp_path):
@@ -196,3 +199,38 @@ def test_user_joint_map(tmp_path):
     bad.write_text("[joints]\npelvis = 'x'\n")
     with pytest.raises(MotioncError, match="lacks"):
         load_joint_map(bad)
+
+
+BASELINE = Path(__file__).parent / "data" / "main_keypoints_baseline.json"
+
+
+def _baseline_cases():
+    import json
+
+    return sorted(json.loads(BASELINE.read_text()).items())
+
+
+@pytest.mark.parametrize("name, want", _baseline_cases(), ids=lambda x: x if isinstance(x, str) else "")
+def test_keypoints_and_targets_unchanged(shared, ruina, name, want):
+    """Clips that compiled before automatic detection give the same keypoints and targets: samples
+    and means computed with the code of main before issue 14 (tests/data, derived numbers only)."""
+    path = (shared / "mocap" / name) if name.startswith("cmu_") else ROOT / "mocap" / name
+    c = read_bvh(path)
+    assert c.sha256 == want["sha256"]
+    m = detect_joint_map(c)
+    scale, unit = infer_scale(c, m)
+    assert (m.name, unit, scale) == (want["joint_map"], want["units"], want["scale"])
+    kp, notes = operator_keypoints(c, m, scale)
+    assert [int(kp.frames[0]), len(kp.frames)] == want["frames"] and notes == want["notes"]
+    t = retarget(kp, ruina, robot_workspace(ruina))
+    idx = want["samples"]
+    for s in SIDES:
+        assert kp.upper_arm[s] == want[f"{s}_upper_arm"] and kp.forearm[s] == want[f"{s}_forearm"]
+        for k, arr in (("kp_wrist_pos", kp.wrist_pos), ("kp_elbow_pos", kp.elbow_pos), ("kp_wrist_rot", kp.wrist_rot),
+                       ("kp_shoulder_pos", kp.shoulder_pos), ("t_wrist_pos", t.wrist_pos),
+                       ("t_elbow_pos", t.elbow_pos), ("t_wrist_rot", t.wrist_rot)):
+            a = arr[s].reshape(len(kp.frames), -1)
+            np.testing.assert_allclose(a[idx], want[f"{s}_{k}"], rtol=0, atol=1e-12)
+            np.testing.assert_allclose(a.mean(axis=0), want[f"{s}_{k}_mean"], rtol=0, atol=1e-12)
+    assert [int(t.clamped.sum()), int(t.rate_limited.sum()), int(t.bend_limited.sum())] == \
+        [want["t_clamped"], want["t_rate_limited"], want["t_bend_limited"]]

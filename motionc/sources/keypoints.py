@@ -244,7 +244,7 @@ def operator_keypoints(clip: Clip, jmap: JointMap, scale: float, drop_rest_frame
     J = {role: j(name) for role, name in jmap.joints.items()}
     notes: list[str] = []
     R_ref, X = _reference_pose(clip, jmap, scale, J)
-    A_pel = _pelvis_axes(X, J, clip.path)
+    A_pel = _pelvis_axes(X if R_ref is not None else rest_positions(clip.skeleton), J, clip.path)
     fwd = A_pel[:, 0]
     A_pel = _local(R_ref, J["pelvis"], A_pel)
     hand_axes = {s: _hand_axes(clip, jmap, J, s, R_ref, X, fwd, notes) for s in SIDES}

@@ -1,0 +1,203 @@
+"""Automatic role detection: one motion in many conventions gives the same keypoints and targets."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from motionc import mocapgen, so3
+from motionc.errors import MotioncError
+from motionc.retarget import retarget, robot_workspace
+from motionc.sources.bvh import format_bvh, read_bvh
+from motionc.sources.keypoints import SIDES, detect_joint_map, infer_scale, load_joint_map, operator_keypoints
+from motionc.sources.roles import classify_names, detect_roles, load_vocabulary, tokens
+
+from conftest import SHARED_CLIPS
+
+
+@pytest.fixture(scope="module")
+def reference(tmp_path_factory):
+    d = tmp_path_factory.mktemp("conv")
+    p = d / "motionc.bvh"
+    p.write_text(mocapgen.generate("box_lift", fps=30.0))
+    c = read_bvh(p)
+    m = detect_joint_map(c)
+    assert m.name == "motionc"
+    kp, _ = operator_keypoints(c, m, infer_scale(c, m)[0])
+    return d, c, kp
+
+
+def _variant(d, clip, name):
+    p = d / f"{name}.bvh"
+    p.write_text(mocapgen.convention_variant(clip, **mocapgen.VARIANTS[name]))
+    return read_bvh(p)
+
+
+def _diff(kp, ref):
+    pos = max(float(np.abs(getattr(kp, k)[s] - getattr(ref, k)[s]).max()) for s in SIDES
+              for k in ("wrist_pos", "elbow_pos"))
+    rot = max(float(so3.angle_between(kp.wrist_rot[s], ref.wrist_rot[s]).max()) for s in SIDES)
+    return pos, rot
+
+
+@pytest.mark.parametrize("name", [v for v in mocapgen.VARIANTS if v != "motionc"])
+def test_variant_detected_same_keypoints(reference, name):
+    d, clip, ref = reference
+    c = _variant(d, clip, name)
+    m = detect_joint_map(c)
+    assert m.name == "auto" and m.why  # no built-in map fits: detected, with reasons
+    scale, unit = infer_scale(c, m)
+    assert unit == ("mm" if mocapgen.VARIANTS[name].get("unit_scale") == 10.0 else "cm")
+    kp, _ = operator_keypoints(c, m, scale)
+    np.testing.assert_array_equal(kp.frames, ref.frames)
+    pos, rot = _diff(kp, ref)
+    assert pos < 1e-6 and rot < 1e-6, (name, pos, rot)
+
+
+def test_variants_give_same_targets(reference, ruina):
+    d, clip, ref = reference
+    ws = robot_workspace(ruina)
+    t0 = retarget(ref, ruina, ws)
+    for name in ("lafan1", "studio", "twist", "z_up"):
+        c = _variant(d, clip, name)
+        m = detect_joint_map(c)
+        t = retarget(operator_keypoints(c, m, infer_scale(c, m)[0])[0], ruina, ws)
+        for s in SIDES:
+            assert np.abs(t.wrist_pos[s] - t0.wrist_pos[s]).max() < 1e-6
+            assert np.abs(t.elbow_pos[s] - t0.elbow_pos[s]).max() < 1e-6
+            assert so3.angle_between(t.wrist_rot[s], t0.wrist_rot[s]).max() < 1e-6
+
+
+def test_variant_rest_poses_are_what_they_claim(reference):
+    """The studio variant's rest pose really is degenerate (all bones along x) and its root static."""
+    d, clip, _ = reference
+    c = _variant(d, clip, "studio")
+    sk = c.skeleton
+    assert sk.names[0] == "Reference" and np.all(c.motion[:, :6] == 0)
+    assert all(len(ch) == 6 for ch in sk.channels if ch)
+    inner = [j for j in range(1, len(sk.names)) if sk.parents[j] > 0 and np.linalg.norm(sk.offsets[j]) > 1e-9
+             and not sk.names[j].endswith(".end")]
+    assert all(abs(sk.offsets[j][1]) < 1e-9 and abs(sk.offsets[j][2]) < 1e-9 for j in inner
+               if len([k for k in range(len(sk.names)) if sk.parents[k] == sk.parents[j]]) == 1)
+    m = detect_joint_map(c)
+    assert m.reference == 0 and m.joints["pelvis"] == "Hips"
+
+
+def test_mirrored_names_lose_to_geometry(reference):
+    """Side comes from the body: swapping every Left/Right in the names changes nothing."""
+    d, clip, ref = reference
+    text = mocapgen.convention_variant(clip, **mocapgen.VARIANTS["lafan1"])
+    text = text.replace("Left", "TMP").replace("Right", "Left").replace("TMP", "Right")
+    p = d / "mirrored.bvh"
+    p.write_text(text)
+    c = read_bvh(p)
+    m = detect_joint_map(c)
+    assert m.joints["left_wrist"] == "RightHand"
+    assert any("geometry wins" in w for w in m.why)
+    pos, rot = _diff(operator_keypoints(c, m, infer_scale(c, m)[0])[0], ref)
+    assert pos < 1e-6 and rot < 1e-6
+
+
+@pytest.mark.parametrize("name", SHARED_CLIPS)
+def test_detection_agrees_with_builtin_maps(shared, name):
+    """On the shared clips the detector, without the maps, finds every arm, leg, pelvis and neck joint
+    the hand-written maps name."""
+    c = read_bvh(shared / "mocap" / name)
+    m = detect_joint_map(c)
+    joints, _, _ = detect_roles(c)
+    for role in ("pelvis", "neck", "left_hip", "right_hip") + tuple(
+            f"{s}_{k}" for s in SIDES for k in ("shoulder", "elbow", "wrist", "hand", "hand_tip")):
+        assert joints[role] == m.joints[role], role
+
+
+def test_cmu_2010_finger_names(shared, tmp_path):
+    """The MotionBuilder-friendly file with `LeftHandIndex1` for `LFingers` (the 2010 conversion): no
+    built-in map fits, the detector finds the same joints, the keypoints are the same."""
+    c = read_bvh(shared / "mocap" / "cmu_mb_01_01.bvh")
+    ren = {"LFingers": "LeftHandIndex1", "RFingers": "RightHandIndex1", "LFingers.end": "LeftHandIndex1.end",
+           "RFingers.end": "RightHandIndex1.end"}
+    sk = replace(c.skeleton, names=tuple(ren.get(n, n) for n in c.skeleton.names))
+    p = tmp_path / "mb2010.bvh"
+    p.write_text(format_bvh(sk, c.motion[:200], c.frame_time))
+    c2 = read_bvh(p)
+    m2 = detect_joint_map(c2)
+    assert m2.name == "auto"
+    m = detect_joint_map(c)
+    s = infer_scale(c, m)[0]
+    assert infer_scale(c2, m2)[0] == s
+    ref = operator_keypoints(replace(c, motion=c.motion[:200]), m, s)[0]
+    pos, rot = _diff(operator_keypoints(c2, m2, s)[0], ref)
+    assert pos < 1e-9 and rot < 1e-9
+
+
+def test_zero_length_hand_tip_in_a_joint_map(reference, tmp_path):
+    """A hand-written map whose hand tip is a zero-length End Site: the forearm gives the hand frame
+    (was: 'degenerate geometry')."""
+    d, clip, ref = reference
+    c = _variant(d, clip, "lafan1")
+    lines = ['name = "studio"', "[joints]", 'pelvis = "Hips"', 'left_hip = "LeftUpLeg"', 'right_hip = "RightUpLeg"',
+             'neck = "Neck"']
+    for s, S in (("left", "Left"), ("right", "Right")):
+        lines += [f'{s}_shoulder = "{S}Arm"', f'{s}_elbow = "{S}ForeArm"', f'{s}_wrist = "{S}Hand"',
+                  f'{s}_hand = "{S}Hand"', f'{s}_hand_tip = "{S}Hand.end"', f'{s}_hand_radial = "{S}Hand.end"']
+    p = tmp_path / "studio.toml"
+    p.write_text("\n".join(lines) + "\n")
+    m = load_joint_map(p)
+    kp, notes = operator_keypoints(c, m, infer_scale(c, m)[0])
+    assert any("no finger geometry" in n for n in notes)
+    pos, rot = _diff(kp, ref)
+    assert pos < 1e-6 and rot < 1e-6
+
+
+def test_not_a_humanoid(tmp_path):
+    text = """HIERARCHY
+ROOT base
+{
+  OFFSET 0 0 0
+  CHANNELS 6 Xposition Yposition Zposition Zrotation Xrotation Yrotation
+  JOINT link1
+  {
+    OFFSET 0 10 0
+    CHANNELS 3 Zrotation Xrotation Yrotation
+    JOINT gripper
+    {
+      OFFSET 0 10 0
+      CHANNELS 3 Zrotation Xrotation Yrotation
+      End Site
+      {
+        OFFSET 0 5 0
+      }
+    }
+  }
+}
+MOTION
+Frames: 2
+Frame Time: 0.01
+0 0 0 0 0 0 0 0 0 0 0 0
+0 0 0 0 0 0 0 0 0 0 0 0
+"""
+    p = tmp_path / "arm.bvh"
+    p.write_text(text)
+    with pytest.raises(MotioncError, match="missing roles left_wrist, right_wrist"):
+        detect_joint_map(read_bvh(p))
+
+
+@pytest.mark.parametrize("name, want", [
+    ("mixamorig:LeftForeArm", ["mixamorig", "left", "fore", "arm"]),
+    ("CC_Base_L_Upperarm", ["cc", "base", "l", "upperarm"]),
+    ("hand.L", ["hand", "l"]), ("lhand", ["l", "hand"]), ("LThumb", ["l", "thumb"]),
+    ("RightHandIndex1", ["right", "hand", "index", "1"]), ("Lft_Elbow", ["lft", "elbow"]),
+])
+def test_tokens(name, want):
+    assert tokens(name, load_vocabulary()) == want
+
+
+def test_classes_drop_namespaces():
+    v = load_vocabulary()
+    names = ("mixamorig:Hips", "mixamorig:LeftArm", "mixamorig:LeftForeArm", "mixamorig:LeftForeArmTwist",
+             "mixamorig:LeftShoulder", "mixamorig:RightHand")
+    info = classify_names(names, v)
+    assert [i.cls for i in info] == ["pelvis", "upper_arm", "forearm", "twist", "shoulder", "hand"]
+    assert [i.side for i in info] == [None, "left", "left", "left", "left", "right"]
