@@ -20,7 +20,7 @@ Everything is expressed in the pelvis frame: `T_root_e = inv(T_world_pelvis) @ T
 from __future__ import annotations
 
 import tomllib
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 from importlib.resources import files
 from pathlib import Path
 
@@ -65,6 +65,10 @@ class OperatorKeypoints:
     shoulder_pos: dict[str, np.ndarray]  # (N, 3)
     upper_arm: dict[str, float]  # m, from the rest pose
     forearm: dict[str, float]  # m
+    # sides the source does not cover (a one-arm marker set): retargeted to the calibration pose
+    held: dict[str, bool] = field(default_factory=lambda: {s: False for s in SIDES})
+    gap: np.ndarray | None = None  # (N,) bool, frames resting on a long marker gap (flagged)
+    gap_filled: np.ndarray | None = None  # (N,) bool, frames with short marker gaps filled
 
 
 def _parse_map(data: dict, source: str) -> JointMap:
