@@ -94,7 +94,7 @@ def _solver_options(robot, solver, qpsol, avoid, scene):
 @click.option("--units", default=None, metavar="UNIT",
               help="Length unit of the clip: m, cm, mm, inch, cmu, or metres per unit [default: inferred].")
 @click.option("--joint-map", type=click.Path(path_type=Path), default=None,
-              help="TOML joint map for a skeleton convention motionc does not know.")
+              help="TOML joint map (BVH) or marker map (C3D) instead of automatic detection.")
 @_collision_options
 @click.option("--backend", type=click.Choice(["compiled", "interpreted"]), default="compiled", show_default=True,
               help="Run the HQP step as generated C code, or in CasADi's interpreter.")
@@ -109,7 +109,7 @@ def _solver_options(robot, solver, qpsol, avoid, scene):
 @click.option("--force", is_flag=True, help="Overwrite an existing output file.")
 def compile(clip, robot_spec, output, solver, qpsol, frames, units, joint_map, avoid, scene, backend,  # noqa: A001
             rate, policy, rest_ends, no_smooth, do_validate, no_video, force):
-    """Compile CLIP (a BVH file) into a joint trajectory for a robot."""
+    """Compile CLIP (a BVH file or C3D markers) into a joint trajectory for a robot."""
     from motionc.compiler import compile_clip, to_trajectory
     from motionc.export.trajectory import write_trajectory
     from motionc.robot import load_robot
@@ -319,6 +319,54 @@ def inspect(file):
     click.echo("  summary:")
     for k, v in t.summary.items():
         click.echo(f"    {k:<28} {v:.6g}" if isinstance(v, float) else f"    {k:<28} {v}")
+
+
+@main.command("skeleton")
+@click.argument("clip", type=click.Path(path_type=Path))
+@click.option("--units", default=None, metavar="UNIT", help="Length unit of the file (default: inferred / from the file).")
+@click.option("--joint-map", type=click.Path(path_type=Path), default=None,
+              help="TOML joint map (BVH) or marker map (C3D) instead of detection.")
+def skeleton_cmd(clip, units, joint_map):
+    """Show how CLIP is read: roles (BVH joints or C3D markers), units, frame rate, and why."""
+    from motionc.sources import MarkerClip, load_keypoints
+
+    src = load_keypoints(clip, units, joint_map)
+    c, m, kp = src.clip, src.mapping, src.keypoints
+    if isinstance(c, MarkerClip):
+        click.echo(f"clip    {c.path.name} (C3D, {c.n_frames} frames, {c.fps:.4g} fps, {len(c.labels)} markers)")
+        click.echo(f"units   {src.units} ({src.scale:g} m per unit, {'--units' if units else 'POINT:UNITS'})")
+        click.echo(f"map     {m.name} ({'--joint-map' if joint_map else 'preset whose markers the file has'}: "
+                   f"{m.source})")
+        f = m.frame
+        side = "left" if "left" in f else "forward"
+        click.echo(f"  body frame   origin mean({', '.join(f['origin'])}); {side} "
+                   f"{'+'.join(f[side][0])} - {'+'.join(f[side][1])}; up {'+'.join(f['up'][0])} - "
+                   f"{'+'.join(f['up'][1])}")
+        for s in ("left", "right"):
+            if kp.held[s]:
+                click.echo(f"  {s:<5} arm    held at the robot's calibration pose")
+                continue
+            for k, v in m.arms[s].items():
+                down = f", {v['down'] * 1000:g} mm down" if v["down"] else ""
+                click.echo(f"  {s}_{k:<14} mean({', '.join(v['markers'])}){down}")
+    else:
+        click.echo(f"clip    {c.path.name} (BVH, {len(c.skeleton.names)} joints, {c.n_frames} frames, "
+                   f"{c.fps:.4g} fps)")
+        click.echo(f"units   {src.units} ({src.scale:g} m per unit, "
+                   f"{'--units' if units else 'inferred from the arm length'})")
+        how = ("--joint-map" if joint_map else "detected from topology, names and geometry" if m.name == "auto"
+               else f"built-in map (all its joints exist): {m.source}")
+        click.echo(f"map     {m.name} ({how})")
+        ref = "rest pose (all channels zero)" if m.reference is None else f"frame {m.reference}"
+        click.echo(f"  reference pose  {ref}")
+        for role, name in m.joints.items():
+            click.echo(f"  {role:<17} {name}")
+        for w in m.why:
+            click.echo(f"why: {w}")
+    click.echo(f"arms    upper arm {kp.upper_arm['left']:.3f} / {kp.upper_arm['right']:.3f} m, forearm "
+               f"{kp.forearm['left']:.3f} / {kp.forearm['right']:.3f} m (left / right)")
+    for n in src.notes:
+        click.echo(f"note: {n}")
 
 
 @main.command()

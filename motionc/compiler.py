@@ -11,7 +11,7 @@ from __future__ import annotations
 import hashlib
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -27,17 +27,9 @@ from motionc.solver import passes
 from motionc.solver.backends import InterpretedStepper, stepper
 from motionc.solver.options import SolverOptions
 from motionc.solver.tracking import IKSolution
-from motionc.sources import load_clip
+from motionc.sources import load_keypoints
 from motionc.sources.bvh import Clip
-from motionc.sources.keypoints import (
-    SIDES,
-    JointMap,
-    OperatorKeypoints,
-    detect_joint_map,
-    infer_scale,
-    load_joint_map,
-    operator_keypoints,
-)
+from motionc.sources.keypoints import SIDES, JointMap, OperatorKeypoints
 
 # /ik/status flags (a frame may carry several)
 STATUS_CLAMPED = 1  # a wrist target was clamped into the workspace / reach
@@ -47,6 +39,7 @@ STATUS_STEP_FAILED = 8  # the HQP step failed (QP setup, non-finite result): the
 STATUS_AT_LIMIT = 16  # a joint is at its position limit
 STATUS_SLACK = 32  # a collision constraint needed its slack of last resort
 STATUS_ELBOW_EASED = 64  # the elbow target was eased towards the wrist-only solution (wrist first)
+STATUS_MARKER_GAP = 128  # C3D: a marker gap longer than the marker map's max_gap_s was interpolated here
 
 
 @dataclass
@@ -125,17 +118,9 @@ class Compiler:
         `smooth.smooth` (rate, policy, rest_ends, window); rate defaults to the robot's control rate."""
         robot, options = self.robot, self.options
         t0 = time.perf_counter()
-        clip = load_clip(clip_path)
-        if clip.n_frames < 2:
-            raise MotioncError(f"clip has {clip.n_frames} frame(s); at least 2 are needed", clip.path)
-        jmap = load_joint_map(joint_map) if joint_map else detect_joint_map(clip)
-        scale, unit_name = infer_scale(clip, jmap, units)
-        sl = parse_frames(frames, clip.n_frames)
-        sub = replace(clip, motion=clip.motion[sl])
-        kp, notes = operator_keypoints(sub, jmap, scale, drop_rest_frame=(sl.start == 0))
-        kp = replace(kp, frames=kp.frames + sl.start)
-        if len(kp.frames) < 2:
-            raise MotioncError("fewer than 2 frames left to compile", clip.path)
+        src = load_keypoints(clip_path, units, joint_map, lambda n: parse_frames(frames, n))
+        clip, jmap, scale, unit_name, kp, notes = src.clip, src.mapping, src.scale, src.units, src.keypoints, \
+            list(src.notes)
         t_parse = time.perf_counter()
         targets = retarget(kp, robot, self.workspace)
         t_ret = time.perf_counter()
@@ -172,7 +157,8 @@ class Compiler:
                   + (targets.rate_limited | targets.bend_limited) * STATUS_REPAIRED
                   + unreachable_mask * STATUS_UNREACHABLE + sol.failed * STATUS_STEP_FAILED
                   + at_limit * STATUS_AT_LIMIT + (sol.slack > 1e-6) * STATUS_SLACK
-                  + eased * STATUS_ELBOW_EASED).astype(np.uint8)
+                  + eased * STATUS_ELBOW_EASED
+                  + (kp.gap if kp.gap is not None else 0) * STATUS_MARKER_GAP).astype(np.uint8)
         summ = summarise(err, sol.q, robot)
         n = len(kp.frames)
         summ.update({
@@ -182,6 +168,9 @@ class Compiler:
             "frames_unreachable": n_unreachable,
             "frames_step_failed": int(sol.failed.sum()),
             "frames_elbow_eased": int(eased.sum()),
+            **({} if kp.gap is None else {"frames_marker_gap": int(kp.gap.sum()),
+                                          "frames_marker_filled": int(kp.gap_filled.sum()),
+                                          "arms_held": [s for s in SIDES if kp.held[s]]}),
             "collision_avoidance": bool(options.collision),
             "frames_collision_slack": int((sol.slack > 1e-6).sum()), "collision_slack_max_m": float(sol.slack.max()),
             "solve_time_s": t_solve - t_build, "solve_time_per_frame_s": (t_solve - t_build) / n,

@@ -9,6 +9,11 @@ The skeleton (convention "motionc", joint map `motionc/sources/skeletons/motionc
 left = +X, in centimetres, with its rest pose standing with the arms hanging. Rotation channels are
 written in the order `Zrotation Xrotation Yrotation` (pelvis, arms) and `Zrotation Yrotation
 Xrotation` (the rest), so the reader's per-joint orders are exercised.
+
+`convention_variant` re-expresses a clip's world motion in other skeleton conventions (renamed,
+finger-less, bones along local x, static root, 6 channels, Z-up, twist joints, other units): the
+test bed of automatic role detection. Over 400 lines because both halves are one generator of
+synthetic clips (the samples and their conventions), kept together so a test needs one module.
 """
 
 from __future__ import annotations

@@ -281,6 +281,11 @@ def retarget(kp: OperatorKeypoints, robot: Robot, workspace: dict[str, ArmWorksp
     bend_limited = np.zeros(len(kp.frames), dtype=bool)
     for s in SIDES:
         ws = workspace[s]
+        if kp.held[s]:  # a side the source does not cover (a one-arm marker set): the calibration pose
+            n = len(kp.frames)
+            wrist_pos[s], elbow_pos[s] = np.tile(ws.wrist_cal, (n, 1)), np.tile(ws.elbow_cal, (n, 1))
+            wrist_rot[s] = np.tile(ws.wrist_rot_cal, (n, 1, 1))
+            continue
         arm_h = kp.upper_arm[s] + kp.forearm[s]
         ratio = ws.reach_max / arm_h
         # H_s: the operator's wrist/elbow with the arm hanging naturally, from the mean shoulder.
