@@ -323,7 +323,8 @@ def inspect(file):
 
 @main.command("skeleton")
 @click.argument("clip", type=click.Path(path_type=Path))
-@click.option("--units", default=None, metavar="UNIT", help="Length unit of the file (default: inferred / from the file).")
+@click.option("--units", default=None, metavar="UNIT",
+              help="Length unit of the file (default: inferred or from the file).")
 @click.option("--joint-map", type=click.Path(path_type=Path), default=None,
               help="TOML joint map (BVH) or marker map (C3D) instead of detection.")
 def skeleton_cmd(clip, units, joint_map):

@@ -201,3 +201,25 @@ def test_classes_drop_namespaces():
     info = classify_names(names, v)
     assert [i.cls for i in info] == ["pelvis", "upper_arm", "forearm", "twist", "shoulder", "hand"]
     assert [i.side for i in info] == [None, "left", "left", "left", "left", "right"]
+
+
+def _cli(*args):
+    import subprocess
+    import sys
+
+    return subprocess.run([sys.executable, "-m", "motionc.cli", *map(str, args)], capture_output=True, text=True)
+
+
+def test_skeleton_command(reference, tmp_path):
+    d, clip, _ = reference
+    _variant(d, clip, "studio")
+    r = _cli("skeleton", d / "studio.bvh")
+    assert r.returncode == 0, r.stderr
+    for want in ("auto (detected", "mm (0.001 m per unit", "30 fps", "left_wrist        LeftHand",
+                 "reference pose  frame 0", "why: left/right from the body", "no finger geometry"):
+        assert want in r.stdout, want
+    p = tmp_path / "robot_arm.bvh"
+    p.write_text(mocapgen.generate("box_lift", fps=30.0, duration=1.0).replace("_hand", "_paw"))
+    r = _cli("skeleton", p)
+    assert r.returncode == 2 and r.stdout == ""
+    assert r.stderr.count("\n") == 1 and "missing roles left_wrist, right_wrist" in r.stderr
