@@ -104,7 +104,8 @@ def test_units_from_the_file(truth):
     d, ref, m = truth
     kp = load_keypoints(write_c3d(d / "metres.c3d", m, units="m", scale=1.0)).keypoints
     assert _diff(kp, ref)[0] < 2e-6
-    assert load_keypoints(write_c3d(d / "cm.c3d", m, units="cm", scale=100.0)).units == "cm"
+    src = load_keypoints(write_c3d(d / "cm.c3d", m, units="cm", scale=100.0))
+    assert src.units == "cm" and _diff(src.keypoints, ref)[0] < 2e-6
 
 
 def test_gaps_filled_short_flagged_long(truth):

@@ -87,7 +87,7 @@ def _file(name: str, text: str | None):
     (_file("missing.bvh", None), ["missing.bvh", "not found"]),
     (_file("bad.bvh", "HIERARCHY\nROOT a\n{\n OFFSET 0 0\n"), ["bad.bvh"]),
     (_file("empty.bvh", ""), ["empty.bvh", "MOTION"]),
-    (_file("noarms.bvh", BOX.read_text().replace("l_upperarm", "l_xx")), ["noarms.bvh", "joint map"]),
+    (_file("noarms.bvh", BOX.read_text().replace("_hand", "_paw")), ["noarms.bvh", "missing roles", "joint-map"]),
     (_file("clip.c3d", "x"), ["clip.c3d", "C3D"]),
 ])
 def test_bad_clips(tmp_path, make, words):
