@@ -289,8 +289,22 @@ _NAMINGS = {
     "dotted": "pelvis=Root l_thigh=Thigh.L l_shin=Shin.L l_foot=Foot.L spine=Spine chest=Chest neck=Neck head=Head "
               "l_clavicle=Clavicle.L l_upperarm=Humerus.L l_forearm=Elbow.L l_hand=Wrist.L l_hand_tip=Finger.L "
               "l_thumb=Thumb.L l_uptwist=HumerusTwist.L l_foretwist=ForearmTwist.L",
+    # OptiTrack Motive (LUArm / LFArm: no side word a name parser could split off safely)
+    "motive": "pelvis=Hips l_thigh=LThigh l_shin=LShin l_foot=LFoot spine=Ab chest=Chest neck=Neck head=Head "
+              "l_clavicle=LShoulder l_upperarm=LUArm l_forearm=LFArm l_hand=LHand l_hand_tip=LHandMiddle1 "
+              "l_thumb=LThumb1 l_uptwist=LUArmTwist l_foretwist=LFArmTwist",
+    # 3ds Max Biped: a rig prefix on every joint, Finger0 is the thumb (no name says so)
+    "biped": "pelvis=Bip01_Pelvis l_thigh=Bip01_L_Thigh l_shin=Bip01_L_Calf l_foot=Bip01_L_Foot spine=Bip01_Spine "
+             "chest=Bip01_Spine1 neck=Bip01_Neck head=Bip01_Head l_clavicle=Bip01_L_Clavicle "
+             "l_upperarm=Bip01_L_UpperArm l_forearm=Bip01_L_Forearm l_hand=Bip01_L_Hand "
+             "l_hand_tip=Bip01_L_Finger2 l_thumb=Bip01_L_Finger0 l_uptwist=Bip01_L_UpArmTwist "
+             "l_foretwist=Bip01_L_ForeTwist",
+    # no name says upper arm or elbow: geometry must find them
+    "numbered": "pelvis=Hips l_thigh=LeftUpLeg l_shin=LeftLeg l_foot=LeftFoot spine=Spine chest=Chest neck=Neck "
+                "head=Head l_clavicle=LeftCollar l_upperarm=LeftJ1 l_forearm=LeftJ2 l_hand=LeftHand "
+                "l_hand_tip=LeftFingers l_thumb=LeftThumb l_uptwist=LeftJ1Twist l_foretwist=LeftJ2Twist",
 }
-_SWAPS = [("Left", "Right"), ("_L", "_R"), (".L", ".R"), ("l_", "r_")]
+_SWAPS = [("Left", "Right"), ("_L", "_R"), (".L", ".R"), ("l_", "r_"), ("L", "R")]
 
 
 def _rename(naming: str | None):
@@ -322,6 +336,9 @@ VARIANTS = {  # name -> keyword arguments of `convention_variant`
     "z_up": {"naming": "xsens", "z_up": True},
     "twist": {"naming": "mixamo", "twist": True},
     "mm": {"naming": "suffix", "unit_scale": 10.0},
+    "motive": {"naming": "motive"},
+    "biped": {"naming": "biped", "twist": True},
+    "numbered": {"naming": "numbered", "twist": True},
     "studio": {"naming": "lafan1", "fingers": False, "local_x": True, "static_root": True, "six_channels": True,
                "z_up": True, "twist": True, "unit_scale": 10.0},
 }

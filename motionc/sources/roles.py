@@ -35,6 +35,7 @@ from motionc.errors import MotioncError
 from motionc.sources.bvh import Clip, forward_kinematics, rest_positions
 
 VOCABULARY = Path(str(files("motionc.sources").joinpath("roles.toml")))  # package data
+FOREARM_OF_CHAIN = 0.39  # forearm / (clavicle + upper arm + forearm), adult anthropometry
 
 
 @dataclass(frozen=True)
@@ -178,9 +179,17 @@ def detect_roles(clip: Clip, vocab: Vocabulary | None = None):
     for w in wrists:
         chain = tree.path(chest, w)
         elbows = [j for j in chain[:-1] if info[j].cls == "forearm"]
-        if not elbows:
-            _missing(clip, [f"elbow of {names[w]}"], "no forearm/elbow joint between the chest and the wrist")
-        e = elbows[0]
+        if elbows:
+            e = elbows[0]
+        else:  # no name says elbow: the chain joint at a forearm's length from the wrist
+            cand = [j for j in chain[:-1] if info[j].cls not in ("twist", "clavicle") and tree.seg[j] > 0]
+            reach = tree.length(chest, w)
+            if len(cand) < 2 or reach <= 0:
+                _missing(clip, [f"elbow of {names[w]}"], "no forearm/elbow joint between the chest and the wrist")
+            d = {j: tree.length(j, w) for j in cand}
+            e = min(cand[1:], key=lambda j: abs(d[j] - FOREARM_OF_CHAIN * reach))
+            why.append(f"elbow of {names[w]}: no forearm/elbow name, the chain joint {names[e]} at a forearm's "
+                       "length from the wrist")
         above = chain[: chain.index(e)]
         cands = [j for j in above if info[j].cls == "upper_arm"]
         if cands:
@@ -302,11 +311,17 @@ def _hand_points(tree: _Tree, info: list[NameInfo], rest: np.ndarray, w: int, e:
     if not bases:
         return {"hand": w}
     named = lambda word: [b for b in bases if word in info[b].core]  # noqa: E731
+    along = (rest[w] - rest[e]) / fore
+    cos = {b: float(np.dot(rest[b] - rest[w], along) / np.linalg.norm(rest[b] - rest[w])) for b in bases}
     if named("middle") or named("mid"):
         tip = (named("middle") or named("mid"))[0]
-    else:
-        d = np.array([(rest[b] - rest[w]) / np.linalg.norm(rest[b] - rest[w]) for b in bases])
-        tip = bases[int(np.argmax(d @ d.mean(axis=0)))]
+    else:  # the finger base most in line with the forearm
+        tip = max(bases, key=cos.get)
+    if not thumb and len(bases) > 1:  # no thumb by name: the finger that points furthest off the forearm
+        b = min(bases, key=cos.get)
+        if b != tip and cos[b] < cos[tip] - 0.1:
+            thumb = [f for f in leaves if b in tree.ancestors(f)]
+            bases.remove(b)
     path = tree.path(w, tip)
     hand = ([w] + [k for k in path[:-1] if near(k)])[-1]
     out = {"hand": hand, "hand_tip": tip}
