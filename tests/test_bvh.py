@@ -181,3 +181,22 @@ def test_format_bvh_round_trips(tmp_path):
     assert d.skeleton.names == c.skeleton.names
     np.testing.assert_array_equal(d.motion, c.motion)
     np.testing.assert_array_equal(d.skeleton.offsets, c.skeleton.offsets)
+
+
+def test_six_channel_joints_with_the_offset_in_their_positions(tmp_path):
+    """Rigs that give every joint 6 channels write the local translation (the OFFSET) in the position
+    channels: they replace the OFFSET (not added twice), in C and numpy FK alike."""
+    three = TINY
+    six = TINY.replace("CHANNELS 3 Xrotation Yrotation Zrotation",
+                       "CHANNELS 6 Xposition Yposition Zposition Xrotation Yrotation Zrotation")
+    rows = six.split("Frame Time: .0083333\n")[1].strip().splitlines()
+    new_rows = []
+    for r in rows:
+        v = r.split()
+        new_rows.append(" ".join(v[:6] + ["1", "0", "0"] + v[6:]))  # Arm's position = its OFFSET (1 0 0)
+    six = six.split("Frame Time: .0083333\n")[0] + "Frame Time: .0083333\n" + "\n".join(new_rows) + "\n"
+    c3, c6 = read_bvh(_write(tmp_path, three, "a.bvh")), read_bvh(_write(tmp_path, six, "b.bvh"))
+    for use_c in (True, False):
+        g3, g6 = forward_kinematics(c3, 1.0, use_c=use_c), forward_kinematics(c6, 1.0, use_c=use_c)
+        np.testing.assert_allclose(g6.p, g3.p, atol=1e-12)
+        np.testing.assert_allclose(g6.R, g3.R, atol=1e-12)
