@@ -173,3 +173,21 @@ def test_shared_c3d_compiles_right_arm(shared, ruina):
     print(f"shared C3D right wrist error mean {c.errors['right_wrist_pos'].mean():.3e} m")
     assert c.errors["right_wrist_pos"].mean() < 1e-3
     assert len(c.keypoints.frames) == 580
+
+
+def test_damaged_c3d_fails_cleanly(truth, tmp_path):
+    """Truncated and bit-flipped files: a reading, or one MotioncError naming the file (seeded)."""
+    d, _, m = truth
+    raw = write_c3d(d / "whole.c3d", {k: v[:20] for k, v in m.items()}).read_bytes()
+    rng = np.random.default_rng(0)
+    for k in range(60):
+        b = bytearray(raw[: int(rng.integers(0, len(raw)))] if k % 2 else raw)
+        for i in rng.integers(0, max(len(b), 1), size=int(rng.integers(1, 20))):
+            if b:
+                b[int(i) % len(b)] = int(rng.integers(0, 256))
+        p = tmp_path / f"bad{k}.c3d"
+        p.write_bytes(bytes(b))
+        try:
+            load_keypoints(p)
+        except MotioncError as exc:
+            assert f"bad{k}.c3d" in str(exc)

@@ -223,3 +223,47 @@ def test_skeleton_command(reference, tmp_path):
     r = _cli("skeleton", p)
     assert r.returncode == 2 and r.stdout == ""
     assert r.stderr.count("\n") == 1 and "missing roles left_wrist, right_wrist" in r.stderr
+
+
+def test_random_skeletons_fail_cleanly(reference):
+    """Random trees and damaged humanoids: detection either works or raises MotioncError, never
+    anything else (seeded)."""
+    import random
+
+    from motionc.sources.bvh import Clip, Skeleton
+
+    _, base, _ = reference
+    words = ["Left", "Right", "Hand", "Arm", "ForeArm", "Hips", "UpLeg", "Neck", "Spine", "Twist", "Thumb", "L_",
+             "_R", "Foot", "x"]
+    rng = random.Random(1)
+    outcomes = {"ok": 0, "refused": 0}
+    for it in range(300):
+        if it % 2:
+            J = rng.randint(1, 40)
+            parents = np.array([-1] + [rng.randrange(0, j) for j in range(1, J)])
+            names = tuple(f"{''.join(rng.choice(words) for _ in range(rng.randint(1, 3)))}{j}" for j in range(J))
+            off = np.array([[rng.choice([0, rng.uniform(-30, 30)]) for _ in range(3)] for _ in range(J)])
+            sk = Skeleton(names, parents, off, tuple(("Zrotation", "Xrotation", "Yrotation") for _ in range(J)),
+                          np.arange(J) * 3)
+            motion = np.array([[rng.uniform(-90, 90) for _ in range(3 * J)] for _ in range(3)])
+        else:
+            s0 = base.skeleton
+            names, off = list(s0.names), s0.offsets.copy()
+            for _ in range(rng.randint(1, 4)):
+                k, op = rng.randrange(len(names)), rng.random()
+                if op < 0.4:
+                    names[k] = rng.choice(words) + str(k)
+                elif op < 0.7:
+                    off[k] = 0
+                else:
+                    off[k] = -off[k]
+            sk = replace(s0, names=tuple(names), offsets=off)
+            motion = base.motion[:5]
+        c = Clip(base.path, "", sk, motion, 0.01, 1)
+        try:
+            m = detect_joint_map(c)
+            operator_keypoints(c, m, infer_scale(c, m)[0])
+            outcomes["ok"] += 1
+        except MotioncError:
+            outcomes["refused"] += 1
+    assert outcomes["ok"] > 50 and outcomes["refused"] > 50, outcomes

@@ -35,7 +35,8 @@ def test_wheel_ships_the_package_data(wheel):
     names = set(zipfile.ZipFile(wheel).namelist())
     for must in ("motionc/runtime/motionc_clip.c", "motionc/runtime/motionc_clip.h", "motionc/runtime/example.c",
                  "motionc/runtime/motionc_parse.c", "motionc/runtime/motionc_fk.c",
-                 "motionc/sources/skeletons/cmu_motionbuilder.toml",
+                 "motionc/sources/skeletons/cmu_motionbuilder.toml", "motionc/sources/roles.toml",
+                 "motionc/sources/markers/pyomeca-upper-limb.toml", "motionc/sources/markers/plug-in-gait-upper.toml",
                  "motionc/robot/bundled/ruina/robot.toml", "motionc/robot/bundled/ruina/ruina.xml"):
         assert must in names, f"{must} missing from {wheel.name}"
     assert not any(n.startswith(("tests/", "mocap/", "outputs/")) for n in names)

@@ -24,7 +24,7 @@ from __future__ import annotations
 
 import re
 import tomllib
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from functools import lru_cache
 from importlib.resources import files
 from pathlib import Path
@@ -230,7 +230,7 @@ def detect_roles(clip: Clip, vocab: Vocabulary | None = None):
     hips = {}
     rest = rest_positions(sk)
     for f in legs:
-        chain = [j for j in tree.path(meet, f) if info[j].cls != "twist"]
+        chain = [j for j in tree.path(meet, f) if info[j].cls != "twist"] or tree.path(meet, f)
         hip = next((j for j in chain if np.linalg.norm(rest[j] - rest[meet]) > 0.02 * leg_len), chain[0])
         hips[f] = hip
     pelvis = tree.lca(*hips.values(), chest)
@@ -252,7 +252,8 @@ def detect_roles(clip: Clip, vocab: Vocabulary | None = None):
         if clip.n_frames == 0:
             raise MotioncError("rest pose is not shaped like a body and the clip has no frames", clip.path)
         reference = 0
-        X = forward_kinematics(clip, 1.0, joints=[*legs, *wrists, neck, pelvis]).p_joint[:, 0]
+        X = forward_kinematics(replace(clip, motion=clip.motion[:1]), 1.0,
+                               joints=[*legs, *wrists, neck, pelvis]).p_joint[:, 0]
         why.append("rest pose is not a standing body (feet not below the pelvis): geometry from frame 0")
     up = X[neck] - X[pelvis]
     up = up / max(np.linalg.norm(up), 1e-12)
