@@ -339,6 +339,7 @@ VARIANTS = {  # name -> keyword arguments of `convention_variant`
     "motive": {"naming": "motive"},
     "biped": {"naming": "biped", "twist": True},
     "numbered": {"naming": "numbered", "twist": True},
+    "upper_body": {"naming": "mixamo", "legs": False},
     "studio": {"naming": "lafan1", "fingers": False, "local_x": True, "static_root": True, "six_channels": True,
                "z_up": True, "twist": True, "unit_scale": 10.0},
 }
@@ -353,12 +354,12 @@ def _axis_frame(d: np.ndarray) -> np.ndarray:
 
 def convention_variant(clip, naming: str | None = None, fingers: bool = True, local_x: bool = False,
                        static_root: bool = False, six_channels: bool = False, z_up: bool = False,
-                       twist: bool = False, unit_scale: float = 1.0) -> str:
+                       twist: bool = False, unit_scale: float = 1.0, legs: bool = True) -> str:
     """BVH text of the same world motion as `clip` (a parsed motionc-convention clip) in another
     convention: renamed joints, no finger joints (the hands end in zero-length End Sites), bones
     along each joint's local x axis (the rest pose is then a straight line), a static root above the
     pelvis, 6 channels on every joint (positions = the OFFSET), Z-up, twist joints inside the upper
-    arm and forearm (rotating about the bone, so positions stay), another length unit."""
+    arm and forearm (rotating about the bone, so positions stay), another length unit, no legs."""
     from motionc.sources.bvh import Skeleton, format_bvh, forward_kinematics
 
     sk = clip.skeleton
@@ -377,6 +378,8 @@ def convention_variant(clip, naming: str | None = None, fingers: bool = True, lo
         base = n[:-4] if n.endswith(".end") else n
         par = int(sk.parents[j])
         if not fingers and (base in finger or (par >= 0 and sk.names[par] in finger)):
+            continue
+        if not legs and base[2:] in ("thigh", "shin", "foot"):
             continue
         pn = index.get(par, 0 if static_root else -1) if par >= 0 else (0 if static_root else -1)
         if twist and base in ("l_hand", "r_hand", "l_forearm", "r_forearm") and not n.endswith(".end"):

@@ -9,7 +9,8 @@
 3. the legs are the two longest chains hanging off the root-to-chest path that split near their
    top; a hip is the first joint of its chain not co-located with the chains' meeting point; the
    pelvis is the lowest common ancestor of both hips and the chest (so a static root above the hips
-   is skipped); the neck is the chest's child that leads furthest away from the arms;
+   is skipped); without legs (an upper-body rig) the pelvis is the first moving joint of the spine and
+   the shoulders stand in for the hips; the neck is the chest's child leading furthest from the arms;
 4. the hand: the palm carrier is the deepest joint co-located with the wrist on the way to the
    fingers; the tip is a (middle) finger base, the thumb side the thumb's end (or index/pinky bases);
    without finger geometry there is no tip and keypoints.py takes the hand frame from the forearm;
@@ -153,6 +154,13 @@ def _missing(clip: Clip, roles: list[str], why: str):
                        clip.path)
 
 
+def _rotates(clip: Clip, j: int) -> bool:
+    """Whether joint j's rotation channels move during the clip (a static root does not)."""
+    sk = clip.skeleton
+    cols = [sk.channel_start[j] + k for k, c in enumerate(sk.channels[j]) if c.endswith("rotation")]
+    return bool(cols) and clip.n_frames > 0 and bool(np.ptp(clip.motion[:, cols], axis=0).max() > 1e-9)
+
+
 def detect_roles(clip: Clip, vocab: Vocabulary | None = None):
     """Roles of a humanoid BVH skeleton -> (joints: role -> joint name, reference frame index or None for
     the rest pose, reasons). Raises MotioncError naming the missing roles."""
@@ -223,42 +231,57 @@ def detect_roles(clip: Clip, vocab: Vocabulary | None = None):
         elif tree.length(tree.lca(legs[0], j), legs[0]) >= 0.6 * lens[legs[0]]:
             legs.append(j)
             break
-    if len(legs) < 2 or min(lens[j] for j in legs) < 0.5 * arm_len:
-        _missing(clip, ["left_hip", "right_hip"], "no two leg chains hanging from the spine below the arms")
-    meet = tree.lca(*legs)
-    leg_len = float(np.mean([lens[j] for j in legs]))
-    hips = {}
     rest = rest_positions(sk)
-    for f in legs:
-        chain = [j for j in tree.path(meet, f) if info[j].cls != "twist"] or tree.path(meet, f)
-        hip = next((j for j in chain if np.linalg.norm(rest[j] - rest[meet]) > 0.02 * leg_len), chain[0])
-        hips[f] = hip
-    pelvis = tree.lca(*hips.values(), chest)
-    why.append(f"legs {', '.join(names[h] for h in hips.values())} (longest chains below the arms); "
-               f"pelvis {names[pelvis]} (where legs and spine meet)")
+    hips: dict[int, int] = {}
+    if len(legs) < 2 or min(lens[j] for j in legs) < 0.5 * arm_len:  # an upper-body rig, or no humanoid
+        legs = []
+        moving = [j for j in tree.ancestors(chest)[::-1] if _rotates(clip, j)]
+        if not moving:
+            _missing(clip, ["left_hip", "right_hip"], "no two leg chains below the arms, and no moving spine")
+        pelvis = moving[0]
+        leg_len = arm_len
+        why.append(f"no legs (an upper-body rig): pelvis {names[pelvis]} (the first moving joint of the spine), "
+                   "its frame's left direction from the shoulders")
+    else:
+        meet = tree.lca(*legs)
+        leg_len = float(np.mean([lens[j] for j in legs]))
+        for f in legs:
+            chain = [j for j in tree.path(meet, f) if info[j].cls != "twist"] or tree.path(meet, f)
+            hips[f] = next((j for j in chain if np.linalg.norm(rest[j] - rest[meet]) > 0.02 * leg_len), chain[0])
+        pelvis = tree.lca(*hips.values(), chest)
+        why.append(f"legs {', '.join(names[h] for h in hips.values())} (longest chains below the arms); "
+                   f"pelvis {names[pelvis]} (where legs and spine meet)")
     side_kids = [k for k in tree.kids[chest] if not any(w in tree.subtree(k) for w in wrists)]
     neck = max(side_kids, key=lambda k: tree.seg[k] + max(tree.length(k, x) for x in tree.subtree(k))) \
         if side_kids else chest
     why.append(f"neck {names[neck]} ({'the chest child leading furthest from the arms' if side_kids else 'the chest'})")
 
     # 3. reference pose and sides
-    def feet_below(X):
+    shoulders = [arms[w][0] for w in wrists]
+
+    def body_shaped(X):
+        """Feet below the pelvis; without legs, shoulders apart across the spine."""
         up = X[neck] - X[pelvis]
         n = np.linalg.norm(up)
-        return n > 0 and all(np.dot(X[f] - X[pelvis], up / n) < -0.3 * leg_len for f in legs)
+        if legs:
+            return n > 0 and all(np.dot(X[f] - X[pelvis], up / n) < -0.3 * leg_len for f in legs)
+        across = X[shoulders[0]] - X[shoulders[1]]
+        return n > 0 and np.linalg.norm(np.cross(across, up / n)) > 0.7 * np.linalg.norm(across) > 0.1 * arm_len
 
     reference, X = None, rest
-    if not feet_below(rest):
+    if not body_shaped(rest):
         if clip.n_frames == 0:
             raise MotioncError("rest pose is not shaped like a body and the clip has no frames", clip.path)
         reference = 0
         X = forward_kinematics(replace(clip, motion=clip.motion[:1]), 1.0,
                                joints=[*legs, *wrists, neck, pelvis]).p_joint[:, 0]
-        why.append("rest pose is not a standing body (feet not below the pelvis): geometry from frame 0")
+        why.append("rest pose is not shaped like a body (feet not below the pelvis, or shoulders not apart): "
+                   "geometry from frame 0")
     up = X[neck] - X[pelvis]
     up = up / max(np.linalg.norm(up), 1e-12)
-    fwd = np.mean([(X[f] - X[h]) - np.dot(X[f] - X[h], up) * up for f, h in hips.items()], axis=0)
-    limbs = {"arm": [arms[w][0] for w in wrists], "leg": list(hips.values())}
+    fwd = np.mean([(X[f] - X[h]) - np.dot(X[f] - X[h], up) * up for f, h in hips.items()], axis=0) if hips \
+        else np.zeros(3)
+    limbs = {"arm": shoulders, "leg": list(hips.values())} if hips else {"arm": shoulders}
     name_side = {}
     for kind, (a, b) in limbs.items():
         group = {a: [x for x in tree.subtree(a)], b: [x for x in tree.subtree(b)]}
@@ -285,6 +308,8 @@ def detect_roles(clip: Clip, vocab: Vocabulary | None = None):
     joints = {"pelvis": names[pelvis], "neck": names[neck]}
     for h in hips.values():
         joints[f"{sides['leg'][h]}_hip"] = names[h]
+    if not hips:  # the pelvis frame's left direction from the shoulders
+        joints.update({f"{sides['arm'][a]}_hip": names[a] for a in shoulders})
     for w in wrists:
         s, e, _ = arms[w]
         side = sides["arm"][s]
