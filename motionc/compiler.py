@@ -27,7 +27,7 @@ from motionc.solver import passes
 from motionc.solver.backends import InterpretedStepper, stepper
 from motionc.solver.options import SolverOptions
 from motionc.solver.tracking import IKSolution
-from motionc.sources import load_keypoints
+from motionc.sources import MarkerClip, MarkerMap, load_keypoints
 from motionc.sources.bvh import Clip
 from motionc.sources.keypoints import SIDES, JointMap, OperatorKeypoints
 
@@ -44,10 +44,10 @@ STATUS_MARKER_GAP = 128  # C3D: a marker gap longer than the marker map's max_ga
 
 @dataclass
 class Compiled:
-    clip: Clip
+    clip: Clip | MarkerClip
     robot: Robot
     options: SolverOptions
-    joint_map: JointMap
+    joint_map: JointMap | MarkerMap  # how the clip was read (BVH joint map / C3D marker map)
     scale: float  # m per file unit
     units: str
     keypoints: OperatorKeypoints
