@@ -358,8 +358,9 @@ def skeleton_cmd(clip, units, joint_map):
         how = ("--joint-map" if joint_map else "detected from topology, names and geometry" if m.name == "auto"
                else f"built-in map (all its joints exist): {m.source}")
         click.echo(f"map     {m.name} ({how})")
-        ref = "rest pose (all channels zero)" if m.reference is None else f"frame {m.reference}"
-        click.echo(f"  reference pose  {ref}")
+        pose = lambda k: "rest pose (all channels zero)" if k is None else f"frame {k}"  # noqa: E731
+        click.echo(f"  reference pose  {pose(m.reference)} (pelvis frame, finger geometry); "
+                   f"{pose(m.hand_reference)} (left/right, finger-less hands)")
         for role, name in m.joints.items():
             click.echo(f"  {role:<17} {name}")
         for w in m.why:

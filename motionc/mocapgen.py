@@ -340,6 +340,9 @@ VARIANTS = {  # name -> keyword arguments of `convention_variant`
     "biped": {"naming": "biped", "twist": True},
     "numbered": {"naming": "numbered", "twist": True},
     "upper_body": {"naming": "mixamo", "legs": False},
+    # bones along x towards each joint's first child: the pelvis's x points down a thigh, so the rest
+    # pose's spine disagrees with the motion and the pelvis frame must come from frame 0
+    "first_child_x": {"naming": "lafan1", "local_x": "first", "six_channels": True},
     "studio": {"naming": "lafan1", "fingers": False, "local_x": True, "static_root": True, "six_channels": True,
                "z_up": True, "twist": True, "unit_scale": 10.0},
 }
@@ -352,7 +355,7 @@ def _axis_frame(d: np.ndarray) -> np.ndarray:
     return _frame(x[None], hint[None])[0]
 
 
-def convention_variant(clip, naming: str | None = None, fingers: bool = True, local_x: bool = False,
+def convention_variant(clip, naming: str | None = None, fingers: bool = True, local_x: bool | str = False,
                        static_root: bool = False, six_channels: bool = False, z_up: bool = False,
                        twist: bool = False, unit_scale: float = 1.0, legs: bool = True) -> str:
     """BVH text of the same world motion as `clip` (a parsed motionc-convention clip) in another
@@ -405,7 +408,7 @@ def convention_variant(clip, naming: str | None = None, fingers: bool = True, lo
 
     C = []
     for i, m in enumerate(nodes):
-        main = max(kids[i], key=count) if kids[i] else None
+        main = (kids[i][0] if local_x == "first" else max(kids[i], key=count)) if kids[i] else None
         if local_x and main is not None and not m.get("static"):
             d = m["R"][0].T @ (nodes[main]["p"][0] - m["p"][0])
             C.append(_axis_frame(d) if np.linalg.norm(d) > 1e-9 else C[m["parent"]])
@@ -416,13 +419,13 @@ def convention_variant(clip, naming: str | None = None, fingers: bool = True, lo
     Rn = [W @ m["R"] @ C[i] for i, m in enumerate(nodes)]
     pn_ = [(m["p"] @ W.T) * unit_scale for m in nodes]
     offsets, channels, cols = [], [], []
-    order = "ZYX" if local_x else "ZXY"
     for i, m in enumerate(nodes):
         par = m["parent"]
         if par < 0:
             offsets.append(pn_[i][0].copy())
-            ch = ("Xposition", "Yposition", "Zposition") + tuple(f"{a}rotation" for a in order)
             Rl = Rn[i] if not m.get("static") else np.broadcast_to(np.eye(3), (F, 3, 3))
+            order = _order(Rl)
+            ch = ("Xposition", "Yposition", "Zposition") + tuple(f"{a}rotation" for a in order)
             cols += [pn_[i], euler(np.ascontiguousarray(Rl), order)]
         else:
             off = np.einsum("fba,fb->fa", Rn[par], pn_[i] - pn_[par])
@@ -431,6 +434,7 @@ def convention_variant(clip, naming: str | None = None, fingers: bool = True, lo
                 channels.append(())
                 continue
             Rl = np.swapaxes(Rn[par], -1, -2) @ Rn[i]
+            order = _order(Rl)
             rot = tuple(f"{a}rotation" for a in order)
             if six_channels:
                 ch = ("Xposition", "Yposition", "Zposition") + rot
@@ -443,6 +447,18 @@ def convention_variant(clip, naming: str | None = None, fingers: bool = True, lo
     skel = Skeleton(tuple(m["name"] for m in nodes), np.array([m["parent"] for m in nodes]), np.array(offsets),
                     tuple(channels), starts.astype(int))
     return format_bvh(skel, np.concatenate(cols, axis=1), clip.frame_time)
+
+
+def _order(R: np.ndarray) -> str:
+    """The Euler order whose middle angle stays furthest from +-90 degrees (gimbal lock) over all
+    frames of the local rotations R (F, 3, 3)."""
+    best, margin = "ZXY", -1.0
+    for order in ("ZXY", "ZYX", "XYZ", "XZY", "YXZ", "YZX"):
+        i, k = "XYZ".index(order[0]), "XYZ".index(order[2])
+        m = float(1.0 - np.abs(R[..., i, k]).max())
+        if m > margin + 1e-9:
+            best, margin = order, m
+    return best
 
 
 def so3_exp(w: np.ndarray) -> np.ndarray:

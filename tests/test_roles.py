@@ -82,7 +82,16 @@ def test_variant_rest_poses_are_what_they_claim(reference):
     assert all(abs(sk.offsets[j][1]) < 1e-9 and abs(sk.offsets[j][2]) < 1e-9 for j in inner
                if len([k for k in range(len(sk.names)) if sk.parents[k] == sk.parents[j]]) == 1)
     m = detect_joint_map(c)
-    assert m.reference == 0 and m.joints["pelvis"] == "Hips"
+    # the rest pose is a line: sides and finger-less hands from frame 0; its pelvis geometry (hip
+    # offsets, the spine straight along the bones) agrees with frame 0's, so it defines the pelvis frame
+    assert (m.reference, m.hand_reference, m.joints["pelvis"]) == (None, 0, "Hips")
+
+
+def test_rest_pose_spine_that_disagrees_with_the_motion(reference):
+    d, clip, _ = reference
+    m = detect_joint_map(_variant(d, clip, "first_child_x"))
+    assert (m.reference, m.hand_reference) == (0, 0)
+    assert any("does not agree" in w for w in m.why)
 
 
 def test_mirrored_names_lose_to_geometry(reference):
@@ -106,10 +115,16 @@ def test_detection_agrees_with_builtin_maps(shared, name):
     the hand-written maps name."""
     c = read_bvh(shared / "mocap" / name)
     m = detect_joint_map(c)
-    joints, _, _ = detect_roles(c)
+    joints, reference, hand_reference, why = detect_roles(c)
     for role in ("pelvis", "neck", "left_hip", "right_hip") + tuple(
             f"{s}_{k}" for s in SIDES for k in ("shoulder", "elbow", "wrist", "hand", "hand_tip")):
         assert joints[role] == m.joints[role], role
+    # and the same keypoints (the thumb side may be another point of the same line)
+    auto = replace(m, name="auto", joints=joints, reference=reference, hand_reference=hand_reference)
+    c = replace(c, motion=c.motion[:300])
+    scale = infer_scale(c, m)[0]
+    pos, rot = _diff(operator_keypoints(c, auto, scale)[0], operator_keypoints(c, m, scale)[0])
+    assert pos < 1e-9 and rot < 1e-9, (pos, rot)
 
 
 def test_cmu_2010_finger_names(shared, tmp_path):
@@ -216,7 +231,7 @@ def test_skeleton_command(reference, tmp_path):
     r = _cli("skeleton", d / "studio.bvh")
     assert r.returncode == 0, r.stderr
     for want in ("auto (detected", "mm (0.001 m per unit", "30 fps", "left_wrist        LeftHand",
-                 "reference pose  frame 0", "why: left/right from the body", "no finger geometry"):
+                 "frame 0 (left/right", "why: left/right from the body", "no finger geometry"):
         assert want in r.stdout, want
     p = tmp_path / "robot_arm.bvh"
     p.write_text(mocapgen.generate("box_lift", fps=30.0, duration=1.0).replace("_hand", "_paw"))

@@ -47,6 +47,7 @@ class JointMap:
     detect: tuple[str, ...]
     source: str
     reference: int | None = None  # frame whose pose defines the anatomical frames; None: the rest pose
+    hand_reference: int | None = None  # frame whose pose gives finger-less hands their thumb side
     why: tuple[str, ...] = ()  # how the roles were found (automatic detection)
 
 
@@ -111,8 +112,9 @@ def detect_joint_map(clip: Clip) -> JointMap:
     if fits:
         fits.sort(key=lambda m: -sum(d in names for d in m.detect))
         return fits[0]
-    joints, reference, why = detect_roles(clip)
-    return JointMap(name="auto", joints=joints, detect=(), source="detected", reference=reference, why=tuple(why))
+    joints, reference, hand_reference, why = detect_roles(clip)
+    return JointMap(name="auto", joints=joints, detect=(), source="detected", reference=reference,
+                    hand_reference=hand_reference, why=tuple(why))
 
 
 def check_joint_map(clip: Clip, jmap: JointMap) -> None:
@@ -176,12 +178,12 @@ def _frame_from_axes(x: np.ndarray, y_hint: np.ndarray, what: str, source) -> np
     return np.stack([x, y, z], axis=-1)
 
 
-def _reference_pose(clip: Clip, jmap: JointMap, scale: float, J: dict[str, int]):
-    """World rotations (J, 3, 3) and positions (J, 3, m) of the reference pose: the rest pose (all
-    channels zero), or frame `jmap.reference` for rigs whose rest pose is not shaped like a body."""
-    if jmap.reference is None:
+def _reference_pose(clip: Clip, k: int | None, scale: float, J: dict[str, int]):
+    """World rotations (J, 3, 3) and positions (J, 3, m) of a reference pose: the rest pose (all
+    channels zero; rotations None) for k None, else frame k (rigs whose rest pose is no body pose)."""
+    if k is None:
         return None, rest_positions(clip.skeleton, scale)
-    k = int(jmap.reference)
+    k = int(k)
     if not 0 <= k < clip.n_frames:
         raise MotioncError(f"reference frame {k} is not in the clip ({clip.n_frames} frames)", clip.path)
     g = forward_kinematics(replace(clip, motion=clip.motion[k:k + 1]), scale, joints=list(J.values()))
@@ -208,8 +210,7 @@ def _local(R_ref: np.ndarray | None, j: int, A: np.ndarray) -> np.ndarray:
     return A if R_ref is None else R_ref[j].T @ A
 
 
-def _hand_axes(clip: Clip, jmap: JointMap, J: dict[str, int], s: str, R_ref, X: np.ndarray, fwd: np.ndarray,
-               notes: list[str]) -> np.ndarray:
+def _hand_axes(clip: Clip, J: dict[str, int], s: str, ref: tuple, nat: tuple, notes: list[str]) -> np.ndarray:
     """The hand frame in the `*_hand` joint's frame (constant: virtual markers rigid on the palm).
 
     With finger geometry: x from the wrist to the tip, y towards the radial point (minus the ulnar
@@ -218,7 +219,9 @@ def _hand_axes(clip: Clip, jmap: JointMap, J: dict[str, int], s: str, R_ref, X: 
     frame the hand has when its own rotation and those of any twist joints between it and the elbow
     are zero, i.e. the elbow joint's: x along the forearm (elbow to wrist), y the body's forward
     direction (the thumb side of a palm facing the thigh or the floor) made orthogonal to x, both
-    taken in the reference pose in the elbow's frame."""
+    taken in the elbow's frame in the hand reference pose (`nat`; `ref` for the finger geometry).
+    `ref`, `nat`: (world rotations or None for the rest pose, positions, body forward direction)."""
+    R_ref, X, fwd = ref
     wr = X[J[f"{s}_wrist"]]
     tip = J.get(f"{s}_hand_tip")
     if tip is not None and np.linalg.norm(X[tip] - wr) > 1e-9:
@@ -227,7 +230,8 @@ def _hand_axes(clip: Clip, jmap: JointMap, J: dict[str, int], s: str, R_ref, X: 
         return _local(R_ref, J[f"{s}_hand"], _frame_from_axes(X[tip] - wr, y, f"{s} hand (wrist to hand tip)",
                                                             clip.path))
     notes.append(f"{s} hand: no finger geometry, hand frame from the forearm and the body's forward direction")
-    A = _frame_from_axes(wr - X[J[f"{s}_elbow"]], fwd, f"{s} forearm", clip.path)
+    R_ref, X, fwd = nat
+    A = _frame_from_axes(X[J[f"{s}_wrist"]] - X[J[f"{s}_elbow"]], fwd, f"{s} forearm", clip.path)
     if R_ref is None:
         return A
     return R_ref[J[f"{s}_elbow"]].T @ A  # the hand's frame if it and any twist joints below the elbow were zero
@@ -247,11 +251,15 @@ def operator_keypoints(clip: Clip, jmap: JointMap, scale: float, drop_rest_frame
     j = clip.skeleton.index
     J = {role: j(name) for role, name in jmap.joints.items()}
     notes: list[str] = []
-    R_ref, X = _reference_pose(clip, jmap, scale, J)
+    R_ref, X = _reference_pose(clip, jmap.reference, scale, J)
     A_pel = _pelvis_axes(X if R_ref is not None else rest_positions(clip.skeleton), J, clip.path)
-    fwd = A_pel[:, 0]
+    ref = (R_ref, X, A_pel[:, 0])
     A_pel = _local(R_ref, J["pelvis"], A_pel)
-    hand_axes = {s: _hand_axes(clip, jmap, J, s, R_ref, X, fwd, notes) for s in SIDES}
+    nat = ref
+    if jmap.hand_reference != jmap.reference:
+        R_n, X_n = _reference_pose(clip, jmap.hand_reference, scale, J)
+        nat = (R_n, X_n, (A_pel if R_n is None else R_n[J["pelvis"]] @ A_pel)[:, 0])
+    hand_axes = {s: _hand_axes(clip, J, s, ref, nat, notes) for s in SIDES}
     sub = clip if frames is None else replace(clip, motion=clip.motion[frames])
     g = forward_kinematics(sub, scale, joints=list(J.values()))
     R_wp = g.R_joint[J["pelvis"]] @ A_pel  # (F, 3, 3) world <- pelvis

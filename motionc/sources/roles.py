@@ -17,8 +17,9 @@
 5. left and right come from the body, not from the names: up from the pelvis to the chest,
    forward from the feet (toes ahead of the hips), left = up x forward, in the reference pose - the
    rest pose (all channels zero) when it is shaped like a standing body (feet below the pelvis),
-   else the first frame (rigs whose bones lie along a local axis have a degenerate rest pose).
-   Names only decide when the feet give no forward direction.
+   else the first frame (rigs whose bones lie along a local axis have a degenerate rest pose); the
+   pelvis frame and finger geometry keep the rest pose when its spine and hip line agree with frame
+   0's (seen from the pelvis). Names only decide when the feet give no forward direction.
 """
 
 from __future__ import annotations
@@ -162,8 +163,8 @@ def _rotates(clip: Clip, j: int) -> bool:
 
 
 def detect_roles(clip: Clip, vocab: Vocabulary | None = None):
-    """Roles of a humanoid BVH skeleton -> (joints: role -> joint name, reference frame index or None for
-    the rest pose, reasons). Raises MotioncError naming the missing roles."""
+    """Roles of a humanoid BVH skeleton -> (joints: role -> joint name, reference frame of the anatomical
+    frames and of finger-less hands (None: the rest pose), reasons). MotioncError names missing roles."""
     vocab = vocab or load_vocabulary()
     sk = clip.skeleton
     names = sk.names
@@ -268,15 +269,28 @@ def detect_roles(clip: Clip, vocab: Vocabulary | None = None):
         across = X[shoulders[0]] - X[shoulders[1]]
         return n > 0 and np.linalg.norm(np.cross(across, up / n)) > 0.7 * np.linalg.norm(across) > 0.1 * arm_len
 
-    reference, X = None, rest
+    reference = hand_reference = None
+    X = rest
     if not body_shaped(rest):
         if clip.n_frames == 0:
             raise MotioncError("rest pose is not shaped like a body and the clip has no frames", clip.path)
-        reference = 0
-        X = forward_kinematics(replace(clip, motion=clip.motion[:1]), 1.0,
-                               joints=[*legs, *wrists, neck, pelvis]).p_joint[:, 0]
+        hand_reference = 0
+        lr = list(hips.values()) or shoulders
+        g0 = forward_kinematics(replace(clip, motion=clip.motion[:1]), 1.0,
+                                joints=[*legs, *wrists, *lr, neck, pelvis])
+        X, R0 = g0.p_joint[:, 0], g0.R_joint[pelvis, 0]
+
+        def agree(a, b):  # rest-pose direction a and frame-0 direction b (world), in the pelvis frame
+            a, b = a, R0.T @ b
+            return float(np.dot(a, b)) > np.cos(np.radians(30)) * np.linalg.norm(a) * np.linalg.norm(b) > 0
+
+        if not (agree(rest[neck] - rest[pelvis], X[neck] - X[pelvis]) and agree(rest[lr[0]] - rest[lr[1]],
+                                                                                    X[lr[0]] - X[lr[1]])):
+            reference = 0
         why.append("rest pose is not shaped like a body (feet not below the pelvis, or shoulders not apart): "
-                   "geometry from frame 0")
+                   "left/right and finger-less hands from frame 0; pelvis frame and finger geometry from "
+                   + ("the rest pose (its spine and hip line agree with frame 0's within 30 degrees)"
+                      if reference is None else "frame 0 (the rest pose's spine or hip line does not agree)"))
     up = X[neck] - X[pelvis]
     up = up / max(np.linalg.norm(up), 1e-12)
     fwd = np.mean([(X[f] - X[h]) - np.dot(X[f] - X[h], up) * up for f, h in hips.items()], axis=0) if hips \
@@ -318,7 +332,7 @@ def detect_roles(clip: Clip, vocab: Vocabulary | None = None):
         if f"{side}_hand_tip" not in joints:
             why.append(f"{side} hand: no finger geometry; hand frame from the forearm direction and the "
                        "body's forward direction (keypoints.py)")
-    return joints, reference, why
+    return joints, reference, hand_reference, why
 
 
 def _hand_points(tree: _Tree, info: list[NameInfo], rest: np.ndarray, w: int, e: int) -> dict[str, int]:
