@@ -8,7 +8,7 @@
 - dynamic replay: the model's position actuators track `/q` (`mj_step` at the model's timestep, base
   fixed): joint tracking error, task error, actuator saturation; `mj_inverse` gives the joint forces
   the trajectory needs, checked against the actuators' force ranges.
-Thresholds come from `[validation]` of the robot config. Writes `summary.json`, PNG plots and an MP4.
+Thresholds come from `[validation]` of the robot config. Writes `summary.json`, PNG plots, an MP4 and a contact sheet (`video.py`).
 """
 
 from __future__ import annotations
@@ -293,7 +293,10 @@ def validate(path: str | Path, out_dir: str | Path | None = None, video: bool = 
         _plots(out, traj, pb, ach_tr, tgt, T, t_frames)
         summary["plots"] = ["joints.png", "tasks.png"]
         if video:
-            summary["video"] = _video(out / "video.mp4", pb, Q, T, traj, fps, progress)
+            from motionc.validate.video import contact_sheet, render_video
+
+            summary["video"] = render_video(out / "video.mp4", pb, traj, fps, progress)
+            summary["contact_sheet"] = contact_sheet(out / "contact_sheet.png", pb, traj)
         (out / "summary.json").write_text(json.dumps(summary, indent=2))
     return summary
 
@@ -337,43 +340,3 @@ def _save(plt, fig, axs, title: str, path: Path) -> None:
     fig.tight_layout()
     fig.savefig(path, dpi=90)
     plt.close(fig)
-
-
-def _video(path: Path, pb: Playback, Q, T, traj, fps: float, progress) -> dict:
-    import imageio.v2 as imageio
-
-    mj, m, d = pb.mj, pb.m, pb.d
-    t_out = np.arange(0.0, T[-1] + 1e-9, 1.0 / fps)
-    idx = np.clip(np.round(t_out * (len(T) - 1) / max(T[-1], 1e-12)).astype(int), 0, len(T) - 1)
-    t_frames = traj.datasets.get("ik/time_in_output", traj["ik/time"])
-    kf = np.clip(np.searchsorted(t_frames, T[idx]), 0, len(t_frames) - 1)
-    tgt = {k: traj[f"targets/{k}"] for k in [f"{s}_{p}_pos" for s in SIDES for p in ("wrist", "elbow")]}
-    w, h = 640, 480
-    renderer = mj.Renderer(m, h, w)
-    cam = mj.MjvCamera()
-    cam.lookat[:] = [0.0, 0.0, 1.1]
-    cam.distance, cam.azimuth, cam.elevation = 2.6, 150.0, -15.0
-    tmp = path.with_name(f".{path.name}.tmp.mp4")
-    writer = imageio.get_writer(str(tmp), fps=fps, codec="libx264", quality=6, macro_block_size=8)
-    try:
-        for i, k in zip(idx, kf, strict=True):
-            pb.set(Q[i])
-            mj.mj_forward(m, d)
-            renderer.update_scene(d, camera=cam)
-            pr, Rr = _body_pose(d, pb.body["root"])
-            for name, p in tgt.items():
-                sc = renderer.scene
-                if sc.ngeom >= sc.maxgeom:
-                    break
-                rgba = np.array([1, 0.2, 0.2, 0.8] if "wrist" in name else [0.2, 0.5, 1, 0.8], dtype=np.float32)
-                mj.mjv_initGeom(sc.geoms[sc.ngeom], mj.mjtGeom.mjGEOM_SPHERE, np.array([0.025, 0, 0]),
-                                pr + Rr @ p[k], np.eye(3).ravel(), rgba)
-                sc.ngeom += 1
-            writer.append_data(renderer.render())
-            if progress:
-                progress(1)
-    finally:
-        writer.close()
-        renderer.close()
-    os.replace(tmp, path)
-    return {"file": path.name, "frames": int(len(idx)), "fps": fps, "size": [w, h]}
