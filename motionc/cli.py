@@ -106,14 +106,19 @@ def _solver_options(robot, solver, qpsol, avoid, scene):
 @click.option("--validate", "do_validate", is_flag=True,
               help="Validate by MuJoCo playback right after compiling (report beside the output).")
 @click.option("--no-video", is_flag=True, help="With --validate: skip the video.")
+@click.option("--export", "exports", multiple=True, metavar="FORMAT[,FORMAT]",
+              help="Also export the trajectory beside the output, as FORMAT (repeatable or a comma list; "
+                   "`motionc export --list` names them).")
 @click.option("--force", is_flag=True, help="Overwrite an existing output file.")
 def compile(clip, robot_spec, output, solver, qpsol, frames, units, joint_map, avoid, scene, backend,  # noqa: A001
-            rate, policy, rest_ends, no_smooth, do_validate, no_video, force):
+            rate, policy, rest_ends, no_smooth, do_validate, no_video, exports, force):
     """Compile CLIP (a BVH file or C3D markers) into a joint trajectory for a robot."""
     from motionc.compiler import compile_clip, to_trajectory
+    from motionc.export.formats import parse_formats
     from motionc.export.trajectory import write_trajectory
     from motionc.robot import load_robot
 
+    export_formats = parse_formats(exports)  # a bad name fails before any work
     robot = load_robot(robot_spec)
     if output is None:
         output = Path("outputs") / f"{Path(clip).stem}.{robot.name}.h5"
@@ -176,6 +181,13 @@ def compile(clip, robot_spec, output, solver, qpsol, frames, units, joint_map, a
     w = max(len(k) for k, _ in rows)
     for k, v in rows:
         click.echo(f"  {k:<{w}}  {v}")
+    if export_formats:
+        from motionc.export.formats import default_output, write_motion
+        from motionc.export.motion import load_motion
+
+        motion = load_motion(output)
+        for fmt in export_formats:
+            click.echo(f"  {'export ' + fmt.name:<{w}}  {write_motion(motion, fmt, default_output(output, fmt))}")
     if do_validate:
         sys.exit(_run_validation(output, _report_dir(output), not no_video))
 
@@ -201,7 +213,8 @@ def _run_validation(path: Path, out: Path, video: bool, fps: float = 30.0, scene
     click.echo(f"validation of {path} ({summary['samples']} samples):")
     for c in summary["checks"]:
         click.echo(f"  {'PASS' if c['passed'] else 'FAIL'}  {c['name']:<22} {c['detail']}")
-    click.echo(f"  report: {out}/ (summary.json, joints.png, tasks.png{', video.mp4' if video else ''})")
+    click.echo(f"  report: {out}/ (summary.json, joints.png, tasks.png"
+               f"{', video.mp4, contact_sheet.png' if video else ''})")
     click.echo("validation passed" if summary["passed"] else "validation FAILED")
     return 0 if summary["passed"] else 1
 
@@ -219,22 +232,61 @@ def validate_cmd(file, output, no_video, fps, scene):
     sys.exit(_run_validation(file, output or _report_dir(file), not no_video, fps, scene))
 
 
+@main.command("export")
+@click.argument("file", type=click.Path(path_type=Path), required=False)
+@click.option("-f", "--format", "fmt", default=None, metavar="FORMAT",
+              help="Output format (`--list` names them): csv, npz, mcap, gmr, amp, html.")
+@click.option("-o", "--output", type=click.Path(path_type=Path), default=None,
+              help="Output file [default: FILE with the format's suffix, beside it].")
+@click.option("--fps", type=float, default=None, help="Resample to this rate (Hz) [default: the file's rate].")
+@click.option("--list", "list_formats", is_flag=True, help="List the formats and exit.")
+@click.option("--force", is_flag=True, help="Overwrite an existing output file.")
+def export_cmd(file, fmt, output, fps, list_formats, force):
+    """Export trajectory FILE (.h5) for another program: the robot's whole configuration (root pose,
+    locked and tracked joints, model joint order, with names). Schemas: docs/exports.md."""
+    from motionc.export.formats import FORMATS, default_output, export, get_format
+
+    if list_formats:
+        for f in FORMATS.values():
+            extra = f"  (needs: pip install 'motionc[{f.extra}]')" if f.extra else ""
+            click.echo(f"{f.name:<6} {f.suffix:<9} {f.summary}{extra}")
+        return
+    if file is None:
+        raise MotioncError("give a trajectory FILE (.h5) to export", "motionc export")
+    if fmt is None:
+        raise MotioncError(f"give --format (one of: {', '.join(FORMATS)})", file)
+    f = get_format(fmt)
+    out = output if output is not None else default_output(file, f)
+    if out.exists() and not out.is_dir() and not force:
+        raise MotioncError("output exists (use --force to overwrite)", out)
+    click.echo(f"wrote {export(file, f, out, fps)} ({f.name})")
+
+
 @main.command()
 @click.argument("file", type=click.Path(path_type=Path))
-def view(file):
-    """Replay FILE in MuJoCo's interactive viewer (needs a display)."""
+@click.option("--html", "html_out", type=click.Path(path_type=Path), default=None,
+              help="Write a self-contained HTML player here instead of opening a window "
+                   "(the default when there is no display: FILE with .html, beside it).")
+def view(file, html_out):
+    """Replay FILE in MuJoCo's interactive viewer; without a display, write an HTML player a browser opens."""
     import os
     import time as _time
 
     from motionc.export.trajectory import read_trajectory
-    from motionc.validate import Playback
-
-    if not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
-        raise MotioncError("the viewer needs a display (none here: DISPLAY is not set); render a video "
-                           f"instead with: motionc validate {file}", file)
-    import mujoco.viewer
 
     traj = read_trajectory(file)
+    if html_out is not None or not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
+        from motionc.export.formats import FORMATS, default_output, export
+
+        out = export(file, "html", html_out or default_output(file, FORMATS["html"]))
+        if html_out is None:
+            click.echo("no display (DISPLAY is not set): wrote an HTML player instead", err=True)
+        click.echo(f"open in a browser: {out.resolve().as_uri()}")
+        return
+    import mujoco.viewer
+
+    from motionc.validate import Playback
+
     pb = Playback(traj)
     Q, T = traj["q"], traj["time"]
     with mujoco.viewer.launch_passive(pb.m, pb.d) as v:

@@ -162,7 +162,7 @@ def _rate(T: np.ndarray, fps: float | None, path: Path) -> tuple[float, np.ndarr
     """(rate, sample times from 0): the file's own if evenly spaced, else `fps` is needed."""
     if fps is not None:
         if not (np.isfinite(fps) and fps > 0):
-            raise MotioncError(f"--fps must be a positive number, got {fps}", "--fps")
+            raise MotioncError(f"must be a positive number of Hz, got {fps}", "--fps")
         n = int(np.floor((T[-1] - T[0]) * fps + 1e-9)) + 1
         return float(fps), np.arange(n) / fps
     if len(T) < 2:
@@ -229,7 +229,7 @@ def body_states(motion: RobotMotion) -> BodyStates:
         mujoco.mj_comVel(mm, d)
         pos[i], quat[i] = d.xpos[1:], d.xquat[1:]
         for b in range(1, mm.nbody):
-            mujoco.mj_objectVelocity(mm, d, mujoco.mjtObj.mjOBJ_BODY, b, res, 0)
+            mujoco.mj_objectVelocity(mm, d, mujoco.mjtObj.mjOBJ_XBODY, b, res, 0)  # body frame, not COM
             ang[i, b - 1], lin[i, b - 1] = res[:3], res[3:]
     names = tuple(mujoco.mj_id2name(mm, mujoco.mjtObj.mjOBJ_BODY, b) or f"body{b}" for b in range(1, mm.nbody))
     return BodyStates(names, pos, quat, lin, ang)
