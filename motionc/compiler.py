@@ -235,6 +235,10 @@ def to_trajectory(c: Compiled) -> Trajectory:
         d[f"targets/{s}_elbow_tracked"] = c.targets.tracked_elbow[s]
         for k in ("wrist_pos", "wrist_rot", "elbow_pos"):
             d[f"ik/errors/{s}_{k}"] = c.errors[f"{s}_{k}"]
+        kp = c.keypoints  # the operator's keypoints (pelvis frame), for the validation video and players
+        for k in ("shoulder", "elbow", "wrist"):
+            d[f"operator/{s}_{k}_pos"] = getattr(kp, f"{k}_pos")[s]
+        d[f"operator/{s}_wrist_rot"] = kp.wrist_rot[s]
     if c.smoothed is not None:
         d["qd"], d["qdd"] = c.smoothed.qd, c.smoothed.qdd
         d["ik/time_in_output"] = c.smoothed.knot_time

@@ -283,3 +283,77 @@ def test_view_without_a_display_writes_an_html_player(ruina_file, tmp_path):
     data = json.loads(blob)
     assert data["skeleton"] is True and len(data["frames"]) > 10
     assert len(data["frames"][0]) == 6 * len(data["style"])
+
+
+SKELETON_RGB = (0.10, 0.85, 0.20)
+
+
+def _pixels(img: np.ndarray, rgb, cos: float = 0.995, brightness: float = 60.0) -> int:
+    """Pixels whose colour points the way of `rgb` (shading changes brightness, not direction)."""
+    img = np.asarray(img, dtype=float)[..., :3]
+    v = np.asarray(rgb, dtype=float) / np.linalg.norm(rgb)
+    n = np.linalg.norm(img, axis=-1)
+    return int((((img @ v) / np.maximum(n, 1e-9) > cos) & (n > brightness)).sum())
+
+
+def _robot_rgb(path: Path):
+    """The colour of the geoms on the robot's elbow bodies (from the model, not from motionc)."""
+    import mujoco
+
+    with h5py.File(path) as f:
+        m = mujoco.MjModel.from_xml_path(str(f.attrs["model_file"]))
+        body = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, str(f.attrs["left_elbow_frame"]))
+    g = [g for g in range(m.ngeom) if m.geom_bodyid[g] == body]
+    return m.geom_rgba[g[0]][:3] if g else None
+
+
+def test_video_and_contact_sheet_show_skeleton_and_robot(ruina_file, tmp_path):
+    import imageio.v2 as iio
+
+    from motionc.validate.video import LINK_RGBA
+
+    r = cli("validate", str(ruina_file), "-o", str(tmp_path / "rep"))
+    assert r.returncode in (0, 1), r.stderr
+    summary = json.loads((tmp_path / "rep" / "summary.json").read_text())
+    assert summary["video"]["skeleton"] and summary["contact_sheet"]["skeleton"]
+    sheet = iio.imread(tmp_path / "rep" / "contact_sheet.png")
+    w, h = 480, 270
+    tiles = [sheet[r0:r0 + h, c0:c0 + w] for r0 in range(0, sheet.shape[0], h) for c0 in range(0, sheet.shape[1], w)]
+    assert 6 <= len(summary["contact_sheet"]["frames"]) <= 8 == len(tiles)
+    arm = _robot_rgb(ruina_file)
+    assert arm is not None
+    for tile in tiles:
+        assert _pixels(tile, SKELETON_RGB) > 300  # the operator's sticks
+        assert _pixels(tile, arm) > 300  # the robot's arm geoms
+        assert _pixels(tile, LINK_RGBA[:3]) > 50  # its kinematic tree
+    reader = iio.get_reader(str(tmp_path / "rep" / "video.mp4"))
+    n = reader.count_frames()
+    for i in (0, n // 2, n - 1):
+        img = reader.get_data(i)
+        assert img.shape[:2] == (540, 960)
+        assert _pixels(img, SKELETON_RGB, cos=0.99) > 1000 and _pixels(img, arm, cos=0.99) > 1000
+
+
+def test_pictures_without_skeleton_or_robot_lack_them(ruina_file, h1_file):
+    """The pixel counts above can fail: the same picture without the skeleton has no skeleton green,
+    without the robot none of its colours; a robot without visual geoms (H1-2) still shows."""
+    from motionc.export.trajectory import read_trajectory
+    from motionc.validate import Playback
+    from motionc.validate.video import LINK_RGBA, FrameRenderer
+
+    traj = read_trajectory(ruina_file)
+    arm = _robot_rgb(ruina_file)
+    k = traj["ik/q"].shape[0] // 2
+    i = int(np.searchsorted(traj["time"], traj["ik/time_in_output"][k]))
+    for kw, skel, robot in (({}, True, True), ({"skeleton": False}, False, True), ({"robot": False}, True, False)):
+        fr = FrameRenderer(Playback(traj), traj, 480, 270, **kw)
+        img = fr.render(i, k)
+        fr.close()
+        assert (_pixels(img, SKELETON_RGB) > 300) == skel, kw
+        assert (_pixels(img, arm) > 300) == robot, kw
+        assert (_pixels(img, LINK_RGBA[:3]) > 50) == robot, kw
+    traj = read_trajectory(h1_file)
+    fr = FrameRenderer(Playback(traj), traj, 480, 270)
+    img = fr.render(0, 0)
+    fr.close()
+    assert _pixels(img, SKELETON_RGB) > 300 and _pixels(img, LINK_RGBA[:3]) > 300

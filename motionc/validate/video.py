@@ -41,6 +41,8 @@ class FrameRenderer:
         m.vis.global_.offheight = max(int(m.vis.global_.offheight), height)
         self.w, self.h = width, height
         self.renderer = mj.Renderer(m, height, width)
+        for flag in (mj.mjtRndFlag.mjRND_SHADOW, mj.mjtRndFlag.mjRND_REFLECTION):  # 3.5x the cost in software GL
+            self.renderer.scene.flags[flag] = 0
         self.option = mj.MjvOption()
         self.option.geomgroup[:] = 1 if robot else 0  # every group: the robot whatever groups its model uses
         self.robot = robot
@@ -172,7 +174,7 @@ def render_video(path: Path, pb, traj, fps: float = 30.0, progress=None, size=(9
     idx, kf = _schedule(traj, np.arange(T[0], T[-1] + 1e-9, 1.0 / fps))
     fr = FrameRenderer(pb, traj, *size)
     tmp = path.with_name(f".{path.name}.tmp.mp4")
-    writer = imageio.get_writer(str(tmp), fps=fps, codec="libx264", quality=6, macro_block_size=8)
+    writer = imageio.get_writer(str(tmp), fps=fps, codec="libx264", quality=6, macro_block_size=4)
     try:
         for i, k in zip(idx, kf, strict=True):
             writer.append_data(fr.render(int(i), int(k)))
