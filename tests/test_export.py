@@ -15,6 +15,9 @@ import h5py
 import numpy as np
 import pytest
 
+if not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
+    os.environ.setdefault("MUJOCO_GL", "egl")  # in-process pictures below: before mujoco is first imported
+
 ROOT = Path(__file__).resolve().parent.parent
 H1 = ROOT / "tests" / "robots" / "unitree_h1_2_mjcf.toml"
 TOL = 1e-9
@@ -151,7 +154,8 @@ def test_npz_bodies_equal_forward_kinematics(traj_file, tmp_path):
                 a = m.jnt_qposadr[j]
                 d.qpos[a:a + 3], d.qpos[a + 3:a + 7] = z["body_pos_w"][i, root], z["body_quat_w"][i, root]
             else:
-                d.qpos[m.jnt_qposadr[j]] = z["joint_pos"][i, names.index(mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_JOINT, j))]
+                name = mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_JOINT, j)
+                d.qpos[m.jnt_qposadr[j]] = z["joint_pos"][i, names.index(name)]
         mujoco.mj_kinematics(m, d)
         assert np.abs(d.xpos[1:] - z["body_pos_w"][i]).max() <= 1e-9
     # velocities: the derivative of the positions (central differences at 500 Hz)

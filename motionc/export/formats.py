@@ -65,6 +65,12 @@ def default_output(src: str | Path, fmt: Format) -> Path:
     return src.with_name(src.stem + fmt.suffix)
 
 
+def _umask() -> int:
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return mask
+
+
 def write_motion(motion: RobotMotion, fmt: Format | str, out: str | Path) -> Path:
     """Write `motion` as `fmt` to `out`, atomically (temporary file beside it, fsync, rename)."""
     fmt = get_format(fmt) if isinstance(fmt, str) else fmt
@@ -84,6 +90,7 @@ def write_motion(motion: RobotMotion, fmt: Format | str, out: str | Path) -> Pat
             mod.write(f, motion)
             f.flush()
             os.fsync(f.fileno())
+        os.chmod(tmp, 0o666 & ~_umask())  # mkstemp makes 0600; an export is an ordinary file
         os.replace(tmp, out)
     except OSError as exc:
         Path(tmp).unlink(missing_ok=True)

@@ -111,8 +111,9 @@ PAGE = """<!DOCTYPE html>
 canvas{display:block;width:100vw;height:calc(100vh - 40px)}input[type=range]{width:50vw;vertical-align:middle}</style>
 </head><body><div id="bar"><button id="play">pause</button> <input id="seek" type="range" min="0" value="0">
 <span id="info"></span> <span style="color:#888">drag: orbit, wheel: zoom, space: play/pause.
-<span style="color:#3d3">green</span>: operator, <span style="color:#f44">red</span>/<span style="color:#48f">blue</span>:
-wrist/elbow targets, <span style="color:#b6f">purple</span>: robot links</span></div><canvas id="c"></canvas>
+<span style="color:#3d3">green</span>: operator,
+<span style="color:#f44">red</span>/<span style="color:#48f">blue</span>: wrist/elbow targets,
+ <span style="color:#b6f">purple</span>: robot links</span></div><canvas id="c"></canvas>
 <script id="data" type="application/json">__DATA__</script>
 <script>
 const D = JSON.parse(document.getElementById('data').textContent);

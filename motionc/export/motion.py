@@ -114,14 +114,15 @@ def motion_from_trajectory(traj: Trajectory, path: Path, fps: float | None = Non
         name = mujoco.mj_id2name(mm, mujoco.mjtObj.mjOBJ_JOINT, j) or ""
         kind = int(mm.jnt_type[j])
         pid = pm.getJointId(name) if name and pm.existJointName(name) else -1
-        if kind == int(mujoco.mjtJoint.mjJNT_FREE) and j == 0 and mm.jnt_bodyid[j] and mm.body_parentid[mm.jnt_bodyid[j]] == 0:
+        body = int(mm.jnt_bodyid[j])
+        if kind == int(mujoco.mjtJoint.mjJNT_FREE) and j == 0 and body and mm.body_parentid[body] == 0:
             root_joint = name
             if pid < 0:
                 raise MotioncError(f"free root joint '{name}' is not in the Pinocchio model", model_file)
             continue
         if kind not in (int(mujoco.mjtJoint.mjJNT_HINGE), int(mujoco.mjtJoint.mjJNT_SLIDE)):
-            raise MotioncError(f"joint '{name}' is a {('free', 'ball')[min(kind, 1)]} joint: exports hold a free root joint "
-                               "and 1-DOF joints only", model_file)
+            raise MotioncError(f"joint '{name}' is a {('free', 'ball')[min(kind, 1)]} joint: exports hold a free "
+                               "root joint and 1-DOF joints only", model_file)
         if pid < 0:
             raise MotioncError(f"joint '{name}' is not in the Pinocchio model", model_file)
         jm = pm.joints[pid]

@@ -8,7 +8,8 @@
 - dynamic replay: the model's position actuators track `/q` (`mj_step` at the model's timestep, base
   fixed): joint tracking error, task error, actuator saturation; `mj_inverse` gives the joint forces
   the trajectory needs, checked against the actuators' force ranges.
-Thresholds come from `[validation]` of the robot config. Writes `summary.json`, PNG plots, an MP4 and a contact sheet (`video.py`).
+Thresholds come from `[validation]` of the robot config. Writes `summary.json`, PNG plots, an MP4 and a
+contact sheet (`video.py`).
 """
 
 from __future__ import annotations
