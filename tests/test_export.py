@@ -311,6 +311,7 @@ def _robot_rgb(path: Path):
     return m.geom_rgba[g[0]][:3] if g else None
 
 
+@pytest.mark.slow
 def test_video_and_contact_sheet_show_skeleton_and_robot(ruina_file, tmp_path):
     import imageio.v2 as iio
 

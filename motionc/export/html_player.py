@@ -15,7 +15,7 @@ from typing import BinaryIO
 
 import numpy as np
 
-from motionc.export.motion import RobotMotion, _mujoco, motion_from_trajectory, qpos
+from motionc.export.motion import RobotMotion, motion_from_trajectory, mujoco_model, qpos
 from motionc.export.skeleton import beside, operator_skeleton
 from motionc.export.trajectory import read_trajectory
 from motionc.layout import SIDES
@@ -32,7 +32,7 @@ def scene_data(motion: RobotMotion) -> dict:
     traj = read_trajectory(motion.source)
     if motion.fps > MAX_FPS + 1e-9:
         motion = motion_from_trajectory(traj, motion.source, PLAYER_FPS)
-    mm = _mujoco(motion.model_file)
+    mm = mujoco_model(motion.model_file)
     d = mujoco.MjData(mm)
     geoms = [g for g in range(mm.ngeom) if mm.geom_bodyid[g] > 0 and int(mm.geom_type[g]) in DRAWN.values()]
     links = [(int(mm.body_parentid[b]), b) for b in range(1, mm.nbody) if mm.body_parentid[b] > 0]

@@ -10,7 +10,6 @@ order convert (docs/exports.md).
 
 from __future__ import annotations
 
-import json
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -73,7 +72,7 @@ def _pinocchio(model_file: Path):
     return _load_model(model_file)
 
 
-def _mujoco(model_file: Path):
+def mujoco_model(model_file: Path):
     import mujoco
 
     if not model_file.is_file():
@@ -107,7 +106,7 @@ def motion_from_trajectory(traj: Trajectory, path: Path, fps: float | None = Non
     pm = _pinocchio(model_file)
     if q_full.shape != (pm.nq,):
         raise MotioncError(f"locked_q_full has {q_full.size} values, the model {pm.nq}", path)
-    mm = _mujoco(model_file)
+    mm = mujoco_model(model_file)
     # joints in the model's order (MuJoCo's; for MJCF it is Pinocchio's as well)
     jnames, jvals, root_joint = [], [], None
     for j in range(mm.njnt):
@@ -217,7 +216,7 @@ def body_states(motion: RobotMotion) -> BodyStates:
     """Every body's world pose and velocity, by MuJoCo forward kinematics of each sample."""
     import mujoco
 
-    mm = _mujoco(motion.model_file)
+    mm = mujoco_model(motion.model_file)
     d = mujoco.MjData(mm)
     B = mm.nbody - 1
     pos, quat = np.empty((motion.n, B, 3)), np.empty((motion.n, B, 4))
@@ -234,13 +233,3 @@ def body_states(motion: RobotMotion) -> BodyStates:
             ang[i, b - 1], lin[i, b - 1] = res[:3], res[3:]
     names = tuple(mujoco.mj_id2name(mm, mujoco.mjtObj.mjOBJ_BODY, b) or f"body{b}" for b in range(1, mm.nbody))
     return BodyStates(names, pos, quat, lin, ang)
-
-
-def provenance(motion: RobotMotion) -> dict:
-    """What every export records about where it came from (JSON-able)."""
-    return {"source": str(motion.source), "model_file": str(motion.model_file), "fps": motion.fps,
-            "root_body": motion.root_body, "root_joint": motion.root_joint, "quaternion_order": "wxyz"}
-
-
-def provenance_json(motion: RobotMotion) -> str:
-    return json.dumps(provenance(motion))
