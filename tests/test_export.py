@@ -362,3 +362,22 @@ def test_pictures_without_skeleton_or_robot_lack_them(ruina_file, h1_file):
     img = fr.render(0, 0)
     fr.close()
     assert _pixels(img, SKELETON_RGB) > 300 and _pixels(img, LINK_RGBA[:3]) > 300
+
+
+def test_urdf_robot_exports_joints_and_says_when_mujoco_cannot_load_it(shared, tmp_path):
+    """A URDF model: joints and root from Pinocchio; formats with bodies need MuJoCo to load the URDF
+    (H1-2's vendor URDF names mesh files that are not shipped): one line, exit 2, no file."""
+    pd = pytest.importorskip("pandas")
+    src = tmp_path / "u.h5"
+    r = cli("compile", "mocap/ellipse.bvh", "--robot", str(ROOT / "tests" / "robots" / "unitree_h1_2_urdf.toml"),
+            "-o", str(src), "--frames", "0:30", "--export", "csv")
+    assert r.returncode == 0, r.stderr
+    df = pd.read_csv(tmp_path / "u.csv")
+    with h5py.File(src) as f:  # the URDF is not MJCF (_expected builds from MJCF): the file directly
+        q, names = f["q"][()], [n.decode() for n in f["joint_names"][()]]
+        locked = json.loads(f.attrs["locked_joints"])
+    for k, n in enumerate(names):
+        assert np.abs(df[n].to_numpy() - q[:, k]).max() <= TOL
+    assert set(df.columns[8:]) == set(names) | set(locked)
+    _one_line_exit_2(cli("export", str(src), "-f", "npz", "-o", str(tmp_path / "u.npz")), "MuJoCo")
+    assert not (tmp_path / "u.npz").exists()

@@ -3,7 +3,8 @@
 Keys: `fps` () int, `dof_names` (D,), `body_names` (B,), `dof_positions` (T, D), `dof_velocities`
 (T, D), `body_positions` (T, B, 3), `body_rotations` (T, B, 4) (w, x, y, z), `body_linear_velocities`
 (T, B, 3), `body_angular_velocities` (T, B, 3); world frame. IsaacLab's loader casts to float32; the
-file keeps float64. `fps` is an integer there: a rate that is not whole is refused. docs/exports.md.
+file keeps float64. `fps` is an integer there: a rate more than 1e-4 (relative) from a whole number is
+refused. docs/exports.md.
 """
 
 from __future__ import annotations
@@ -17,7 +18,7 @@ from motionc.export.motion import RobotMotion, body_states
 
 
 def write(f: BinaryIO, motion: RobotMotion) -> None:
-    if abs(motion.fps - round(motion.fps)) > 1e-6:
+    if abs(motion.fps - round(motion.fps)) > 1e-4 * motion.fps:  # BVH frame times are rounded (1/60: 0.016667)
         raise MotioncError(f"the amp layout stores fps as an integer; the rate is {motion.fps:g} Hz "
                            "(pass --fps with a whole number)", motion.source)
     b = body_states(motion)

@@ -92,7 +92,9 @@ def load_motion(path: str | Path, fps: float | None = None) -> RobotMotion:
 
 
 def motion_from_trajectory(traj: Trajectory, path: Path, fps: float | None = None) -> RobotMotion:
-    import mujoco
+    """As `load_motion`, for a file already read. Joint order, locked values and the root pose come
+    from the Pinocchio model of `model_file` (MJCF or URDF), so no MuJoCo model is needed here."""
+    import pinocchio as pin
 
     Q = np.asarray(_need(traj, "/q", path), dtype=float)
     T = np.asarray(_need(traj, "/time", path), dtype=float)
@@ -106,45 +108,34 @@ def motion_from_trajectory(traj: Trajectory, path: Path, fps: float | None = Non
     pm = _pinocchio(model_file)
     if q_full.shape != (pm.nq,):
         raise MotioncError(f"locked_q_full has {q_full.size} values, the model {pm.nq}", path)
-    mm = mujoco_model(model_file)
-    # joints in the model's order (MuJoCo's; for MJCF it is Pinocchio's as well)
     jnames, jvals, root_joint = [], [], None
-    for j in range(mm.njnt):
-        name = mujoco.mj_id2name(mm, mujoco.mjtObj.mjOBJ_JOINT, j) or ""
-        kind = int(mm.jnt_type[j])
-        pid = pm.getJointId(name) if name and pm.existJointName(name) else -1
-        body = int(mm.jnt_bodyid[j])
-        if kind == int(mujoco.mjtJoint.mjJNT_FREE) and j == 0 and body and mm.body_parentid[body] == 0:
-            root_joint = name
-            if pid < 0:
-                raise MotioncError(f"free root joint '{name}' is not in the Pinocchio model", model_file)
-            continue
-        if kind not in (int(mujoco.mjtJoint.mjJNT_HINGE), int(mujoco.mjtJoint.mjJNT_SLIDE)):
-            raise MotioncError(f"joint '{name}' is a {('free', 'ball')[min(kind, 1)]} joint: exports hold a free "
-                               "root joint and 1-DOF joints only", model_file)
-        if pid < 0:
-            raise MotioncError(f"joint '{name}' is not in the Pinocchio model", model_file)
-        jm = pm.joints[pid]
+    for j in range(1, pm.njoints):
+        jm, name = pm.joints[j], pm.names[j]
         v = q_full[jm.idx_q: jm.idx_q + jm.nq]
-        jnames.append(name)
-        jvals.append(float(v[0]) if jm.nq == 1 else float(np.arctan2(v[1], v[0])))  # unbounded: (cos, sin)
+        if j == 1 and jm.shortname() == "JointModelFreeFlyer":
+            root_joint = name
+        elif jm.nv == 1 and jm.nq in (1, 2):
+            jnames.append(name)
+            jvals.append(float(v[0]) if jm.nq == 1 else float(np.arctan2(v[1], v[0])))  # unbounded: (cos, sin)
+        else:
+            raise MotioncError(f"joint '{name}' is a {jm.shortname()}: exports hold a free root joint and "
+                               "1-DOF joints only", model_file)
+    # root pose: a free root joint's locked value, else the world pose of the tree's fixed top body
+    bodies = [f for f in pm.frames if f.type == pin.FrameType.BODY and f.parentJoint == (1 if root_joint else 0)]
+    root_body = bodies[0].name if bodies else pm.frames[0].name
+    if root_joint is not None:
+        v = q_full[pm.joints[1].idx_q:][:7]
+        p0, q0 = v[:3].copy(), np.array([v[6], v[3], v[4], v[5]])  # Pinocchio (x, y, z, w) -> (w, x, y, z)
+    else:
+        data = pm.createData()
+        pin.framesForwardKinematics(pm, data, q_full)
+        M = data.oMf[pm.getFrameId(root_body)] if bodies else pin.SE3.Identity()
+        qc = pin.Quaternion(M.rotation).coeffs()  # (x, y, z, w)
+        p0, q0 = M.translation.copy(), np.array([qc[3], qc[0], qc[1], qc[2]])
     missing = [n for n in names if n not in jnames]
     if missing:
         raise MotioncError(f"joints of /joint_names are not 1-DOF joints of the model: {', '.join(missing)}", path)
     col = [jnames.index(n) for n in names]
-    # root pose: a free root joint's locked value, else the fixed root body's world pose
-    if root_joint is not None:
-        v = q_full[pm.joints[pm.getJointId(root_joint)].idx_q:][:7]
-        root_body = mujoco.mj_id2name(mm, mujoco.mjtObj.mjOBJ_BODY, int(mm.jnt_bodyid[0]))
-        p0, q0 = v[:3], np.array([v[6], v[3], v[4], v[5]])  # Pinocchio (x, y, z, w) -> (w, x, y, z)
-    else:
-        b = int(mm.jnt_bodyid[0]) if mm.njnt else 1
-        while mm.body_parentid[b] != 0:
-            b = int(mm.body_parentid[b])
-        d = mujoco.MjData(mm)
-        mujoco.mj_kinematics(mm, d)
-        root_body = mujoco.mj_id2name(mm, mujoco.mjtObj.mjOBJ_BODY, b)
-        p0, q0 = d.xpos[b].copy(), d.xquat[b].copy()
     rate, Tn = _rate(T, fps, path)
     Qd = traj.datasets.get("qd")
     Qn, Qdn = _resample(T, Q, None if Qd is None else np.asarray(Qd, dtype=float), Tn)
@@ -154,7 +145,7 @@ def motion_from_trajectory(traj: Trajectory, path: Path, fps: float | None = Non
     locked = np.ones(len(jnames), dtype=bool)
     locked[col] = False
     z = np.zeros((len(Tn), 3))
-    return RobotMotion(path, model_file, rate, Tn, tuple(jnames), pos, vel, locked, root_body or "", root_joint,
+    return RobotMotion(path, model_file, rate, Tn, tuple(jnames), pos, vel, locked, root_body, root_joint,
                        np.tile(p0, (len(Tn), 1)), np.tile(q0 / np.linalg.norm(q0), (len(Tn), 1)), z, z.copy())
 
 
