@@ -1,4 +1,9 @@
-"""The `motionc` command line."""
+"""The `motionc` command line.
+
+Over 400 lines, on purpose: one click group whose commands are thin edges (options, one-line errors,
+exit codes) over the packages that do the work; each command's options sit next to it, so splitting
+the file would only scatter them.
+"""
 
 from __future__ import annotations
 
