@@ -72,7 +72,7 @@ class FrameRenderer:
         cam.lookat[:] = pr + Rr @ mid
         cam.azimuth = float(np.degrees(np.arctan2(fwd[1], fwd[0]))) + 8.0
         cam.elevation = -10.0
-        span_w = abs(offset[1]) + width_sh + 2.2 * arm
+        span_w = abs(offset[1]) + width_sh + 2.8 * arm
         span_h = 2.6 * arm
         aspect = width / height
         t = np.tan(np.radians(m.vis.global_.fovy / 2))
