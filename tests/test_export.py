@@ -89,7 +89,7 @@ def _export(src: Path, fmt: str, out: Path, *extra) -> Path:
 
 
 def test_csv_read_back_with_pandas(traj_file, tmp_path):
-    pd = pytest.importorskip("pandas")
+    import pandas as pd  # test extra: a missing consumer library fails, it does not skip
     df = pd.read_csv(_export(traj_file, "csv", tmp_path / "m.csv"))
     exp = _expected(traj_file)
     cols = list(df.columns)
@@ -167,7 +167,7 @@ def test_npz_bodies_equal_forward_kinematics(traj_file, tmp_path):
 
 
 def test_mcap_read_back_with_mcap_ros2(traj_file, tmp_path):
-    reader = pytest.importorskip("mcap_ros2.reader")
+    from mcap_ros2 import reader
     out = _export(traj_file, "mcap", tmp_path / "m.mcap")
     exp = _expected(traj_file)
     msgs: dict[str, list] = {}
@@ -367,7 +367,7 @@ def test_pictures_without_skeleton_or_robot_lack_them(ruina_file, h1_file):
 def test_urdf_robot_exports_joints_and_says_when_mujoco_cannot_load_it(shared, tmp_path):
     """A URDF model: joints and root from Pinocchio; formats with bodies need MuJoCo to load the URDF
     (H1-2's vendor URDF names mesh files that are not shipped): one line, exit 2, no file."""
-    pd = pytest.importorskip("pandas")
+    import pandas as pd  # test extra: a missing consumer library fails, it does not skip
     src = tmp_path / "u.h5"
     r = cli("compile", "mocap/ellipse.bvh", "--robot", str(ROOT / "tests" / "robots" / "unitree_h1_2_urdf.toml"),
             "-o", str(src), "--frames", "0:30", "--export", "csv")
@@ -381,3 +381,23 @@ def test_urdf_robot_exports_joints_and_says_when_mujoco_cannot_load_it(shared, t
     assert set(df.columns[8:]) == set(names) | set(locked)
     _one_line_exit_2(cli("export", str(src), "-f", "npz", "-o", str(tmp_path / "u.npz")), "MuJoCo")
     assert not (tmp_path / "u.npz").exists()
+
+
+def test_mcap_messages_decode_with_the_official_ros2_definitions(ruina_file, tmp_path):
+    """Independent of the schema text the file carries: rosbags' own ROS 2 (Humble) message
+    definitions decode the raw CDR of every message to the same values."""
+    from mcap.reader import make_reader
+    from rosbags import typesys
+
+    ts = typesys.get_typestore(typesys.Stores.ROS2_HUMBLE)
+    out = _export(ruina_file, "mcap", tmp_path / "m.mcap")
+    exp = _expected(ruina_file)
+    seen: dict[str, list] = {}
+    with open(out, "rb") as f:
+        for schema, channel, msg in make_reader(f).iter_messages():
+            seen.setdefault(channel.topic, []).append(ts.deserialize_cdr(msg.data, schema.name))
+    (jt,) = seen["/joint_trajectory"]
+    _check_joints(jt.joint_names, np.array([p.positions for p in jt.points]), exp)
+    js = seen["/joint_states"]
+    _check_joints(js[0].name, np.array([m.position for m in js]), exp)
+    assert len(seen["/root_pose"]) == len(js) == len(exp["q"])
