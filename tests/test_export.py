@@ -167,12 +167,15 @@ def test_npz_bodies_equal_forward_kinematics(traj_file, tmp_path):
 
 
 def test_mcap_read_back_with_mcap_ros2(traj_file, tmp_path):
-    from mcap_ros2 import reader
+    from mcap.reader import make_reader
+    from mcap_ros2.decoder import DecoderFactory
     out = _export(traj_file, "mcap", tmp_path / "m.mcap")
     exp = _expected(traj_file)
     msgs: dict[str, list] = {}
-    for m in reader.read_ros2_messages(str(out)):
-        msgs.setdefault(m.channel.topic, []).append((m.schema.name, m.log_time_ns, m.ros_msg))
+    with open(out, "rb") as f:
+        for schema, channel, message, ros_msg in make_reader(f, decoder_factories=[DecoderFactory()]) \
+                .iter_decoded_messages():
+            msgs.setdefault(channel.topic, []).append((schema.name, message.log_time, ros_msg))
     assert {k: v[0][0] for k, v in msgs.items()} == {"/joint_trajectory": "trajectory_msgs/msg/JointTrajectory",
                                                      "/joint_states": "sensor_msgs/msg/JointState",
                                                      "/root_pose": "geometry_msgs/msg/PoseStamped"}
