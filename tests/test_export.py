@@ -404,3 +404,38 @@ def test_mcap_messages_decode_with_the_official_ros2_definitions(ruina_file, tmp
     js = seen["/joint_states"]
     _check_joints(js[0].name, np.array([m.position for m in js]), exp)
     assert len(seen["/root_pose"]) == len(js) == len(exp["q"])
+
+
+def test_html_player_script_runs(ruina_file, tmp_path):
+    """The player's own script, run by node against a stub canvas: it parses its data and draws
+    frames (including a first animation frame stamped before the script's start)."""
+    import shutil
+
+    node = shutil.which("node")
+    if node is None:
+        pytest.skip("node is not installed: the script is checked in a browser only")
+    page = _export(ruina_file, "html", tmp_path / "p.html").read_text()
+    blob = page.split('type="application/json">', 1)[1].split("</script>", 1)[0]
+    script = page.rsplit("<script>", 1)[1].rsplit("</script>", 1)[0]
+    stub = """
+const calls = {stroke: 0};
+const noop = ['beginPath', 'moveTo', 'lineTo', 'fillRect'];
+const ctx = new Proxy({}, {get: (t, k) => k === 'stroke' ? (() => { calls.stroke++; }) :
+  (noop.includes(k) ? (() => {}) : t[k]), set: (t, k, v) => { t[k] = v; return true; }});
+const els = {data: {textContent: DATA}, c: {getContext: () => ctx, clientWidth: 800, clientHeight: 500},
+             seek: {}, info: {}, play: {}};
+global.document = {getElementById: id => els[id], addEventListener: () => {}};
+global.window = {};
+global.performance = {now: () => 1000};
+const stamps = [990, 1500, 2500]; let n = 0;
+global.requestAnimationFrame = f => { if (n < stamps.length) f(stamps[n++]); };
+"""
+    js = tmp_path / "run.js"
+    report = "console.log(JSON.stringify([els.info.textContent, calls.stroke]))"
+    js.write_text(f"const DATA = {json.dumps(blob)};\n{stub}\n{script}\n{report}")
+    r = subprocess.run([node, str(js)], capture_output=True, text=True, timeout=60)
+    assert r.returncode == 0, r.stderr
+    info, strokes = json.loads(r.stdout.strip().splitlines()[-1])
+    data = json.loads(blob)
+    assert info.startswith("frame ") and f"/{data['n_frames']}" in info
+    assert strokes > 3 * len(data["style"])  # three frames drawn, every primitive stroked
