@@ -80,7 +80,7 @@ def _solver_options(robot, solver, qpsol, avoid, scene):
 
         scene = str(load_scene(scene).path)
     opts = SolverOptions.from_robot(robot, solver=solver, qpsol=qpsol, collision=avoid, scene=scene)
-    if opts.collision and not robot.config.get("collision", {}).get("pairs"):
+    if opts.collision and not robot.config.collision.pairs:
         raise MotioncError("the robot config lists no [collision] pairs", robot.config_file)
     return opts
 
@@ -435,7 +435,7 @@ def robots():
 
     for name in bundled_robots():
         r = load_robot(name)
-        click.echo(f"{name:<10} {r.nq} active joints, {r.control_rate:g} Hz  {r.config.get('description', '')}")
+        click.echo(f"{name:<10} {r.nq} active joints, {r.control_rate:g} Hz  {r.config.description}")
 
 
 @main.command("samples")

@@ -129,8 +129,8 @@ class Compiler:
         if on_start:
             on_start(len(kp.frames))
         tr = passes.track(st, targets, clip.frame_time, progress)
-        rcfg = robot.config.get("retarget", {})
-        tr, unreachable_mask = passes.reachability(st, tr, clip.frame_time, float(rcfg.get("reach_tol", 1e-3)))
+        rcfg = robot.config.retarget
+        tr, unreachable_mask = passes.reachability(st, tr, clip.frame_time, rcfg.reach_tol)
         n_unreachable = int(unreachable_mask.sum())
         if n_unreachable:
             notes.append(f"{n_unreachable} frame(s) had wrist targets the robot could not reach from its "
@@ -138,11 +138,10 @@ class Compiler:
                          + (" (nor without touching itself: collision avoidance is on)" if options.collision else "")
                          + "; clamped to the nearest pose reached")
         eased = np.zeros(len(kp.frames), dtype=bool)
-        if options.solver != "qp" and rcfg.get("wrist_first", True):
+        if options.solver != "qp" and rcfg.wrist_first:
             params = passes.WristFirstParams(
-                abs_pos=float(rcfg.get("wrist_first_abs", 1e-4)), abs_rot=float(rcfg.get("wrist_first_abs_rot", 1e-3)),
-                tol_pos=float(rcfg.get("wrist_first_tol", 1e-4)), tol_rot=float(rcfg.get("wrist_first_rot_tol", 1e-3)),
-                lead=float(rcfg.get("wrist_first_lead", 0.2)))
+                abs_pos=rcfg.wrist_first_abs, abs_rot=rcfg.wrist_first_abs_rot,
+                tol_pos=rcfg.wrist_first_tol, tol_rot=rcfg.wrist_first_rot_tol, lead=rcfg.wrist_first_lead)
             tr, eased = passes.wrist_first(st, self.wrist_only, tr, clip.frame_time, options.orientation_weight, params)
             if eased.any():
                 notes.append(f"{int(eased.sum())} frame(s): elbow targets eased towards the wrist-only solution, "

@@ -110,10 +110,10 @@ def _root_frame_function(robot: Robot) -> ca.Function:
 def robot_workspace(robot: Robot, samples: int | None = None, seed: int | None = None
                     ) -> dict[str, ArmWorkspace]:
     """Monte Carlo workspace of both arms (cached under the user cache dir, keyed by robot and options)."""
-    ws = robot.workspace
-    samples = int(samples if samples is not None else ws.get("samples", 12000))
-    seed = int(seed if seed is not None else ws.get("seed", 0))
-    shrink = float(ws.get("shrink", 0.05))
+    ws = robot.config.workspace
+    samples = int(samples if samples is not None else ws.samples)
+    seed = int(seed if seed is not None else ws.seed)
+    shrink = ws.shrink
     key = hashlib.sha256(f"{robot.fingerprint()}|{samples}|{seed}|{shrink}|v4".encode()).hexdigest()[:24]
     path = cache_dir("workspace") / f"{robot.name}-{key}.npz"
     if path.is_file():
@@ -269,11 +269,10 @@ def _exp3(w: list[float]) -> np.ndarray:
 
 def retarget(kp: OperatorKeypoints, robot: Robot, workspace: dict[str, ArmWorkspace]) -> RobotTargets:
     """Map operator keypoints (operator pelvis frame) to robot targets (robot root frame)."""
-    rcfg = robot.config.get("retarget", {})
-    max_scale = float(rcfg.get("max_scale", 1.0))
-    reach_margin = float(rcfg.get("reach_margin", 0.97))
-    max_w = float(rcfg.get("max_hand_angular_speed", 12.0))
-    max_bend = np.radians(float(rcfg.get("max_wrist_bend", 85.0)))
+    rcfg = robot.config.retarget
+    max_scale, reach_margin = rcfg.max_scale, rcfg.reach_margin
+    max_w = rcfg.max_hand_angular_speed
+    max_bend = np.radians(rcfg.max_wrist_bend)
     dt = float(np.median(np.diff(kp.time))) if len(kp.time) > 1 else 1.0
     wrist_pos, wrist_rot, elbow_pos = {}, {}, {}
     clamped = np.zeros(len(kp.frames), dtype=bool)

@@ -1,7 +1,17 @@
 """The robot: its config (`robot.toml`), models (Pinocchio), symbolic kinematics, collision geometry
-and scene. `load_robot(spec)` is the entry point; bundled robots live in `bundled/` (package data)."""
+and scene. `load_robot(spec)` is the entry point; bundled robots live in `bundled/` (package data).
+`motionc.robot.config` (the typed schema of robot.toml) is light: this package loads Pinocchio only
+when `load_robot` and the model types are first used."""
 
 from motionc.layout import SIDES
-from motionc.robot.model import Arm, JointLimits, Robot, bundled_robots, load_robot
 
 __all__ = ["SIDES", "Arm", "JointLimits", "Robot", "bundled_robots", "load_robot"]
+_MODEL = {"Arm", "JointLimits", "Robot", "bundled_robots", "load_robot"}
+
+
+def __getattr__(name: str):
+    if name in _MODEL:
+        from motionc.robot import model
+
+        return getattr(model, name)
+    raise AttributeError(f"module 'motionc.robot' has no attribute '{name}'")

@@ -43,8 +43,8 @@ def load_collision(robot: Robot, scene: Scene | None = None, self_pairs: bool = 
     """The robot config's collision pairs (unless not `self_pairs`), plus, with a scene, every listed
     robot geom against every obstacle (fixed in the root frame). None when there is nothing to keep
     apart."""
-    cfg = robot.config.get("collision") or {}
-    if not cfg.get("pairs") and scene is None:
+    cfg = robot.config.collision
+    if not cfg.pairs and scene is None:
         return None
     if robot.model_file.suffix.lower() != ".xml":
         raise MotioncError("collision bodies come from MJCF geoms: this robot's model is not MJCF", robot.config_file)
@@ -76,12 +76,7 @@ def load_collision(robot: Robot, scene: Scene | None = None, self_pairs: bool = 
         caps[name] = Capsule(name, body, pos - h * axis, pos + h * axis, float(m.geom_size[g][0]))
         return caps[name]
 
-    d_safe = float(cfg.get("d_safe", 0.01))
-    pairs = []
-    for p in cfg.get("pairs", []):
-        if len(p) not in (2, 3):
-            raise MotioncError("each collision pair is [geom, geom] or [geom, geom, d_safe]", robot.config_file)
-        pairs.append((capsule(p[0]), capsule(p[1]), float(p[2]) if len(p) == 3 else d_safe))
+    pairs = [(capsule(p.a), capsule(p.b), p.d_safe if p.d_safe is not None else cfg.d_safe) for p in cfg.pairs]
     if scene is not None:
         if scene.links is not None:
             links = [capsule(n, scene.path) for n in scene.links]
@@ -97,8 +92,7 @@ def load_collision(robot: Robot, scene: Scene | None = None, self_pairs: bool = 
         for o in scene.obstacles:
             obstacle = Capsule(f"scene:{o.name}", robot.root_frame, o.a, o.b, o.radius)
             pairs += [(c, obstacle, scene.d_safe) for c in links]
-    return CollisionConfig(pairs, float(cfg.get("d_influence", 0.05)), float(cfg.get("xi", 0.5)),
-                           int(cfg.get("max_rows", 2)))
+    return CollisionConfig(pairs, cfg.d_influence, cfg.xi, cfg.max_rows)
 
 
 def segment_distance(A, B, C, D) -> ca.SX:

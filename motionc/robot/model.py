@@ -13,7 +13,7 @@ import sys
 import tempfile
 import tomllib
 from contextlib import contextmanager
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from importlib.resources import files
 from pathlib import Path
 
@@ -22,9 +22,11 @@ import pinocchio as pin
 
 from motionc.errors import MotioncError
 from motionc.layout import SIDES
+from motionc.robot.config import RobotConfig, parse_config
 
 # bundled robots ship inside the package (package data), found through importlib.resources
 MODELS_DIR = Path(str(files("motionc.robot").joinpath("bundled")))
+LIMIT_TOL = 1e-9  # rad (m): a locked or calibration value this far outside the joint's limits is refused
 
 
 @dataclass(frozen=True)
@@ -56,7 +58,7 @@ class Robot:
     folder: Path
     config_file: Path
     model_file: Path
-    config: dict
+    config: RobotConfig  # the typed robot.toml (motionc.robot.config)
     full_model: pin.Model  # every joint
     model: pin.Model  # reduced: only the arms' joints are free
     root_frame: str
@@ -67,8 +69,6 @@ class Robot:
     limits: JointLimits
     q_calibration: np.ndarray  # (n,) rad
     control_rate: float  # Hz
-    solver: dict = field(default_factory=dict)
-    workspace: dict = field(default_factory=dict)
 
     @property
     def nq(self) -> int:
@@ -140,104 +140,181 @@ def _load_model(model_file: Path) -> pin.Model:
         raise MotioncError(f"cannot load robot model: {msg}", model_file) from None
 
 
-def _need(cfg: dict, key: str, where: Path):
-    if key not in cfg:
-        raise MotioncError(f"missing key '{key}'", where)
-    return cfg[key]
+def _ancestors(model: pin.Model, joint_id: int) -> set[int]:
+    """Ids of `joint_id` and every joint above it in the kinematic tree (the universe, 0, excluded)."""
+    out = set()
+    while joint_id > 0:
+        out.add(joint_id)
+        joint_id = model.parents[joint_id]
+    return out
+
+
+def _moved_by(model: pin.Model, frame: str, joint_ids: list[int]) -> int:
+    """How many of an arm's joints (chain order) move `frame`: they form a prefix of the chain."""
+    above = _ancestors(model, model.frames[model.getFrameId(frame)].parentJoint)
+    return sum(j in above for j in joint_ids)
+
+
+def _check_arms(cfg: RobotConfig, full: pin.Model, path: Path) -> None:
+    """Arm joints exist, have one DOF, follow the chain; the arm's frames sit where their names say."""
+    names = list(full.names)
+    for side in SIDES:
+        a, k = cfg.arms[side], f"arms.{side}"
+        for j in a.joints:
+            if j not in names:
+                raise MotioncError(f"'{k}.joints': joint '{j}' is not in the model", path)
+            jm = full.joints[full.getJointId(j)]
+            if jm.nv != 1 or jm.nq != 1:
+                raise MotioncError(f"'{k}.joints': arm joint '{j}' must have one degree of freedom", path)
+        ids = [full.getJointId(j) for j in a.joints]
+        for prev, nxt, name in zip(ids, ids[1:], a.joints[1:], strict=False):
+            if prev not in _ancestors(full, nxt):
+                raise MotioncError(f"'{k}.joints': joints out of chain order: '{name}' does not follow "
+                                   f"'{full.names[prev]}' in the kinematic tree", path)
+        for f in ("shoulder_frame", "elbow_frame", "wrist_frame"):
+            if not full.existFrame(getattr(a, f)):
+                raise MotioncError(f"'{k}.{f}': frame '{getattr(a, f)}' is not in the model", path)
+        n = len(ids)
+        m_s, m_e, m_w = (_moved_by(full, getattr(a, f), ids) for f in ("shoulder_frame", "elbow_frame", "wrist_frame"))
+        if m_w != n:
+            raise MotioncError(f"'{k}.wrist_frame': frame '{a.wrist_frame}' is moved by {m_w} of the arm's {n} "
+                               "joints; a wrist frame must be moved by all of them", path)
+        if not 1 <= m_e < n:
+            raise MotioncError(f"'{k}.elbow_frame': frame '{a.elbow_frame}' is moved by {m_e} of the arm's {n} "
+                               "joints; an elbow frame is moved by the shoulder-side joints, not the last", path)
+        if m_s >= m_e:
+            raise MotioncError(f"'{k}.shoulder_frame': frame '{a.shoulder_frame}' is moved by {m_s} of the arm's "
+                               f"joints, the elbow frame by {m_e}: the shoulder must come before the elbow", path)
+    if not full.existFrame(cfg.root_frame):
+        raise MotioncError(f"'root_frame': frame '{cfg.root_frame}' is not in the model", path)
+    for side in SIDES:
+        ids = [full.getJointId(j) for j in cfg.arms[side].joints]
+        if _moved_by(full, cfg.root_frame, ids):
+            raise MotioncError(f"'root_frame': frame '{cfg.root_frame}' is moved by the {side} arm's joints", path)
+
+
+def _locked_configuration(cfg: RobotConfig, full: pin.Model, path: Path) -> np.ndarray:
+    """The full configuration that locks every non-arm joint: [locked] values, else neutral."""
+    names = list(full.names)
+    q_full = pin.neutral(full)
+    lo, hi = full.lowerPositionLimit, full.upperPositionLimit
+    for jname, val in cfg.locked.items():
+        if jname not in names:
+            raise MotioncError(f"'locked.{jname}': joint '{jname}' is not in the model", path)
+        jm = full.joints[full.getJointId(jname)]
+        vals = np.atleast_1d(np.asarray(val, dtype=float))
+        if vals.size != jm.nq:
+            raise MotioncError(f"'locked.{jname}': joint '{jname}' needs {jm.nq} value(s) (got {vals.size})", path)
+        sl = slice(jm.idx_q, jm.idx_q + jm.nq)
+        out = (vals < lo[sl] - LIMIT_TOL) | (vals > hi[sl] + LIMIT_TOL)
+        if jm.nq == 1 and np.any(out):  # multi-DOF joints (free, spherical): no meaningful position limits
+            i = int(np.flatnonzero(out)[0])
+            raise MotioncError(f"'locked.{jname}': value {vals[i]:g} is outside the joint's limits "
+                               f"[{lo[sl][i]:g}, {hi[sl][i]:g}]", path)
+        q_test = pin.neutral(full)
+        q_test[sl] = vals
+        if not pin.isNormalized(full, q_test, 1e-6):
+            raise MotioncError(f"'locked.{jname}': the values of joint '{jname}' hold a quaternion that is not of "
+                               "unit norm", path)
+        q_full[sl] = vals
+    return q_full
+
+
+def _mjcf_names(model_file: Path, tag: str, seen: set | None = None) -> set[str] | None:
+    """Names of the MJCF's `tag` elements (following <include>); None if the file cannot be read so."""
+    import xml.etree.ElementTree as ET
+
+    seen = set() if seen is None else seen
+    if model_file in seen:
+        return set()
+    seen.add(model_file)
+    try:
+        root = ET.parse(model_file).getroot()
+    except (OSError, ET.ParseError):
+        return None
+    out = {e.get("name") for e in root.iter(tag) if e.get("name")}
+    for inc in root.iter("include"):
+        sub = _mjcf_names((model_file.parent / inc.get("file", "")).resolve(), tag, seen)
+        if sub is None:
+            return None
+        out |= sub
+    return out
+
+
+def _check_mjcf_names(cfg: RobotConfig, model_file: Path, path: Path) -> None:
+    """Collision pairs name geoms of the MJCF, validation bodies its bodies (URDF: checked where used)."""
+    if model_file.suffix.lower() != ".xml":
+        return
+    geoms = _mjcf_names(model_file, "geom")
+    if geoms is not None:
+        for i, p in enumerate(cfg.collision.pairs):
+            for g in (p.a, p.b):
+                if g not in geoms:
+                    raise MotioncError(f"'collision.pairs[{i}]': geom '{g}' is not in the model {model_file.name}",
+                                       path)
+    bodies = _mjcf_names(model_file, "body")
+    if bodies is not None:
+        for b in cfg.validation.environment_bodies:
+            if b != "world" and b not in bodies:
+                raise MotioncError(f"'validation.environment_bodies': body '{b}' is not in the model "
+                                   f"{model_file.name}", path)
 
 
 def load_robot(spec: str | Path = "ruina") -> Robot:
     """Load a robot by bundled name, folder or TOML path. Raises MotioncError on bad input."""
     cfg_file = _resolve_config(spec)
     try:
-        cfg = tomllib.loads(cfg_file.read_text())
+        data = tomllib.loads(cfg_file.read_text())
     except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
         raise MotioncError(f"malformed TOML: {exc}", cfg_file) from None
-    model_file = Path(os.path.expandvars(str(_need(cfg, "model", cfg_file))))
+    cfg = parse_config(data, cfg_file)
+    model_file = Path(os.path.expandvars(cfg.model))
     model_file = (cfg_file.parent / model_file).resolve()  # an absolute model path stays as it is
     full = _load_model(model_file)
-
-    arms: dict[str, Arm] = {}
-    arms_cfg = _need(cfg, "arms", cfg_file)
-    for side in SIDES:
-        a = arms_cfg.get(side)
-        if a is None:
-            raise MotioncError(f"missing [arms.{side}]", cfg_file)
-        arms[side] = Arm(
-            joints=tuple(_need(a, "joints", cfg_file)),
-            shoulder_frame=_need(a, "shoulder_frame", cfg_file),
-            elbow_frame=_need(a, "elbow_frame", cfg_file),
-            wrist_frame=_need(a, "wrist_frame", cfg_file),
-        )
+    _check_arms(cfg, full, cfg_file)
+    arms = {s: Arm(cfg.arms[s].joints, cfg.arms[s].shoulder_frame, cfg.arms[s].elbow_frame,
+                   cfg.arms[s].wrist_frame) for s in SIDES}
     active = [j for side in SIDES for j in arms[side].joints]
-    names = list(full.names)
-    for j in active:
-        if j not in names:
-            raise MotioncError(f"arm joint '{j}' is not in the model", cfg_file)
-        if full.joints[full.getJointId(j)].nv != 1:
-            raise MotioncError(f"arm joint '{j}' must have one degree of freedom", cfg_file)
 
     # Lock every joint that is not an arm joint, at its [locked] value or its neutral value.
-    locked_cfg = dict(cfg.get("locked", {}))
-    q_full = pin.neutral(full)
-    for jname, val in locked_cfg.items():
-        if jname not in names:
-            raise MotioncError(f"locked joint '{jname}' is not in the model", cfg_file)
-        jm = full.joints[full.getJointId(jname)]
-        vals = np.atleast_1d(np.asarray(val, dtype=float))
-        if vals.size != jm.nq:
-            raise MotioncError(f"locked joint '{jname}' needs {jm.nq} values", cfg_file)
-        q_full[jm.idx_q : jm.idx_q + jm.nq] = vals
+    q_full = _locked_configuration(cfg, full, cfg_file)
     lock_ids = [i for i in range(1, full.njoints) if full.names[i] not in active]
     model = pin.buildReducedModel(full, lock_ids, q_full) if lock_ids else full.copy()
     locked = {full.names[i]: float(q_full[full.joints[i].idx_q]) for i in lock_ids if full.joints[i].nq == 1}
 
     joint_names = tuple(model.names[i] for i in range(1, model.njoints))
-    for frame in [cfg.get("root_frame")] + [getattr(arms[s], f) for s in SIDES
-                                             for f in ("shoulder_frame", "elbow_frame", "wrist_frame")]:
-        if frame is None or not model.existFrame(frame):
-            raise MotioncError(f"frame '{frame}' is not in the model", cfg_file)
-
     n = model.nq
-    lim_cfg = cfg.get("limits", {})
-    default = lim_cfg.get("default", {})
-    vel, acc, jerk = np.zeros(n), np.zeros(n), np.zeros(n)
-    for i, j in enumerate(joint_names):
-        entry = {**default, **lim_cfg.get(j, {})}
-        for arr, key in ((vel, "velocity"), (acc, "acceleration"), (jerk, "jerk")):
-            if key not in entry:
-                raise MotioncError(f"no {key} limit for joint '{j}' (set [limits.default])", cfg_file)
-            arr[i] = float(entry[key])
-    if np.any(vel <= 0) or np.any(acc <= 0) or np.any(jerk <= 0):
-        raise MotioncError("velocity, acceleration and jerk limits must be positive", cfg_file)
+    vel, acc, jerk = (np.array([cfg.joint_limit(j, k) for j in joint_names], dtype=float)
+                      for k in ("velocity", "acceleration", "jerk"))
     lower = model.lowerPositionLimit.copy()
     upper = model.upperPositionLimit.copy()
     if not (np.all(np.isfinite(lower)) and np.all(np.isfinite(upper)) and np.all(lower < upper)):
         raise MotioncError("every arm joint needs finite position limits in the model", model_file)
 
     q_cal = np.zeros(n)
-    for j, v in cfg.get("calibration", {}).items():
-        if j not in joint_names:
-            raise MotioncError(f"calibration joint '{j}' is not an arm joint", cfg_file)
-        q_cal[joint_names.index(j)] = float(v)
-    q_cal = np.clip(q_cal, lower, upper)
+    for j, v in cfg.calibration.items():
+        i = joint_names.index(j)
+        if not lower[i] - LIMIT_TOL <= v <= upper[i] + LIMIT_TOL:
+            raise MotioncError(f"'calibration.{j}': value {v:g} is outside the joint's limits "
+                               f"[{lower[i]:g}, {upper[i]:g}]", cfg_file)
+        q_cal[i] = v
+    q_cal = np.clip(q_cal, lower, upper)  # unnamed joints (0) outside their range, and rounding
+    _check_mjcf_names(cfg, model_file, cfg_file)
 
     return Robot(
-        name=str(cfg.get("name", cfg_file.parent.name)),
+        name=cfg.name or cfg_file.parent.name,
         folder=cfg_file.parent,
         config_file=cfg_file,
         model_file=model_file,
         config=cfg,
         full_model=full,
         model=model,
-        root_frame=cfg["root_frame"],
+        root_frame=cfg.root_frame,
         arms=arms,
         locked=locked,
         q_locked_full=q_full,
         joint_names=joint_names,
         limits=JointLimits(lower, upper, vel, acc, jerk),
         q_calibration=q_cal,
-        control_rate=float(cfg.get("control_rate", 500.0)),
-        solver=dict(cfg.get("solver", {})),
-        workspace=dict(cfg.get("workspace", {})),
+        control_rate=cfg.control_rate,
     )

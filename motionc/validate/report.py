@@ -25,13 +25,12 @@ from motionc import so3
 from motionc.errors import MotioncError
 from motionc.export.trajectory import read_trajectory
 from motionc.robot import SIDES, load_robot
+from motionc.robot.config import ValidationConfig
 from motionc.robot.scene import load_scene
 
 if not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
     os.environ.setdefault("MUJOCO_GL", "egl")  # before mujoco is imported: offscreen rendering
 
-DEFAULTS = {"joint_limit_tolerance": 1e-9, "penetration_tolerance": 1e-4, "max_task_error": 0.05,
-            "max_tracking_error": 0.15, "force_margin": 1.0, "environment_bodies": ["world"]}
 
 
 @dataclass
@@ -75,7 +74,7 @@ class Playback:
             self.m = self._with_scene(model_file, a["root_frame"])
         self.d = mujoco.MjData(self.m)
         self.robot = robot
-        self.cfg = {**DEFAULTS, **((robot.config.get("validation", {})) if robot else {})}
+        self.cfg = asdict(robot.config.validation if robot else ValidationConfig())  # [validation], typed
         names = [str(n) for n in traj["joint_names"]]
         jid = [mujoco.mj_name2id(self.m, mujoco.mjtObj.mjOBJ_JOINT, n) for n in names]
         if min(jid) < 0:
