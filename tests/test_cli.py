@@ -106,7 +106,8 @@ def test_bad_options(tmp_path):
     _one_line_error(run("compile", str(BOX), "-o", str(tmp_path / "no" / "dir" / "o.h5")), "does not exist")
     _one_line_error(run("inspect", str(BOX)), "box_lift.bvh")
     cfg = tmp_path / "robot.toml"
-    cfg.write_text("name = 'x'\nmodel = 'nothere.xml'\n")
+    ruina_toml = ROOT / "motionc" / "robot" / "bundled" / "ruina" / "robot.toml"
+    cfg.write_text(ruina_toml.read_text().replace('model = "ruina.xml"', 'model = "nothere.xml"'))
     _one_line_error(run("compile", str(BOX), "--robot", str(cfg), "-o", o), "nothere.xml")
     cfg.write_text("this is = not toml [")
     _one_line_error(run("compile", str(BOX), "--robot", str(cfg), "-o", o), "robot.toml", "TOML")

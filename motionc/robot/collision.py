@@ -89,10 +89,64 @@ def load_collision(robot: Robot, scene: Scene | None = None, self_pairs: bool = 
         if not links:
             raise MotioncError("the scene names no robot geoms ('links') and the robot config has no collision "
                                "pairs to take them from", scene.path)
-        for o in scene.obstacles:
+        if scene.d_safe >= cfg.d_influence:
+            raise MotioncError(f"'d_safe' ({scene.d_safe:g} m) must be below the robot's collision.d_influence "
+                               f"({cfg.d_influence:g} m)", scene.path)
+        fixed, boxes = [], []  # geoms fixed to the root frame (bodies of no arm joint)
+        for g in range(m.ngeom):
+            body = mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_BODY, int(m.geom_bodyid[g]))
+            name = mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_GEOM, g) or f"#{g}"
+            if not (body and robot.model.existFrame(body)
+                    and robot.model.frames[robot.model.getFrameId(body)].parentJoint == 0):
+                continue
+            if m.geom_type[g] in (mujoco.mjtGeom.mjGEOM_CAPSULE, mujoco.mjtGeom.mjGEOM_SPHERE) and name[0] != "#":
+                fixed.append(capsule(name))
+            elif m.geom_type[g] == mujoco.mjtGeom.mjGEOM_BOX:
+                R = np.zeros(9)
+                mujoco.mju_quat2Mat(R, m.geom_quat[g])
+                boxes.append((name, body, m.geom_pos[g].copy(), R.reshape(3, 3), m.geom_size[g][:3].copy()))
+        for i, o in enumerate(scene.obstacles):
             obstacle = Capsule(f"scene:{o.name}", robot.root_frame, o.a, o.b, o.radius)
+            _check_obstacle(robot, obstacle, fixed, boxes, f"'obstacle[{i}]' ({o.name})", scene.path)
             pairs += [(c, obstacle, scene.d_safe) for c in links]
     return CollisionConfig(pairs, cfg.d_influence, cfg.xi, cfg.max_rows)
+
+
+def _check_obstacle(robot: Robot, obstacle: Capsule, fixed: list[Capsule], boxes: list, where: str,
+                    source) -> None:
+    """Refuse an obstacle no motion can keep clear of: one that overlaps a geom fixed to the root (the
+    base, the torso of a robot with a locked waist: capsules, spheres, boxes) or holds a shoulder."""
+    import pinocchio as pin
+
+    data = robot.model.createData()
+    pin.framesForwardKinematics(robot.model, data, robot.q_calibration)
+    root = data.oMf[robot.model.getFrameId(robot.root_frame)]
+
+    def in_root(frame: str, x: np.ndarray) -> ca.DM:
+        return ca.DM(root.actInv(data.oMf[robot.model.getFrameId(frame)].act(np.asarray(x, dtype=float))))
+
+    A, B = ca.DM(obstacle.a), ca.DM(obstacle.b)
+    la = float(np.sum((obstacle.b - obstacle.a) ** 2))
+    for c in fixed:
+        P, Q = closest_points(A, B, in_root(c.frame, c.a), in_root(c.frame, c.b), la, float(np.sum((c.b - c.a) ** 2)))
+        gap = float(ca.norm_2(P - Q)) - obstacle.radius - c.radius
+        if gap < 0:
+            raise MotioncError(f"{where} overlaps the robot's fixed geom '{c.name}' by "
+                               f"{-gap * 1000:.0f} mm: no motion keeps clear of it", source)
+    pts = np.linspace(obstacle.a, obstacle.b, 201)  # along the obstacle's axis (a sphere: one point)
+    for name, frame, pos, R, half in boxes:  # point-box distance in the box's frame, exact per point
+        M = root.inverse() * data.oMf[robot.model.getFrameId(frame)]
+        local = (pts - (M.rotation @ pos + M.translation)) @ (M.rotation @ R)
+        gap = float(np.linalg.norm(np.maximum(np.abs(local) - half, 0.0), axis=1).min()) - obstacle.radius
+        if gap < 0:
+            raise MotioncError(f"{where} overlaps the robot's fixed geom '{name}' by "
+                               f"{-gap * 1000:.0f} mm: no motion keeps clear of it", source)
+    for side in robot.arms:
+        s = in_root(robot.arms[side].shoulder_frame, np.zeros(3))
+        P, Q = closest_points(A, B, s, s, la, 0.0)
+        if float(ca.norm_2(P - Q)) < obstacle.radius:
+            raise MotioncError(f"{where} holds the robot's {side} shoulder: no motion keeps "
+                               "clear of it", source)
 
 
 def segment_distance(A, B, C, D) -> ca.SX:

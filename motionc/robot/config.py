@@ -129,7 +129,7 @@ def _float(v, path, k, meta):
 def _ranged(v, path, k, meta):
     r = meta.get("range")
     if r is not None and v not in r:
-        raise fail(path, k, f"must be {r} (got {v:g})")
+        raise fail(path, k, f"must be {'in ' if r.lo is not None and r.hi is not None else ''}{r} (got {v:g})")
     return v
 
 

@@ -19,6 +19,7 @@ Everything is expressed in the pelvis frame: `T_root_e = inv(T_world_pelvis) @ T
 
 from __future__ import annotations
 
+import difflib
 import tomllib
 from dataclasses import dataclass, field, replace
 from importlib.resources import files
@@ -72,18 +73,53 @@ class OperatorKeypoints:
     gap_filled: np.ndarray | None = None  # (N,) bool, frames with short marker gaps filled
 
 
+MAP_KEYS = ("name", "description", "detect", "joints")  # top-level keys of a joint map file
+# roles that must name distinct skeleton joints (a hand may be its wrist joint: `*_hand` is free)
+DISTINCT = [("pelvis", "left_hip", "right_hip", "neck")] + [
+    tuple(f"{s}_{k}" for k in ("shoulder", "elbow", "wrist", "hand_tip", "hand_radial")) for s in SIDES]
+
+
+def _did_you_mean(k: str, known) -> str:
+    near = difflib.get_close_matches(k, list(known), n=1, cutoff=0.6)
+    return f" (did you mean '{near[0]}'?)" if near else ""
+
+
 def _parse_map(data: dict, source: str) -> JointMap:
+    """A joint map from its TOML: known keys only, strings where names go, distinct joints per role."""
+    for k in data:
+        if k not in MAP_KEYS:
+            raise MotioncError(f"unknown key '{k}'{_did_you_mean(k, MAP_KEYS)}", source)
+    for k in ("name", "description"):
+        if k in data and (not isinstance(data[k], str) or not data[k].strip()):
+            raise MotioncError(f"'{k}' must be a non-empty string", source)
+    detect = data.get("detect", [])
+    if not isinstance(detect, list) or not all(isinstance(d, str) and d for d in detect):
+        raise MotioncError("'detect' must be a list of skeleton joint names", source)
     joints = data.get("joints")
     if not isinstance(joints, dict):
         raise MotioncError("joint map needs a [joints] table", source)
+    unknown = [r for r in joints if r not in REQUIRED + OPTIONAL]
+    if unknown:
+        raise MotioncError(f"joint map has unknown roles {', '.join(unknown)}"
+                           f"{_did_you_mean(unknown[0], REQUIRED + OPTIONAL)}", source)
     missing = [r for r in REQUIRED if r not in joints]
     if missing:
         raise MotioncError(f"joint map lacks {', '.join(missing)}", source)
-    unknown = [r for r in joints if r not in REQUIRED + OPTIONAL]
-    if unknown:
-        raise MotioncError(f"joint map has unknown roles {', '.join(unknown)}", source)
-    return JointMap(name=str(data.get("name", Path(source).stem)), joints={k: str(v) for k, v in joints.items()},
-                    detect=tuple(data.get("detect", ())), source=source)
+    for r, v in joints.items():
+        if not isinstance(v, str) or not v.strip():
+            raise MotioncError(f"'joints.{r}' must be a skeleton joint name (a non-empty string)", source)
+    sides = [{v for r, v in joints.items() if r.startswith(f"{s}_")} for s in SIDES]
+    both = sorted(sides[0] & sides[1])
+    if both:
+        raise MotioncError(f"joint '{both[0]}' is mapped to a left and a right role", source)
+    for group in DISTINCT + [(f"{s}_hand_tip", f"{s}_hand_radial", f"{s}_hand_ulnar") for s in SIDES]:
+        named = [(r, joints[r]) for r in group if r in joints]
+        for i, (r, v) in enumerate(named):
+            for r2, v2 in named[:i]:
+                if v == v2:
+                    raise MotioncError(f"'joints.{r}' names '{v}', as 'joints.{r2}' does: they must differ", source)
+    return JointMap(name=data.get("name", Path(source).stem), joints=dict(joints), detect=tuple(detect),
+                    source=source)
 
 
 def load_joint_map(path: str | Path) -> JointMap:
@@ -94,6 +130,8 @@ def load_joint_map(path: str | Path) -> JointMap:
         raise MotioncError("joint map not found", path) from None
     except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
         raise MotioncError(f"malformed TOML: {exc}", path) from None
+    except OSError as exc:  # a folder, no permission
+        raise MotioncError(f"cannot read the joint map: {exc.strerror}", path) from None
     return _parse_map(data, str(path))
 
 
