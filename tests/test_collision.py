@@ -152,7 +152,7 @@ SCENE = ROOT / "mocap" / "box_lift.scene.toml"
 
 
 @pytest.mark.parametrize("text, what", [
-    ("", "at least one"), ("[[obstacle]]\ntype = 'box'\nradius = 0.1\n", "type must be"),
+    ("", "at least one"), ("[[obstacle]]\ntype = 'box'\nradius = 0.1\n", "type' must be"),
     ("[[obstacle]]\ntype = 'sphere'\ncentre = [0, 0]\nradius = 0.1\n", "3 finite numbers"),
     ("[[obstacle]]\ntype = 'capsule'\nfrom = [0, 0, 0]\nto = [1, 0, 0]\nradius = -1\n", "positive"),
     ("d_safe = 'x'\n[[obstacle]]\ntype = 'sphere'\ncentre = [0, 0, 0]\nradius = 0.1\n", "d_safe"),

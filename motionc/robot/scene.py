@@ -52,7 +52,7 @@ class Scene:
     sha256: str
 
 
-MAX_OBSTACLES = 64  # each adds a collision row per robot link to the generated step: its C compile time grows with them
+MAX_OBSTACLES = 32  # each adds a collision row per robot link to the step; its build time grows faster than linearly
 MAX_RADIUS = 10.0  # m
 MAX_COORD = 100.0  # m, from the root frame
 KEYS = {"sphere": ("name", "type", "radius", "centre", "center"), "capsule": ("name", "type", "radius", "from", "to")}
