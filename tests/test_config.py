@@ -120,6 +120,7 @@ CASES = [
     ("negative-pair-distance", ("collision", "pairs", '[["left_hand_geom", "head_geom", -0.01]]'),
      "collision.pairs[0]", ">= 0"),
     ("influence-below-safe", ("collision", "d_influence", "0.004"), "collision.d_influence", "d_safe"),
+    ("bad-levels", ("solver", "levels", '[["elbow_position"], ["wrist_position"]]'), "solver.levels", "level 1"),
     ("unknown-choice", ("solver", "solver", '"hqp"'), "solver.solver", "hqp-nullspace"),
     ("missing-key", (None, "root_frame", None), "root_frame", "missing"),
     ("bad-name", (None, "name", '"../x"'), "name", ""),
@@ -232,6 +233,8 @@ def test_valid_configs_parse_with_defaults_from_the_schema(shared):
     # one default for collision avoidance: off, in the schema, SolverOptions() and from_robot alike
     assert SolverOptions().collision is False and SolverOptions.from_robot(ruina).collision is False
     assert SolverOptions.from_robot(ruina, collision=True).collision is True
+    # levels: data of [solver], checked at load, the paper's order by default
+    assert SolverOptions.from_robot(ruina).levels == (("wrist_position", "wrist_orientation"), ("elbow_position",))
 
 
 def test_docs_list_every_key_of_the_schema():

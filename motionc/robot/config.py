@@ -243,6 +243,8 @@ class JointLimitConfig:
     velocity: float | None = key(None, "joint velocity limit", "rad/s", POSITIVE)
     acceleration: float | None = key(None, "joint acceleration limit", "rad/s^2", POSITIVE)
     jerk: float | None = key(None, "joint jerk limit", "rad/s^3", POSITIVE)
+    effort: float | None = key(None, "joint force or torque limit, as the model gives it (recorded, not enforced)",
+                               "N m or N", POSITIVE)
 
 
 def _joint_values(v, path, k) -> dict[str, float | tuple[float, ...]]:

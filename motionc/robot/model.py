@@ -26,7 +26,7 @@ from motionc.robot.config import RobotConfig, parse_config
 
 # bundled robots ship inside the package (package data), found through importlib.resources
 MODELS_DIR = Path(str(files("motionc.robot").joinpath("bundled")))
-LIMIT_TOL = 1e-9  # rad (m): a locked or calibration value this far outside the joint's limits is refused
+LIMIT_TOL = 1e-6  # rad (m): a locked or calibration value further outside the joint's limits is refused
 
 
 @dataclass(frozen=True)
@@ -213,7 +213,7 @@ def _locked_configuration(cfg: RobotConfig, full: pin.Model, path: Path) -> np.n
                                f"[{lo[sl][i]:g}, {hi[sl][i]:g}]", path)
         q_test = pin.neutral(full)
         q_test[sl] = vals
-        if not pin.isNormalized(full, q_test, 1e-6):
+        if not pin.isNormalized(full, q_test, 1e-4):  # values written to 6 digits pass
             raise MotioncError(f"'locked.{jname}': the values of joint '{jname}' hold a quaternion that is not of "
                                "unit norm", path)
         q_full[sl] = vals

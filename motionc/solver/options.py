@@ -5,8 +5,8 @@ from __future__ import annotations
 from dataclasses import dataclass, field, fields, replace
 from typing import TYPE_CHECKING
 
-from motionc.robot.config import (DEFAULT_LEVELS, QP_BACKENDS, SOLVERS, TASKS, CollisionConfig, SolverConfig,
-                                  parse_levels)
+from motionc.robot.config import DEFAULT_LEVELS, QP_BACKENDS, SOLVERS, TASKS, CollisionConfig, SolverConfig
+from motionc.robot.config import parse_levels as parse_levels
 
 if TYPE_CHECKING:
     from motionc.robot import Robot
