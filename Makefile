@@ -28,10 +28,11 @@ bench: $(STAMP)
 	@mkdir -p outputs/bench
 	$(PY) benchmarks/run.py > outputs/bench/latest.md; status=$$?; cat outputs/bench/latest.md; exit $$status
 
-## fuzz: fuzz the BVH reader for FUZZ_SECONDS (default 60); prints executions and findings
+## fuzz: fuzz the BVH reader, then robot configs and scene files, FUZZ_SECONDS each (default 60); prints executions and findings
 FUZZ_SECONDS ?= 60
 fuzz: $(STAMP)
-	$(PY) tests/fuzz_bvh.py --seconds $(FUZZ_SECONDS)
+	$(PY) tests/fuzz_bvh.py --seconds $(FUZZ_SECONDS); s1=$$?; \
+	$(PY) tests/fuzz_config.py --seconds $(FUZZ_SECONDS); s2=$$?; exit $$(( s1 || s2 ))
 
 lint: $(STAMP)
 	$(VENV)/bin/ruff check motionc tests benchmarks

@@ -339,3 +339,69 @@ def test_bad_map_and_scene_in_a_fresh_process(tmp_path):
     scene = tmp_path / "scene.toml"
     scene.write_text(SCENE_CASES[0][1])
     _refused(run("compile", str(CLIP), "--scene", str(scene), "-o", str(out)), scene, "obstacle[0].radius", out)
+
+
+# --- fuzzing -----------------------------------------------------------------------------------------
+
+def test_fuzz_configs_and_scenes_briefly():
+    """A few seconds of tests/fuzz_config.py (make fuzz runs it longer): no findings."""
+    sys.path.insert(0, str(ROOT / "tests"))
+    from fuzz_config import fuzz
+
+    res = fuzz(4.0, seed=11)
+    for kind, (n, findings) in res.items():
+        assert n > 20, (kind, n)
+        assert not findings, findings[0]
+
+
+def _schema_scalars():
+    from dataclasses import fields, is_dataclass
+    from typing import get_type_hints
+
+    from motionc.robot.config import RobotConfig
+
+    out = []
+    for f in fields(RobotConfig):
+        hint = get_type_hints(RobotConfig).get(f.name)
+        if is_dataclass(hint) and f.name != "arms":
+            out += [(f.name, g.name) for g in fields(hint)]
+    return out
+
+
+def test_any_toml_value_at_any_key_is_parsed_or_refused_naming_it():
+    """hypothesis: any TOML value at any key of a section gives a typed config whose value is in range,
+    or a MotioncError naming the file and that key - never another exception."""
+    from dataclasses import fields as dc_fields
+
+    from hypothesis import given, settings
+    from hypothesis import strategies as st
+
+    from motionc.errors import MotioncError
+    from motionc.robot.config import parse_config
+
+    base = tomllib.loads((RUINA / "robot.toml").read_text())
+    scalar = st.one_of(st.booleans(), st.integers(min_value=-(2**63), max_value=2**63 - 1),
+                       st.floats(allow_nan=True, allow_infinity=True), st.text(max_size=12))
+    value = st.recursive(scalar, lambda c: st.lists(c, max_size=4) | st.dictionaries(st.text(max_size=6), c,
+                                                                                      max_size=3), max_leaves=8)
+
+    @settings(max_examples=150, deadline=None, database=None)
+    @given(st.sampled_from(_schema_scalars()), value)
+    def check(where, v):
+        section, k = where
+        data = {**base, section: {**base.get(section, {}), k: v}}
+        try:
+            cfg = parse_config(data, "fuzz.toml")
+        except MotioncError as exc:
+            assert exc.source == "fuzz.toml" and f"'{section}.{k}" in exc.message, exc
+            return
+        got = getattr(getattr(cfg, section), k)
+        meta = next(f.metadata for f in dc_fields(type(getattr(cfg, section))) if f.name == k)
+        if isinstance(got, float):
+            assert got == got and abs(got) != float("inf")
+        if meta.get("range") is not None and isinstance(got, int | float) and not isinstance(got, bool):
+            assert got in meta["range"], (section, k, got)
+        if meta.get("choices"):
+            assert got in meta["choices"]
+
+    check()

@@ -13,6 +13,7 @@ Over 400 lines on purpose: the whole file's schema, its checks and its documenta
 from __future__ import annotations
 
 import difflib
+import functools
 import math
 import re
 import types
@@ -168,10 +169,15 @@ def _unknown(path, prefix: str, name: str, known) -> MotioncError:
     return MotioncError(f"unknown key '{full}'{hint}", path)
 
 
+@functools.cache
+def _hints(cls) -> dict:
+    return get_type_hints(cls)
+
+
 def parse_section(cls, data: Any, path: str | Path, prefix: str):
     """A dataclass `cls` from a TOML table: every key known, typed and in range; defaults from `cls`."""
     data = _table(data, path, prefix)
-    hints = get_type_hints(cls)
+    hints = _hints(cls)
     known = {f.name: f for f in fields(cls)}
     for name in data:
         if name not in known:

@@ -270,6 +270,10 @@ def load_robot(spec: str | Path = "ruina") -> Robot:
     cfg = parse_config(data, cfg_file)
     model_file = Path(os.path.expandvars(cfg.model))
     model_file = (cfg_file.parent / model_file).resolve()  # an absolute model path stays as it is
+    if not model_file.is_file():
+        raise MotioncError(f"'model': robot model file not found: {model_file}", cfg_file)
+    if model_file.suffix.lower() not in (".urdf", ".xml"):
+        raise MotioncError(f"'model': must be MJCF (.xml) or URDF (.urdf): {model_file}", cfg_file)
     full = _load_model(model_file)
     _check_arms(cfg, full, cfg_file)
     arms = {s: Arm(cfg.arms[s].joints, cfg.arms[s].shoulder_frame, cfg.arms[s].elbow_frame,
