@@ -123,6 +123,8 @@ CASES = [
     ("bad-levels", ("solver", "levels", '[["elbow_position"], ["wrist_position"]]'), "solver.levels", "level 1"),
     ("unknown-choice", ("solver", "solver", '"hqp"'), "solver.solver", "hqp-nullspace"),
     ("missing-key", (None, "root_frame", None), "root_frame", "missing"),
+    ("model-not-found", (None, "model", '"nothere.xml"'), "model", "not found"),
+    ("model-name-too-long", (None, "model", '"' + "x" * 300 + '.xml"'), "model", "not found"),
     ("bad-name", (None, "name", '"../x"'), "name", ""),
     ("unknown-geom", ("collision", "pairs", '[["left_hand_geom", "hed_geom"]]'), "collision.pairs[0]", "hed_geom"),
     ("unknown-body", ("validation", "environment_bodies", '["world", "bass"]'), "validation.environment_bodies",

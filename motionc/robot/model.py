@@ -93,8 +93,20 @@ def bundled_robots() -> list[str]:
     return sorted(p.name for p in MODELS_DIR.iterdir() if (p / "robot.toml").is_file())
 
 
+def _is_file(p: Path) -> bool:
+    """Path.is_file, False for names the OS refuses (too long, invalid)."""
+    try:
+        return p.is_file()
+    except (OSError, ValueError):
+        return False
+
+
 def _resolve_config(spec: str | Path) -> Path:
     p = Path(spec)
+    try:
+        p.is_dir()
+    except (OSError, ValueError):
+        raise MotioncError("not a usable robot path (name too long or invalid)", str(spec)[:200]) from None
     if p.suffix == ".toml":
         if not p.is_file():
             raise MotioncError("robot config not found", p)
@@ -267,11 +279,13 @@ def load_robot(spec: str | Path = "ruina") -> Robot:
         data = tomllib.loads(cfg_file.read_text())
     except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
         raise MotioncError(f"malformed TOML: {exc}", cfg_file) from None
+    except OSError as exc:
+        raise MotioncError(f"cannot read the robot config: {exc.strerror}", cfg_file) from None
     cfg = parse_config(data, cfg_file)
     model_file = Path(os.path.expandvars(cfg.model))
     model_file = (cfg_file.parent / model_file).resolve()  # an absolute model path stays as it is
-    if not model_file.is_file():
-        raise MotioncError(f"'model': robot model file not found: {model_file}", cfg_file)
+    if not _is_file(model_file):
+        raise MotioncError(f"'model': robot model file not found: {str(model_file)[:200]}", cfg_file)
     if model_file.suffix.lower() not in (".urdf", ".xml"):
         raise MotioncError(f"'model': must be MJCF (.xml) or URDF (.urdf): {model_file}", cfg_file)
     full = _load_model(model_file)
