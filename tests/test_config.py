@@ -207,6 +207,8 @@ def test_unknown_key_iteratons_exits_2_naming_it(tmp_path):
     r = run("compile", str(CLIP), "--robot", str(cfg), "-o", str(out))
     assert r.returncode == 2 and "iteratons" in r.stderr and len(r.stderr.strip().splitlines()) == 1
     assert str(cfg) in r.stderr and not out.exists()
+    line = int(re.search(rf"{re.escape(str(cfg))}:(\d+): ", r.stderr).group(1))  # and the line it is on
+    assert cfg.read_text().splitlines()[line - 1].startswith("iteratons = 5")
 
 
 def test_every_mistake_class_bites_only_by_its_edit(tmp_path):

@@ -52,6 +52,8 @@ def parse_levels(value) -> tuple[tuple[str, ...], ...]:
     if not any(TASKS[t] == "wrist" for t in out[0]):
         raise ValueError("level 1 must hold a wrist task (wrist_position or wrist_orientation)")
     return tuple(out)
+
+
 MIN_ARM_JOINTS = 7  # the wrist pose (6) plus the elbow (1): arms with fewer joints are refused
 NAME_RE = re.compile(r"^[A-Za-z0-9_.-]+$")  # robot names become file names (caches, default outputs)
 
@@ -447,6 +449,33 @@ def parse_config(data: dict, path: str | Path) -> RobotConfig:
     cfg = parse_section(RobotConfig, data, path, "")
     object.__setattr__(cfg, "path", str(path))
     return cfg
+
+
+def key_line(text: str, key_name: str) -> int | None:
+    """1-based line of a dotted key (`solver.iterations`, `collision.pairs[3]`) in TOML text written
+    with [section] headers and `key = value` lines; None when it cannot be told (inline tables)."""
+    parts = re.sub(r"\[\d+\]$", "", key_name).split(".")
+    lines = text.splitlines()
+    heads = [(i, m.group(1).replace(" ", "").replace('"', "")) for i, ln in enumerate(lines)
+             if (m := re.match(r"^\s*\[\[?\s*([^\]]+?)\s*\]\]?", ln))]
+    for n in range(len(parts) - 1, -1, -1):
+        section, rest = ".".join(parts[:n]), parts[n]
+        if n == 0:
+            start, end = 0, heads[0][0] if heads else len(lines)
+        else:
+            hit = [i for i, (j, h) in enumerate(heads) if h == section]
+            if not hit:
+                continue
+            start = heads[hit[0]][0] + 1
+            end = heads[hit[0] + 1][0] if hit[0] + 1 < len(heads) else len(lines)
+        pat = re.compile(rf'^\s*"?{re.escape(rest)}"?\s*=')
+        for i in range(start, end):
+            if pat.match(lines[i]):
+                return i + 1
+    for j, h in heads:  # a whole section: its header
+        if h == ".".join(parts) or h.startswith(".".join(parts) + "."):
+            return j + 1
+    return None
 
 
 # --- documentation -----------------------------------------------------------------------------------

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import hashlib
 import os
+import re
 import sys
 import tempfile
 import tomllib
@@ -22,7 +23,7 @@ import pinocchio as pin
 
 from motionc.errors import MotioncError
 from motionc.layout import SIDES
-from motionc.robot.config import RobotConfig, parse_config
+from motionc.robot.config import RobotConfig, key_line, parse_config
 
 # bundled robots ship inside the package (package data), found through importlib.resources
 MODELS_DIR = Path(str(files("motionc.robot").joinpath("bundled")))
@@ -276,12 +277,24 @@ def load_robot(spec: str | Path = "ruina") -> Robot:
     """Load a robot by bundled name, folder or TOML path. Raises MotioncError on bad input."""
     cfg_file = _resolve_config(spec)
     try:
-        data = tomllib.loads(cfg_file.read_text())
+        text = cfg_file.read_text()
+        data = tomllib.loads(text)
     except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
         raise MotioncError(f"malformed TOML: {exc}", cfg_file) from None
     except OSError as exc:
         raise MotioncError(f"cannot read the robot config: {exc.strerror}", cfg_file) from None
-    cfg = parse_config(data, cfg_file)
+    try:
+        cfg = parse_config(data, cfg_file)
+        return _load(cfg, cfg_file)
+    except MotioncError as exc:  # add the line of the key named, when the file tells it
+        m = re.search(r"'([A-Za-z0-9_.\[\]<>-]+)'", exc.message)
+        if exc.source == str(cfg_file) and exc.line is None and m and (line := key_line(text, m.group(1))):
+            raise MotioncError(exc.message, cfg_file, line) from None
+        raise
+
+
+def _load(cfg: RobotConfig, cfg_file: Path) -> Robot:
+    """The robot of a parsed config: its model loaded, checked against it and reduced."""
     model_file = Path(os.path.expandvars(cfg.model))
     model_file = (cfg_file.parent / model_file).resolve()  # an absolute model path stays as it is
     if not _is_file(model_file):
