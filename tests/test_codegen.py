@@ -216,7 +216,7 @@ def test_bad_levels_in_robot_config_exit_2_naming_file_and_key(tmp_path):
                         "--robot", str(cfg), "-o", str(tmp_path / "x.h5")], capture_output=True, text=True)
     assert r.returncode == 2, r.stderr
     err = r.stderr.strip()
-    assert len(err.splitlines()) == 1 and str(cfg) in err and "[solver] levels" in err and "'elbow'" in err, err
+    assert len(err.splitlines()) == 1 and str(cfg) in err and "'solver.levels'" in err and "'elbow'" in err, err
     assert not (tmp_path / "x.h5").exists()
 
 
