@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import dataclasses
-
 import casadi as ca
 import numpy as np
 import pytest
@@ -186,7 +184,12 @@ def test_levels_config_is_checked(ruina):
                      ([], "non-empty"), ("wrist_position", "non-empty"), ([[]], "level 1")):
         with pytest.raises(ValueError, match=why):
             SolverOptions(levels=bad)
-    robot = dataclasses.replace(ruina, solver={**ruina.solver, "levels": [["wrist_position", "wrist_orientatoin"]]})
-    with pytest.raises(MotioncError, match=r"\[solver\] levels: unknown task 'wrist_orientatoin'") as e:
-        SolverOptions.from_robot(robot)
+    import tomllib
+
+    from motionc.robot.config import parse_config
+
+    data = tomllib.loads(ruina.config_file.read_text())  # levels are checked where the config is parsed
+    data["solver"]["levels"] = [["wrist_position", "wrist_orientatoin"]]
+    with pytest.raises(MotioncError, match=r"'solver.levels' is wrong: unknown task 'wrist_orientatoin'") as e:
+        parse_config(data, ruina.config_file)
     assert str(ruina.config_file) in str(e.value)
