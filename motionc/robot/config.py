@@ -86,10 +86,11 @@ NON_NEGATIVE = Range(0.0)
 
 def key(default: Any = MISSING, doc: str = "", unit: str = "", range: Range | None = None,  # noqa: A002
         choices: tuple[str, ...] | None = None, parse: Callable | None = None, pattern: re.Pattern | None = None,
-        doc_key: str | None = None):
+        doc_key: str | None = None, nonempty: bool = True):
     """A schema field: its default, meaning, unit and admissible values."""
     return field(default=default, metadata={"doc": doc, "unit": unit, "range": range, "choices": choices,
-                                            "parse": parse, "pattern": pattern, "doc_key": doc_key})
+                                            "parse": parse, "pattern": pattern, "doc_key": doc_key,
+                                            "nonempty": nonempty})
 
 
 def fail(path: str | Path, key_name: str, msg: str) -> MotioncError:
@@ -393,7 +394,7 @@ class RobotConfig:
     arms: ArmsConfig = key(doc_key="arms")
     name: str | None = key(None, "robot name (default: the folder's name); letters, digits, _ . -",
                            pattern=NAME_RE)
-    description: str = key("", "one line for `motionc robots`")
+    description: str = key("", "one line for `motionc robots`", nonempty=False)
     control_rate: float = key(500.0, "rate of the smoothed trajectory (`--rate` overrides)", "Hz",
                               Range(0.0, 10000.0, lo_open=True))
     locked: dict = key(None, "joint -> value held fixed (rad, or a list for "
