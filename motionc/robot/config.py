@@ -370,10 +370,12 @@ class CollisionConfig:
                                                "geoms kept apart", parse=_pairs)
 
     def check(self, path, prefix):
-        worst = max([self.d_safe] + [p.d_safe for p in self.pairs if p.d_safe is not None])
+        given = [(f"{prefix}.d_safe", self.d_safe)] + [(f"{prefix}.pairs[{i}]", p.d_safe)
+                                                      for i, p in enumerate(self.pairs) if p.d_safe is not None]
+        where, worst = max(given, key=lambda x: x[1])
         if self.pairs and self.d_influence <= worst:
-            raise fail(path, f"{prefix}.d_influence", f"must exceed every d_safe ({worst:g} m) (got "
-                       f"{self.d_influence:g})")
+            raise fail(path, f"{prefix}.d_influence", f"({self.d_influence:g} m) must exceed every d_safe: "
+                       f"'{where}' gives {worst:g} m")
 
 
 @dataclass(frozen=True)

@@ -74,9 +74,10 @@ class OperatorKeypoints:
 
 
 MAP_KEYS = ("name", "description", "detect", "joints")  # top-level keys of a joint map file
-# roles that must name distinct skeleton joints (a hand may be its wrist joint: `*_hand` is free)
+# roles that must name distinct skeleton joints (the hand's points may coincide: the forearm then
+# gives the hand frame)
 DISTINCT = [("pelvis", "left_hip", "right_hip", "neck")] + [
-    tuple(f"{s}_{k}" for k in ("shoulder", "elbow", "wrist", "hand_tip", "hand_radial")) for s in SIDES]
+    tuple(f"{s}_{k}" for k in ("shoulder", "elbow", "wrist")) for s in SIDES]
 
 
 def _did_you_mean(k: str, known) -> str:
@@ -112,7 +113,7 @@ def _parse_map(data: dict, source: str) -> JointMap:
     both = sorted(sides[0] & sides[1])
     if both:
         raise MotioncError(f"joint '{both[0]}' is mapped to a left and a right role", source)
-    for group in DISTINCT + [(f"{s}_hand_tip", f"{s}_hand_radial", f"{s}_hand_ulnar") for s in SIDES]:
+    for group in DISTINCT:
         named = [(r, joints[r]) for r in group if r in joints]
         for i, (r, v) in enumerate(named):
             for r2, v2 in named[:i]:
