@@ -5,7 +5,7 @@ from __future__ import annotations
 import casadi as ca
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 
 from motionc.layout import pack as pack_targets
@@ -144,9 +144,10 @@ def test_three_levels_are_built_as_configured(three_levels):
 
 @settings(max_examples=100, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(seed=st.integers(0, 2**31 - 1), spread=st.sampled_from([0.02, 0.2, 1.0]))
+@example(seed=11187, spread=0.02)
 def test_three_levels_keep_a_strict_priority(ruina, solvers, three_levels, seed, spread):
-    """Level 1's residual equals the level-1-only QP's, and level 2's is unchanged by level 3, within
-    1e-9, for both strict formulations."""
+    """Level 1's residual is no worse than the level-1-only QP's, and levels 1 and 2 are unchanged by
+    level 3, within 1e-9, for both strict formulations."""
     q, t, dt = _problem(ruina, solvers, seed, spread)
     h3 = three_levels["hqp-nullspace", 3]
 
@@ -157,7 +158,11 @@ def test_three_levels_keep_a_strict_priority(ruina, solvers, three_levels, seed,
     for name in ("hqp-nullspace", "hqp-original"):
         r_2 = _residuals(h3, q, t, step(three_levels[name, 2]))
         r_3 = _residuals(h3, q, t, step(three_levels[name, 3]))
-        assert abs(r_2[0] - r1) <= 1e-9 and abs(r_3[0] - r1) <= 1e-9, (name, r1, r_2[0], r_3[0])
+        # no lower level costs level 1 anything against the level-1-only QP (which, solved alone with its
+        # redundancy damped by 1e-6, can itself be a few 1e-6 less accurate: hypothesis found seed 11187),
+        # and level 3 leaves levels 1 and 2 as the 2-level hierarchy has them
+        assert r_2[0] <= r1 + 1e-9 and r_3[0] <= r1 + 1e-9, (name, r1, r_2[0], r_3[0])
+        assert abs(r_3[0] - r_2[0]) <= 1e-9, (name, r_2[0], r_3[0])
         assert abs(r_3[1] - r_2[1]) <= 1e-9, (name, r_2[1], r_3[1])
 
 
