@@ -14,51 +14,23 @@ from pathlib import Path
 import click
 import numpy as np
 
-from motionc import __version__
+from motionc import __version__, fsio
+from motionc.cliexit import MotioncGroup
 from motionc.errors import MotioncError
 from motionc.solver.options import QP_BACKENDS, SOLVERS
-
-MAX_LINE = 300
 
 # Offscreen rendering without a display: MuJoCo picks its OpenGL backend when it is first imported.
 if not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
     os.environ.setdefault("MUJOCO_GL", "egl")
 
 
-def _fail(exc: BaseException) -> None:
-    msg = str(exc).splitlines()[0] if str(exc) else exc.__class__.__name__
-    click.echo(f"motionc: error: {msg[:MAX_LINE]}", err=True)
-    sys.exit(2)
-
-
-class _Group(click.Group):
-    """Turns MotioncError into one line and exit code 2; Ctrl-C into exit code 130."""
-
-    def invoke(self, ctx):
-        try:
-            return super().invoke(ctx)
-        except MotioncError as exc:
-            _fail(exc)
-        except KeyboardInterrupt:
-            click.echo("motionc: interrupted", err=True)
-            sys.exit(130)
-        except (click.exceptions.Exit, click.exceptions.Abort, click.ClickException, SystemExit):
-            raise
-        except Exception as exc:  # a bug: still one line (MOTIONC_DEBUG=1 shows the traceback)
-            import os
-
-            if os.environ.get("MOTIONC_DEBUG"):
-                raise
-            msg = (str(exc).strip().splitlines() or [type(exc).__name__])[-1]
-            click.echo(f"motionc: internal error ({type(exc).__name__}): {msg[:MAX_LINE]} "
-                       "(set MOTIONC_DEBUG=1 for the traceback)", err=True)
-            sys.exit(1)
-
-
-@click.group(cls=_Group, context_settings={"help_option_names": ["-h", "--help"]})
+@click.group(cls=MotioncGroup, context_settings={"help_option_names": ["-h", "--help"]})
 @click.version_option(__version__, prog_name="motionc")
 def main() -> None:
-    """motionc - compile human motion capture into humanoid robot joint trajectories."""
+    """motionc - compile human motion capture into humanoid robot joint trajectories.
+
+    Exit codes: 0 success, 1 validation failed, 2 bad input (one line naming the file or option),
+    130 Ctrl-C, 143 SIGTERM, 129 SIGHUP (docs/robustness.md)."""
 
 
 def _collision_options(f):
@@ -118,20 +90,23 @@ def _solver_options(robot, solver, qpsol, avoid, scene):
 def compile(clip, robot_spec, output, solver, qpsol, frames, units, joint_map, avoid, scene, backend,  # noqa: A001
             rate, policy, rest_ends, no_smooth, do_validate, no_video, exports, force):
     """Compile CLIP (a BVH file or C3D markers) into a joint trajectory for a robot."""
+    from motionc.bounds import check_rate
     from motionc.compiler import compile_clip, to_trajectory
     from motionc.export.formats import parse_formats
     from motionc.export.trajectory import write_trajectory
     from motionc.robot import load_robot
 
     export_formats = parse_formats(exports)  # a bad name fails before any work
+    if rate is not None:
+        check_rate(rate)
     robot = load_robot(robot_spec)
     if output is None:
         output = Path("outputs") / f"{Path(clip).stem}.{robot.name}.h5"
         output.parent.mkdir(parents=True, exist_ok=True)
-    if output.exists() and not force:
-        raise MotioncError("output exists (use --force to overwrite)", output)
-    if not output.parent.is_dir():
-        raise MotioncError("output folder does not exist", output.parent)
+    inputs = _inputs(robot, clip, joint_map, scene)
+    fsio.check_target(output, inputs, force)  # refused before the work, and again when written
+    if do_validate:
+        fsio.check_folder(_report_dir(output), inputs, "report folder")
     opts = _solver_options(robot, solver, qpsol, avoid, scene)
     bar = {}
 
@@ -151,7 +126,7 @@ def compile(clip, robot_spec, output, solver, qpsol, frames, units, joint_map, a
     finally:
         if "b" in bar:
             bar["b"].__exit__(None, None, None)
-    write_trajectory(output, to_trajectory(c))
+    write_trajectory(output, to_trajectory(c), force=force, inputs=inputs)
     s = c.summary
     if c.codegen.get("backend") == "compiled":
         how = "cached build" if c.codegen["cached"] else "generated and compiled"
@@ -192,16 +167,23 @@ def compile(clip, robot_spec, output, solver, qpsol, frames, units, joint_map, a
 
         motion = load_motion(output)
         for fmt in export_formats:
-            click.echo(f"  {'export ' + fmt.name:<{w}}  {write_motion(motion, fmt, default_output(output, fmt))}")
+            done = write_motion(motion, fmt, default_output(output, fmt), True, [*inputs, output])
+            click.echo(f"  {'export ' + fmt.name:<{w}}  {done}")
     if do_validate:
         sys.exit(_run_validation(output, _report_dir(output), not no_video))
+
+
+def _inputs(robot, *paths) -> list[Path]:
+    """The files a command reads (never written over, motionc.fsio); a device or FIFO is refused here."""
+    return [fsio.check_input(p) for p in (robot.config_file, robot.model_file, *paths) if p is not None]
 
 
 def _report_dir(path: Path) -> Path:
     return path.with_name(path.stem + ".report")
 
 
-def _run_validation(path: Path, out: Path, video: bool, fps: float = 30.0, scene: Path | None = None) -> int:
+def _run_validation(path: Path, out: Path, video: bool, fps: float = 30.0, scene: Path | None = None,
+                    allow_model_change: bool = False) -> int:
     from motionc.validate import validate
 
     bar = {}
@@ -212,7 +194,8 @@ def _run_validation(path: Path, out: Path, video: bool, fps: float = 30.0, scene
         bar["b"].update(k)
 
     summary = validate(path, out, video=video, fps=fps, progress=progress if sys.stderr.isatty() else None,
-                       scene=scene)
+                       scene=scene, allow_model_change=allow_model_change,
+                       on_warning=lambda m: click.echo(f"motionc: warning: {m}", err=True))
     if "b" in bar:
         bar["b"].render_finish()
     click.echo(f"validation of {path} ({summary['samples']} samples):")
@@ -224,17 +207,28 @@ def _run_validation(path: Path, out: Path, video: bool, fps: float = 30.0, scene
     return 0 if summary["passed"] else 1
 
 
+def _allow_model_change(f):
+    return click.option("--allow-model-change", is_flag=True,
+                        help="Go on (with a warning) when the robot model's sha256 differs from the file's.")(f)
+
+
 @main.command("validate")
 @click.argument("file", type=click.Path(path_type=Path))
 @click.option("-o", "--output", type=click.Path(path_type=Path), default=None,
               help="Report folder [default: FILE without .h5, plus .report].")
 @click.option("--no-video", is_flag=True, help="Skip rendering the MP4.")
-@click.option("--fps", type=float, default=30.0, show_default=True, help="Video frame rate.")
+@click.option("--fps", type=float, default=30.0, show_default=True, help="Video frame rate (0 < fps <= 240).")
 @click.option("--scene", type=click.Path(path_type=Path), default=None,
               help="Check against this scene's obstacles too [default: the scene FILE was compiled with].")
-def validate_cmd(file, output, no_video, fps, scene):
-    """Play FILE back in MuJoCo: checks (exit 0 all pass, 1 any fails), plots and a video."""
-    sys.exit(_run_validation(file, output or _report_dir(file), not no_video, fps, scene))
+@_allow_model_change
+def validate_cmd(file, output, no_video, fps, scene, allow_model_change):
+    """Play FILE back in MuJoCo: checks (exit 0 all pass, 1 any fails), plots and a video.
+
+    FILE is checked first (format, datasets, finite values, increasing time, the robot model's sha256);
+    the report folder is built beside its final name and renamed into place."""
+    if scene is not None:
+        fsio.check_input(scene, "scene")
+    sys.exit(_run_validation(file, output or _report_dir(file), not no_video, fps, scene, allow_model_change))
 
 
 @main.command("export")
@@ -262,9 +256,12 @@ def export_cmd(file, fmt, output, fps, list_formats, force):
         raise MotioncError(f"give --format (one of: {', '.join(FORMATS)})", file)
     f = get_format(fmt)
     out = output if output is not None else default_output(file, f)
-    if out.exists() and not out.is_dir() and not force:
-        raise MotioncError("output exists (use --force to overwrite)", out)
-    click.echo(f"wrote {export(file, f, out, fps)} ({f.name})")
+    if fps is not None:
+        from motionc.bounds import MAX_RATE_HZ, check_range
+
+        check_range(fps, "--fps", 0.0, MAX_RATE_HZ, " Hz")
+    fsio.check_target(out, [file], force)  # never over /dev/null, a folder or the input; --force to replace
+    click.echo(f"wrote {export(file, f, out, fps, force)} ({f.name})")
 
 
 @main.command()
@@ -277,9 +274,10 @@ def view(file, html_out):
     import os
     import time as _time
 
-    from motionc.export.trajectory import read_trajectory
+    from motionc.export.trajectory import check_trajectory, read_trajectory
 
     traj = read_trajectory(file)
+    check_trajectory(traj, file, need_model=False)
     if html_out is not None or not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
         from motionc.export.formats import FORMATS, default_output, export
 
@@ -314,40 +312,51 @@ def view(file, html_out):
 @click.option("--clip", type=click.Path(path_type=Path), default=None,
               help="Also write this clip's targets.csv, q0.csv and expected_q.csv for the example.")
 @_collision_options
-@click.option("--force", is_flag=True, help="Write into a folder that is not empty.")
+@click.option("--force", is_flag=True, help="Replace an existing bundle folder motionc wrote.")
 def codegen(robot_spec, output, solver, qpsol, clip, avoid, scene, force):
-    """Write an embeddable C library of the HQP step (sources, CMakeLists.txt, example, README)."""
-    from motionc.export.bundle import TARGET_COLUMNS, write_bundle, write_csv
+    """Write an embeddable C library of the HQP step (sources, CMakeLists.txt, example, README).
+
+    Every input is checked (and the clip compiled) before anything is written; the bundle is built
+    in a temporary folder beside OUTPUT and renamed into place at the end."""
+    from motionc.export.bundle import TARGET_COLUMNS, is_bundle, write_bundle, write_csv
     from motionc.robot import load_robot
     from motionc.solver.hqp import HQP
 
     robot = load_robot(robot_spec)
-    if output.exists() and (not output.is_dir() or (any(output.iterdir()) and not force)):
-        raise MotioncError("output exists and is not an empty folder (use --force)", output)
+    inputs = _inputs(robot, clip, scene)
+    fsio.check_replaceable(output, is_bundle if force else None, inputs, "output",
+                           ", and is not a motionc bundle" if force else " (--force replaces a bundle motionc wrote)")
     opts = _solver_options(robot, solver, qpsol, avoid, scene)
-    hqp = HQP(robot, opts)
-    write_bundle(hqp, output)
-    click.echo(f"wrote {output}/ (robot {robot.name}, {opts.solver}, {opts.qpsol}); build it with:")
-    click.echo(f"  cmake -S {output} -B {output}/build && cmake --build {output}/build")
+    c = None
     if clip is not None:
         from motionc.compiler import compile_clip
 
         c = compile_clip(clip, robot, opts)
-        T = c.targets.packed()
-        write_csv(output / "targets.csv", TARGET_COLUMNS, T)
-        write_csv(output / "q0.csv", list(robot.joint_names), c.solution.q_start)
-        write_csv(output / "expected_q.csv", list(robot.joint_names), c.solution.q)
+    hqp = HQP(robot, opts)
+    with fsio.atomic_folder(output, is_bundle if force else None, inputs) as tmp:
+        write_bundle(hqp, tmp)
+        if c is not None:
+            write_csv(tmp / "targets.csv", TARGET_COLUMNS, c.targets.packed())
+            write_csv(tmp / "q0.csv", list(robot.joint_names), c.solution.q_start)
+            write_csv(tmp / "expected_q.csv", list(robot.joint_names), c.solution.q)
+    click.echo(f"wrote {output}/ (robot {robot.name}, {opts.solver}, {opts.qpsol}); build it with:")
+    click.echo(f"  cmake -S {output} -B {output}/build && cmake --build {output}/build")
+    if c is not None:
         click.echo(f"  {output}/build/motionc_example {output}/targets.csv {output}/q0.csv "
                    f"{c.clip.frame_time!r} out.csv")
 
 
 @main.command()
 @click.argument("file", type=click.Path(path_type=Path))
-def inspect(file):
-    """Show what a trajectory FILE holds."""
-    from motionc.export.trajectory import read_trajectory
+@_allow_model_change
+def inspect(file, allow_model_change):
+    """Show what a trajectory FILE holds (checked first, as validate checks it; a robot model that is
+    not found is a warning here)."""
+    from motionc.export.trajectory import check_trajectory, read_trajectory
 
     t = read_trajectory(file)
+    for w in check_trajectory(t, file, allow_model_change, need_model=False):
+        click.echo(f"motionc: warning: {w}", err=True)
     a = t.attrs
     click.echo(f"{file}: {a.get('format')} v{a.get('format_version')} (motionc {a.get('motionc_version')})")
     for k in ("robot", "model_file", "root_frame", "clip", "clip_fps", "joint_map", "units", "solver", "qp_solver"):
@@ -440,10 +449,15 @@ def robots():
 
 @main.command("samples")
 @click.option("-o", "--output", type=click.Path(path_type=Path), default=Path("mocap"), show_default=True)
-@click.option("--fps", type=float, default=60.0, show_default=True)
+@click.option("--fps", type=float, default=60.0, show_default=True, help="Frame rate (0 < fps <= 1000).")
 def samples(output, fps):
-    """Write motionc's own sample clips (box lift, ellipse) as BVH."""
+    """Write motionc's own sample clips (box lift, ellipse) as BVH (each replaced atomically)."""
+    from motionc.bounds import MAX_SAMPLE_FPS, check_range
     from motionc.mocapgen import write_samples
+
+    check_range(fps, "--fps", 0.0, MAX_SAMPLE_FPS, " fps")
+    if output.exists() and not output.is_dir():
+        raise MotioncError("output exists and is not a folder", output)
 
     for p in write_samples(output, fps):
         click.echo(str(p))

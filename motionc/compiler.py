@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
-from motionc import __version__
+from motionc import __version__, bounds
 from motionc.errors import MotioncError
 from motionc.export.trajectory import FORMAT, FORMAT_VERSION, Trajectory
 from motionc.metrics import summarise
@@ -121,6 +121,9 @@ class Compiler:
         src = load_keypoints(clip_path, units, joint_map, lambda n: parse_frames(frames, n))
         clip, jmap, scale, unit_name, kp, notes = src.clip, src.mapping, src.scale, src.units, src.keypoints, \
             list(src.notes)
+        bounds.check_frames(len(kp.frames), robot.nq)  # memory bounds, before anything is allocated
+        if smoothing is not None:
+            bounds.check_samples(float(kp.time[-1] - kp.time[0]), smoothing.get("rate") or robot.control_rate, robot.nq)
         t_parse = time.perf_counter()
         targets = retarget(kp, robot, self.workspace)
         t_ret = time.perf_counter()

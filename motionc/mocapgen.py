@@ -23,6 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
+from motionc import fsio
 from motionc.so3 import euler
 
 # name, parent, offset (cm, Y-up, facing +Z, left = +X), channel order ("" = End Site only)
@@ -249,7 +250,7 @@ def write_samples(folder: str | Path, fps: float = 60.0) -> list[Path]:
     out = []
     for m in MOTIONS:
         p = folder / f"{m}.bvh"
-        p.write_text(generate(m, fps))
+        fsio.write_bytes(p, generate(m, fps).encode(), force=True)  # atomic; never over a non-regular file
         out.append(p)
     return out
 

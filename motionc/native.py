@@ -1,16 +1,22 @@
 """Native helpers: the system C compiler, atomic build folders, and small robot-independent C helpers
-(`runtime/motionc_parse.c`, `motionc_fk.c`) built once and cached. Imports no solver stack."""
+(`runtime/motionc_parse.c`, `motionc_fk.c`) built once and cached. Imports no solver stack.
+
+A cache entry is a folder holding a library and build.json, which records the library's sha256 and
+size; `usable_entry` checks both before anything loads the library, and a damaged entry (truncated,
+emptied, changed, removed, or partial) is removed and rebuilt with one line on stderr."""
 
 from __future__ import annotations
 
 import hashlib
+import json
 import os
 import shutil
 import subprocess
-import tempfile
+import sys
 from importlib.resources import files
 from pathlib import Path
 
+from motionc import fsio
 from motionc.cache import cache_dir
 from motionc.errors import MotioncError
 
@@ -37,33 +43,122 @@ def run_compiler(cmd: list[str], what: str) -> None:
         raise MotioncError(f"C compilation of {what} failed: {(p.stderr.strip().splitlines() or ['?'])[0]}")
 
 
-def build_folder(final: Path, lib: Path, make) -> None:
-    """Run `make(tmp)` in a fresh temporary folder beside `final`, then rename it into place
-    (atomic). If another process got there first, its build is kept and ours discarded."""
-    tmp = Path(tempfile.mkdtemp(prefix=f".{final.name}.", dir=final.parent))
+MANIFEST = "build.json"  # in every cache entry: what was built, and the library's sha256 and size
+
+
+def file_sha256(path: Path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for chunk in iter(lambda: f.read(1 << 20), b""):
+            h.update(chunk)
+    return h.hexdigest()
+
+
+def entry_damage(final: Path, lib: Path) -> str | None:
+    """Why the cache entry `final` (a folder holding `lib` and build.json) cannot be trusted, or None
+    if it is whole: the library's size and sha256 are checked against build.json before anything
+    loads it. An absent entry is not damaged: returns None (check `final.exists()`)."""
+    if not os.path.lexists(final):
+        return None
+    if not final.is_dir():
+        return "not a folder"
     try:
+        rec = json.loads((final / MANIFEST).read_text())
+        sha, size = rec["sha256"], int(rec["size"])
+    except FileNotFoundError:
+        return f"partial entry: no {MANIFEST}"
+    except (OSError, ValueError, KeyError, TypeError) as exc:
+        return f"{MANIFEST} unreadable ({type(exc).__name__})"
+    try:
+        st = lib.stat()
+    except OSError:
+        return f"{lib.name} removed"
+    if not lib.is_file():
+        return f"{lib.name} is not a file"
+    if st.st_size == 0:
+        return f"{lib.name} emptied"
+    if st.st_size != size:
+        return f"{lib.name} is {st.st_size} bytes, {size} when built (truncated or changed)"
+    try:
+        got = file_sha256(lib)
+    except OSError as exc:
+        return f"{lib.name} unreadable ({exc.strerror})"
+    if got != sha:
+        return f"{lib.name} changed: sha256 {got[:12]}, {sha[:12]} when built"
+    return None
+
+
+def usable_entry(final: Path, lib: Path) -> tuple[bool, str | None]:
+    """(True, None) if the entry is whole; else (False, why) after moving a damaged entry out of the
+    way (why = None if there was no entry)."""
+    why = entry_damage(final, lib)
+    if why is None:
+        return final.is_dir(), None
+    remove_entry(final)
+    return False, why
+
+
+def remove_entry(final: Path) -> None:
+    """Move a cache entry aside (atomic: a concurrent reader sees it whole or not at all), then delete it."""
+    aside = fsio.tmp_path(final, "damaged")
+    try:
+        os.rename(final, aside)
+    except FileNotFoundError:  # another process moved it first
+        fsio.discard(aside)
+        return
+    fsio.discard(aside)
+
+
+def report_rebuilt(final: Path, why: str) -> None:
+    sys.stderr.write(f"motionc: cache entry {final} was damaged ({why}); rebuilt\n")
+    sys.stderr.flush()
+
+
+def build_folder(final: Path, lib: Path, make) -> None:
+    """Run `make(tmp)` in a fresh temporary folder beside `final`, record the library's sha256 and
+    size in build.json, then rename the folder into place (atomic). If another process got there
+    first with a whole entry, its build is kept and ours discarded. The temporary folder is removed
+    on any exception, SIGINT and SIGTERM included (`motionc.fsio`), and one left by a killed process
+    is removed by the next build."""
+    fsio.clean_stale(final.parent)
+    tmp = fsio.tmp_path(final)
+    try:
+        tmp.mkdir()
         make(tmp)
-        try:
-            os.rename(tmp, final)
-        except OSError:
-            if not lib.is_file():
-                raise
-            shutil.rmtree(tmp, ignore_errors=True)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
+        built = tmp / lib.name
+        m = tmp / MANIFEST
+        rec = json.loads(m.read_text()) if m.is_file() else {}
+        rec.update({"library": lib.name, "sha256": file_sha256(built), "size": built.stat().st_size})
+        m.write_text(json.dumps(rec, indent=1))
+        fsio.check_signal()
+        for _ in range(2):
+            try:
+                os.rename(tmp, final)
+                break
+            except OSError:
+                if entry_damage(final, lib) is None and final.is_dir():
+                    break  # a concurrent build won: keep it
+                remove_entry(final)
+        else:
+            raise MotioncError("could not put the build into the cache", final)
+    finally:
+        fsio.discard(tmp)
 
 
 def build_helper(name: str) -> Path:
     """A small robot-independent C helper of runtime/ (e.g. motionc_parse), built once and cached."""
     src = RUNTIME_DIR / f"{name}.c"
     cc = compiler()
-    key = hashlib.sha256(src.read_bytes() + compiler_id(cc).encode() + b"-O2 -fPIC -shared").hexdigest()[:24]
+    flags = b"-O2 -fPIC -shared|entry-v2"  # v2: entries carry build.json with the library's sha256
+    key = hashlib.sha256(src.read_bytes() + compiler_id(cc).encode() + flags).hexdigest()[:24]
     final = cache_dir("helpers") / f"{name}-{key}"
     lib = final / f"lib{name}.so"
-    if lib.is_file():
+    ok, why = usable_entry(final, lib)
+    if ok:
         return lib
     build_folder(final, lib, lambda tmp: run_compiler(
         [cc, "-O2", "-fPIC", "-shared", "-o", str(tmp / lib.name), str(src)], name))
+    if why:
+        report_rebuilt(final, why)
     return lib
 

@@ -10,11 +10,10 @@ row to FORMATS. Formats and schemas: docs/exports.md.
 from __future__ import annotations
 
 import importlib
-import os
-import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
+from motionc import fsio
 from motionc.errors import MotioncError
 from motionc.export.motion import RobotMotion, load_motion
 
@@ -65,43 +64,22 @@ def default_output(src: str | Path, fmt: Format) -> Path:
     return src.with_name(src.stem + fmt.suffix)
 
 
-def _umask() -> int:
-    mask = os.umask(0o022)
-    os.umask(mask)
-    return mask
-
-
-def write_motion(motion: RobotMotion, fmt: Format | str, out: str | Path) -> Path:
-    """Write `motion` as `fmt` to `out`, atomically (temporary file beside it, fsync, rename)."""
+def write_motion(motion: RobotMotion, fmt: Format | str, out: str | Path, force: bool = True,
+                 inputs=()) -> Path:
+    """Write `motion` as `fmt` to `out`, atomically (`motionc.fsio`: temporary file beside it, fsync,
+    rename; never over a non-regular file such as /dev/null or over one of `inputs`)."""
     fmt = get_format(fmt) if isinstance(fmt, str) else fmt
     out = Path(out)
-    if out.is_dir():
-        raise MotioncError("output is a directory", out)
-    parent = out.parent if str(out.parent) else Path(".")
-    if not parent.is_dir():
-        raise MotioncError("output folder does not exist", parent)
     mod = importlib.import_module(f"motionc.export.{fmt.module}")
-    try:
-        fd, tmp = tempfile.mkstemp(prefix=f".{out.name}.", suffix=".tmp", dir=parent)
-    except OSError as exc:
-        raise MotioncError(f"cannot write here ({exc.strerror})", out) from None
-    try:
-        with os.fdopen(fd, "wb") as f:
+    with fsio.atomic_file(out, force=force, inputs=inputs) as tmp:
+        with open(tmp, "xb") as f:
             mod.write(f, motion)
-            f.flush()
-            os.fsync(f.fileno())
-        os.chmod(tmp, 0o666 & ~_umask())  # mkstemp makes 0600; an export is an ordinary file
-        os.replace(tmp, out)
-    except OSError as exc:
-        Path(tmp).unlink(missing_ok=True)
-        raise MotioncError(f"cannot write ({exc.strerror or exc})", out) from None
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
     return out
 
 
-def export(src: str | Path, fmt: Format | str, out: str | Path | None = None, fps: float | None = None) -> Path:
+def export(src: str | Path, fmt: Format | str, out: str | Path | None = None, fps: float | None = None,
+           force: bool = True) -> Path:
     """Export trajectory file `src` as `fmt` to `out` [default: beside `src`]; `fps` resamples."""
     fmt = get_format(fmt) if isinstance(fmt, str) else fmt
-    return write_motion(load_motion(src, fps), fmt, out if out is not None else default_output(src, fmt))
+    return write_motion(load_motion(src, fps), fmt, out if out is not None else default_output(src, fmt), force,
+                        [src])

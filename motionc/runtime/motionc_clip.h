@@ -17,6 +17,15 @@ extern "C" {
 
 typedef struct motionc_workspace motionc_workspace;
 
+/* Error codes (negative; 0 is success). On MOTIONC_EINVAL no output array was written. */
+#define MOTIONC_OK 0
+#define MOTIONC_ENOMEM (-1)  /* out of memory */
+#define MOTIONC_EINVAL (-2)  /* an argument is invalid: a NULL pointer, dt or vscale not finite or <= 0,
+                                n_frames < 0, a non-finite q (or q0) */
+
+/* A one-line English description of an error code of this API (never NULL). */
+const char* motionc_strerror(int code);
+
 /* Number of active joints the step solves for. */
 int motionc_nq(void);
 
@@ -28,14 +37,18 @@ void motionc_free(motionc_workspace* ws);
 
 /* One mocap frame: from q (the configuration at the start of the frame) towards `target`, with
  * joint limits and velocity limits |q_next - q| <= vmax * dt * vscale held exactly. No allocation.
- * Returns 0 on success; nonzero if a QP solver could not be set up (q_next is then undefined). */
+ * Returns 0 on success; MOTIONC_EINVAL (q_next untouched) if ws, q, target or q_next is NULL, dt or
+ * vscale is not finite or <= 0, or q or target holds a non-finite value; a positive value if a QP
+ * solver could not be set up (q_next is then undefined). */
 int motionc_solve_frame(motionc_workspace* ws, const double* q, const double* target, double dt,
                         double vscale, double* q_next);
 
 /* A whole clip: q_out[k*nq ..] = configuration after frame k, starting from q0.
  * targets has n_frames rows of MOTIONC_TARGET_SIZE values. A frame whose step fails (a QP solver
  * setup failure, a non-finite target or a non-finite result) holds the previous configuration; status[k] (if status is
- * not NULL) is 1 for such frames, else 0; slack[k] (if not NULL) the collision slack of frame k. Returns the number of such frames, or -1 when out of memory. */
+ * not NULL) is 1 for such frames, else 0; slack[k] (if not NULL) the collision slack of frame k. Returns the number of
+ * such frames; MOTIONC_ENOMEM when out of memory; MOTIONC_EINVAL (nothing written) if n_frames < 0, dt or vscale is
+ * not finite or <= 0, q0 holds a non-finite value, or q0, targets or q_out is NULL while n_frames > 0. */
 int motionc_run_clip(int n_frames, double dt, double vscale, const double* q0, const double* targets,
                      double* q_out, int* status, double* slack);
 
@@ -45,7 +58,8 @@ double motionc_last_slack(const motionc_workspace* ws);
 
 /* Root-frame poses of n_frames configurations q (n_frames x nq): per frame MOTIONC_TARGET_SIZE
  * values in the target layout (motionc_layout.h), so a pose row compares with a target row.
- * Returns 0 on success. */
+ * Returns 0 on success; MOTIONC_EINVAL (nothing written) if n_frames < 0 or q or out is NULL while
+ * n_frames > 0; MOTIONC_ENOMEM when out of memory; 1 if an evaluation failed. */
 int motionc_fk_frames(int n_frames, const double* q, double* out);
 
 #ifdef __cplusplus

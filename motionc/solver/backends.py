@@ -137,6 +137,9 @@ class CompiledStepper(InterpretedStepper):
         slack = np.zeros(N)
         failed = self.lib.motionc_run_clip(N, float(dt), float(vscale), q0.ctypes.data_as(dp), T.ctypes.data_as(dp),
                                            Q.ctypes.data_as(dp), status.ctypes.data, slack.ctypes.data)
+        if failed == -2:  # MOTIONC_EINVAL: nothing was written
+            raise MotioncError(f"motionc_run_clip refused its arguments (dt {dt!r}, vscale {vscale!r}, "
+                               f"{N} frames, or a non-finite start configuration)", self.build.library)
         if failed < 0:
             raise MemoryError("motionc_run_clip: out of memory")
         self.failed_steps += failed

@@ -3,7 +3,8 @@
 `build(hqp)` writes `motionc_step.c/.h` for the configured robot and solver options, adds the
 runtime (`runtime/motionc_clip.c`: the frame loop), compiles them with the system C compiler
 (`-O3 -fPIC -shared`) and caches the library under the user cache directory, keyed by a hash of
-everything that changes the code. Concurrent builds of one key are safe: each builds in its own
+everything that changes the code; build.json records the library's sha256 and size, checked before
+the library is loaded (a damaged entry is rebuilt). Concurrent builds of one key are safe: each builds in its own
 temporary folder and renames it into place; the loser of the race discards its copy.
 The steppers that run the library are in `motionc.solver.backends`.
 """
@@ -23,7 +24,15 @@ import casadi as ca
 from motionc import layout
 from motionc.cache import cache_dir
 from motionc.errors import MotioncError
-from motionc.native import RUNTIME_DIR, build_folder, compiler, compiler_id, run_compiler
+from motionc.native import (
+    RUNTIME_DIR,
+    build_folder,
+    compiler,
+    compiler_id,
+    report_rebuilt,
+    run_compiler,
+    usable_entry,
+)
 from motionc.robot import Robot
 from motionc.solver.hqp import HQP
 from motionc.solver.options import SolverOptions
@@ -88,25 +97,36 @@ class Build:
     key: str
     cached: bool
     seconds: float  # generation + compilation, or the cache lookup
+    repaired: str | None = None  # why the cache entry was rebuilt (it was damaged), else None
 
+
+
+_DAMAGED: dict[str, str] = {}  # key -> why its entry was removed by cached_build, told by build()
 
 
 def cached_build(robot: Robot, opts: SolverOptions) -> Build | None:
-    """The cached library for this robot and these options, if it was built before."""
+    """The cached library for this robot and these options, if it was built before and is whole
+    (sha256 and size against build.json, checked before anything loads it; `native.usable_entry`)."""
     t0 = time.perf_counter()
     key = build_key(robot, opts)
-    lib = cache_dir("codegen") / key / LIB_NAME
-    return Build(lib, key, True, time.perf_counter() - t0) if lib.is_file() else None
+    final = cache_dir("codegen") / key
+    ok, why = usable_entry(final, final / LIB_NAME)
+    if why:
+        _DAMAGED[key] = why
+    return Build(final / LIB_NAME, key, True, time.perf_counter() - t0) if ok else None
 
 
 def build(hqp: HQP) -> Build:
-    """The compiled library for this HQP: from the cache, or generated, compiled and cached."""
+    """The compiled library for this HQP: from the cache (verified), or generated, compiled and
+    cached. A damaged entry is rebuilt, with one line on stderr saying so."""
     t0 = time.perf_counter()
     key = build_key(hqp.robot, hqp.opts)
     root = cache_dir("codegen")
     final = root / key
     lib = final / LIB_NAME
-    if lib.is_file():
+    ok, why = usable_entry(final, lib)
+    why = why or _DAMAGED.pop(key, None)
+    if ok:
         return Build(lib, key, True, time.perf_counter() - t0)
 
     def make(tmp: Path) -> None:
@@ -119,6 +139,8 @@ def build(hqp: HQP) -> Build:
                                                     "robot": hqp.robot.name, "options": hqp.opts.key()}))
 
     build_folder(final, lib, make)
-    return Build(lib, key, False, time.perf_counter() - t0)
+    if why:
+        report_rebuilt(final, why)
+    return Build(lib, key, False, time.perf_counter() - t0, why)
 
 

@@ -16,14 +16,16 @@ from __future__ import annotations
 
 import json
 import os
+import sys
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import numpy as np
 
-from motionc import so3
+from motionc import fsio, so3
+from motionc.bounds import MAX_VIDEO_FPS, check_range
 from motionc.errors import MotioncError
-from motionc.export.trajectory import read_trajectory
+from motionc.export.trajectory import check_trajectory, read_trajectory
 from motionc.robot import SIDES, load_robot
 from motionc.robot.config import ValidationConfig
 from motionc.robot.scene import load_scene
@@ -181,12 +183,28 @@ def _stats(e: dict) -> dict:
     return out
 
 
+# a folder holding only these is a report: the next report may replace it
+_is_report = fsio.only_files("summary.json", "joints.png", "tasks.png", "video.mp4", "contact_sheet.png")
+
+
 def validate(path: str | Path, out_dir: str | Path | None = None, video: bool = True, fps: float = 30.0,
-             progress=None, scene: str | Path | None = None) -> dict:
+             progress=None, scene: str | Path | None = None, allow_model_change: bool = False,
+             on_warning=None) -> dict:
     """Validate a trajectory file; returns the summary (also written to out_dir/summary.json).
-    `scene`: check against this scene's obstacles too [default: the file's scene, if any]."""
+    `scene`: check against this scene's obstacles too [default: the file's scene, if any]. The file is
+    checked first (`check_trajectory`): a changed model is refused unless `allow_model_change` (then
+    `on_warning(line)`, default stderr). The report folder is renamed into place (`fsio.atomic_folder`)."""
     path = Path(path)
+    check_range(fps, "--fps", 0.0, MAX_VIDEO_FPS, " fps")
     traj = read_trajectory(path)
+    for w in (warnings := check_trajectory(traj, path, allow_model_change)):
+        (on_warning or (lambda m: print(f"motionc: warning: {m}", file=sys.stderr)))(w)
+    a = traj.attrs
+    inputs = [p for p in (path, a.get("model_file"), a.get("robot_config"), scene or a.get("scene")) if p]
+    if scene or a.get("scene"):  # the file may name any path: not a device, not a huge file
+        fsio.check_input(scene or a.get("scene"), "scene")
+    if out_dir is not None:  # refused before the work, and again when the report is put in place
+        fsio.check_replaceable(out_dir, _is_report, inputs, "report folder", " (with files that are not a report)")
     pb = Playback(traj, scene)
     mj, m, d, cfg = pb.mj, pb.m, pb.d, pb.cfg
     Q = traj["q"]
@@ -287,17 +305,17 @@ def validate(path: str | Path, out_dir: str | Path | None = None, video: bool = 
         "collisions": [{"kind": k, "geoms": [g1, g2], **v} for (k, g1, g2), v in pairs.items()],
         "samples": len(Q), "frames": N, "rate_hz": rate,
     }
+    summary["warnings"] = warnings
     if out_dir is not None:
-        out = Path(out_dir)
-        out.mkdir(parents=True, exist_ok=True)
-        _plots(out, traj, pb, ach_tr, tgt, T, t_frames)
-        summary["plots"] = ["joints.png", "tasks.png"]
-        if video:
-            from motionc.validate.video import contact_sheet, render_video
+        with fsio.atomic_folder(out_dir, _is_report, inputs, "report folder") as out:
+            _plots(out, traj, pb, ach_tr, tgt, T, t_frames)
+            summary["plots"] = ["joints.png", "tasks.png"]
+            if video:
+                from motionc.validate.video import contact_sheet, render_video
 
-            summary["video"] = render_video(out / "video.mp4", pb, traj, fps, progress)
-            summary["contact_sheet"] = contact_sheet(out / "contact_sheet.png", pb, traj)
-        (out / "summary.json").write_text(json.dumps(summary, indent=2))
+                summary["video"] = render_video(out / "video.mp4", pb, traj, fps, progress)
+                summary["contact_sheet"] = contact_sheet(out / "contact_sheet.png", pb, traj)
+            (out / "summary.json").write_text(json.dumps(summary, indent=2))
     return summary
 
 

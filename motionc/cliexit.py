@@ -1,0 +1,101 @@
+"""How the `motionc` command line ends: exit codes, one-line errors, signals, a closed stdout.
+
+| code | when |
+| ---: | --- |
+| 0 | success |
+| 1 | validation failed; or an internal error (a bug: one line, MOTIONC_DEBUG=1 for the traceback) |
+| 2 | bad input or an impossible request (MotioncError: one line naming the file or option) |
+| 130 | SIGINT (Ctrl-C): temporary files removed, outputs as they were or complete |
+| 141 | stdout closed by its reader (`motionc inspect FILE | head -1`): ends quietly |
+| 143 | SIGTERM: as SIGINT |
+| 129 | SIGHUP (the terminal went away): as SIGINT |
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import sys
+
+import click
+
+from motionc import fsio
+from motionc.errors import MotioncError
+
+MAX_LINE = 300
+fsio.install_signal_handlers(armed=False)  # while the command line starts up: a signal ends it with 130/143
+
+
+def _fail(exc: BaseException) -> None:
+    msg = str(exc).splitlines()[0] if str(exc) else exc.__class__.__name__
+    click.echo(f"motionc: error: {msg[:MAX_LINE]}", err=True)
+    sys.exit(2)
+
+
+def _stopped(exc: BaseException) -> None:
+    """SIGINT (exit 130), SIGTERM (143) or SIGHUP (129): temporary files removed, one line, no traceback."""
+    for s in fsio.SIGNALS:
+        signal.signal(s, signal.SIG_IGN)  # a second signal must not interrupt the cleanup
+    fsio.cleanup_all()
+    code = fsio.exit_code(exc)
+    what = {130: "interrupted (SIGINT)", 143: "terminated (SIGTERM)", 129: "terminated (SIGHUP)"}.get(code, "stopped")
+    try:
+        click.echo(f"motionc: {what}; temporary files removed", err=True)
+    except OSError:  # SIGHUP: the terminal may be gone
+        pass
+    sys.exit(code)
+
+
+def _broken_pipe() -> None:
+    """The reader of stdout went away (`motionc inspect FILE | head -1`): end quietly, exit 141."""
+    try:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+    except OSError:
+        pass
+    fsio.cleanup_all()
+    os._exit(141)  # 128 + SIGPIPE, as a tool killed by SIGPIPE; nothing left to flush
+
+
+class MotioncGroup(click.Group):
+    """Exit codes: 0 success, 1 validation failed (or an internal error: one line), 2 bad input
+    (MotioncError: one line naming the file or option), 130 SIGINT, 143 SIGTERM, 141 stdout closed."""
+
+    def main(self, *args, **kwargs):
+        fsio.install_signal_handlers(armed=True)
+        return super().main(*args, **kwargs)
+
+    def invoke(self, ctx):
+        try:
+            return self._invoke(ctx)
+        except (KeyboardInterrupt, fsio.Terminated) as exc:
+            _stopped(exc)
+        except BrokenPipeError:
+            _broken_pipe()
+
+    def _invoke(self, ctx):
+        try:
+            try:
+                rv = super().invoke(ctx)
+            finally:
+                sys.stdout.flush()
+            fsio.check_signal()  # a signal whose exception some library swallowed still ends the run
+            return rv
+        except (KeyboardInterrupt, fsio.Terminated, BrokenPipeError):
+            raise
+        except MotioncError as exc:
+            fsio.check_signal()
+            _fail(exc)
+        except SystemExit:
+            fsio.check_signal()
+            raise
+        except (click.exceptions.Exit, click.exceptions.Abort, click.ClickException):
+            raise
+        except Exception as exc:  # a bug: still one line (MOTIONC_DEBUG=1 shows the traceback)
+            fsio.check_signal()
+            if os.environ.get("MOTIONC_DEBUG"):
+                raise
+            msg = (str(exc).strip().splitlines() or [type(exc).__name__])[-1]
+            click.echo(f"motionc: internal error ({type(exc).__name__}): {msg[:MAX_LINE]} "
+                       "(set MOTIONC_DEBUG=1 for the traceback)", err=True)
+            sys.exit(1)
