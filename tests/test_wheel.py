@@ -45,13 +45,14 @@ def test_wheel_ships_the_package_data(wheel):
 @pytest.mark.slow
 def test_installed_wheel_compiles_and_validates_from_an_empty_directory(wheel, tmp_path):
     venv = tmp_path / "venv"
-    subprocess.run([sys.executable, "-m", "venv", str(venv)], check=True, timeout=300)
+    clean = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}  # a source tree on the path would shadow
+    subprocess.run([sys.executable, "-m", "venv", str(venv)], check=True, timeout=300, env=clean)
     py = venv / "bin" / "python"
     r = subprocess.run([str(py), "-m", "pip", "install", "--no-deps", "--quiet", str(wheel)],
-                       capture_output=True, text=True, timeout=300)
+                       capture_output=True, text=True, timeout=300, env=clean)
     assert r.returncode == 0, r.stderr[-2000:]
     purelib = subprocess.run([str(py), "-c", "import sysconfig; print(sysconfig.get_paths()['purelib'])"],
-                             capture_output=True, text=True, check=True).stdout.strip()
+                             capture_output=True, text=True, check=True, env=clean).stdout.strip()
     deps = [p for p in site.getsitepackages() if Path(p).is_dir()]
     # the dependencies' folders, and their own .pth hooks (pinocchio's cmeel prefix) - but not the suite's
     # editable install of motionc, which would shadow the wheel
@@ -60,7 +61,7 @@ def test_installed_wheel_compiles_and_validates_from_an_empty_directory(wheel, t
     (Path(purelib) / "_motionc_test_deps.pth").write_text("\n".join(deps + hooks) + "\n")
     work = tmp_path / "empty"
     work.mkdir()
-    env = {k: v for k, v in os.environ.items() if k not in ("PYTHONPATH",)}
+    env = dict(clean)
     env["MOTIONC_CACHE"] = str(tmp_path / "cache")
     motionc = str(venv / "bin" / "motionc")
 
