@@ -44,17 +44,41 @@ class Quintic:
     c: np.ndarray  # (K, 6, n)
 
     def evaluate(self, tq: np.ndarray, order: int = 0) -> np.ndarray:
-        """Derivative `order` (0..3) at times tq (M,) -> (M, n)."""
-        k = np.clip(np.searchsorted(self.t, tq, side="right") - 1, 0, len(self.t) - 2)
-        s = (tq - self.t[k])[:, None]
-        c = self.c[k]  # (M, 6, n)
+        """Derivative `order` (0..3) at times tq (M,) -> (M, n). Evaluated in chunks of CHUNK samples
+        (the coefficient gather is (chunk, 6, n), never (M, 6, n))."""
+        return self.evaluate_orders(tq, (order,))[0]
+
+    def evaluate_orders(self, tq: np.ndarray, orders=(0, 1, 2)) -> list[np.ndarray]:
+        """Several derivatives at times tq (M,) in one pass: a list of (M, n)."""
+        tq = np.asarray(tq, dtype=float)
+        M, n = tq.shape[0], self.c.shape[2]
+        out = [np.empty((M, n)) for _ in orders]
+        for i in range(0, M, CHUNK):
+            t = tq[i:i + CHUNK]
+            k = np.clip(np.searchsorted(self.t, t, side="right") - 1, 0, len(self.t) - 2)
+            for o, d in zip(out, _horner(self.c[k], (t - self.t[k])[:, None], orders), strict=True):
+                o[i:i + CHUNK] = d
+        return out
+
+
+CHUNK = 1 << 15  # samples (or segments) per chunk in the vectorised evaluations
+
+
+def _horner(c: np.ndarray, s: np.ndarray, orders) -> list[np.ndarray]:
+    """Derivatives `orders` of quintics with coefficients c (..., 6, n) at offsets s (broadcasting
+    against c[..., 0, :]): a list of arrays of that broadcast shape."""
+    c0, c1, c2, c3, c4, c5 = (c[..., p, :] for p in range(6))
+    res = []
+    for order in orders:
         if order == 0:
-            return ((((c[:, 5] * s + c[:, 4]) * s + c[:, 3]) * s + c[:, 2]) * s + c[:, 1]) * s + c[:, 0]
-        if order == 1:
-            return (((5 * c[:, 5] * s + 4 * c[:, 4]) * s + 3 * c[:, 3]) * s + 2 * c[:, 2]) * s + c[:, 1]
-        if order == 2:
-            return ((20 * c[:, 5] * s + 12 * c[:, 4]) * s + 6 * c[:, 3]) * s + 2 * c[:, 2]
-        return (60 * c[:, 5] * s + 24 * c[:, 4]) * s + 6 * c[:, 3]
+            res.append(((((c5 * s + c4) * s + c3) * s + c2) * s + c1) * s + c0)
+        elif order == 1:
+            res.append((((5 * c5 * s + 4 * c4) * s + 3 * c3) * s + 2 * c2) * s + c1)
+        elif order == 2:
+            res.append(((20 * c5 * s + 12 * c4) * s + 6 * c3) * s + 2 * c2)
+        else:
+            res.append((60 * c5 * s + 24 * c4) * s + 6 * c3)
+    return res
 
 
 def savgol(q: np.ndarray, dt: float, window: float, rest_ends: bool
@@ -114,17 +138,21 @@ def quintic(t: np.ndarray, q: np.ndarray, v: np.ndarray, a: np.ndarray) -> Quint
 
 
 def _segment_ratio(Q: Quintic, lim: JointLimits, samples: int = 12, jerk: bool = True) -> np.ndarray:
-    """Per segment, the factor by which its duration must grow for v, a (and j) to fit the limits."""
+    """Per segment, the factor by which its duration must grow for v, a (and j) to fit the limits
+    (each checked at `samples` points of the segment; segments in chunks: memory O(chunk))."""
     K = len(Q.t) - 1
-    s = np.linspace(0.0, 1.0, samples)
+    u = np.linspace(0.0, 1.0, samples)
     T = Q.t[1:] - Q.t[:-1]
-    tq = (Q.t[:-1, None] + T[:, None] * s[None, :]).ravel()
-    tq = np.minimum(tq, np.repeat(Q.t[1:], samples) - 1e-12)
-    r = np.zeros(K)
     checks = [(1, lim.velocity, 1.0), (2, lim.acceleration, 0.5)] + ([(3, lim.jerk, 1.0 / 3.0)] if jerk else [])
-    for order, lim_k, power in checks:
-        d = np.abs(Q.evaluate(tq, order)).reshape(K, samples, -1).max(axis=1)  # (K, n)
-        r = np.maximum(r, ((d / lim_k).max(axis=1)) ** power)
+    orders = tuple(o for o, _, _ in checks)
+    r = np.zeros(K)
+    step = max(1, CHUNK // samples)
+    for a in range(0, K, step):
+        b = min(K, a + step)
+        s = np.minimum(T[a:b, None] * u[None, :], T[a:b, None] - 1e-12)[:, :, None]  # (k, S, 1)
+        ds = _horner(Q.c[a:b, None, :, :], s, orders)  # each (k, S, n)
+        for d, (_, lim_k, power) in zip(ds, checks, strict=True):
+            r[a:b] = np.maximum(r[a:b], (np.abs(d).max(axis=1) / lim_k).max(axis=1) ** power)
     return r
 
 
@@ -170,18 +198,17 @@ def _follow(Q: Quintic, ts: np.ndarray, lim: JointLimits, rest_end: bool, margin
     n = Q.c.shape[2]
     K = len(Q.t) - 1
     ok = _segment_ratio(Q, lim) <= 0.995
-    P, V, A = Q.evaluate(ts, 0), Q.evaluate(ts, 1), Q.evaluate(ts, 2)
+    P, V, A = Q.evaluate_orders(ts, (0, 1, 2))
     seg = np.clip(np.searchsorted(Q.t, ts, side="right") - 1, 0, K - 1)
     bounds = np.searchsorted(seg, np.arange(K + 1))  # samples of segment k: bounds[k]:bounds[k+1]
     # Ruckig's targets stay `margin` inside the joint limits: its trajectories may overshoot a target
-    knot_p = np.clip(Q.evaluate(Q.t, 0), lim.lower + margin, lim.upper - margin)
-    knot_v, knot_a = Q.evaluate(Q.t, 1), Q.evaluate(Q.t, 2)
+    knot_p, knot_v, knot_a = Q.evaluate_orders(Q.t, (0, 1, 2))
+    knot_p = np.clip(knot_p, lim.lower + margin, lim.upper - margin)
     otg = Ruckig(n)
     inp = InputParameter(n)
     traj = Trajectory(n)
     inp.max_velocity, inp.max_acceleration, inp.max_jerk = (lim.velocity.tolist(), lim.acceleration.tolist(),
                                                             lim.jerk.tolist())
-    q, qd, qdd = P.copy(), V.copy(), A.copy()
     tgt_v, tgt_a, tgt_changed = _feasible_target(knot_v, knot_a, lim)  # every knot as a Ruckig target
     v0, a0, changed = tgt_v[0], tgt_a[0], bool(tgt_changed[0])
     state = (knot_p[0], v0, a0)
@@ -189,10 +216,18 @@ def _follow(Q: Quintic, ts: np.ndarray, lim: JointLimits, rest_end: bool, margin
     on_ref = not changed
     planned = 0
     inside = np.all((P >= lim.lower + margin) & (P <= lim.upper - margin), axis=1)
-    for k in range(K):
+    # segments the reference covers as it is (on it, within the limits): skipped in runs, not one by one
+    n_out = np.concatenate([[0], np.cumsum(~inside)])
+    copy_ok = ok & (n_out[bounds[1:]] == n_out[bounds[:-1]])
+    need = np.flatnonzero(~copy_ok)
+    q, qd, qdd = P, V, A  # the output is the reference, but where Ruckig takes over
+    k = 0
+    while k < K:
         lo, hi = bounds[k], bounds[k + 1]
-        if on_ref and ok[k] and inside[lo:hi].all():
-            state, t_state = (knot_p[k + 1], knot_v[k + 1], knot_a[k + 1]), Q.t[k + 1]
+        if on_ref and copy_ok[k]:
+            nxt = need[np.searchsorted(need, k)] if need.size and need[-1] >= k else K  # next segment to plan
+            state, t_state = (knot_p[nxt], knot_v[nxt], knot_a[nxt]), Q.t[nxt]
+            k = nxt
             continue
         tv, ta, changed = tgt_v[k + 1], tgt_a[k + 1], bool(tgt_changed[k + 1])
         inp.current_position, inp.current_velocity, inp.current_acceleration = (np.asarray(x).tolist() for x in state)
@@ -217,6 +252,7 @@ def _follow(Q: Quintic, ts: np.ndarray, lim: JointLimits, rest_end: bool, margin
             state = traj.at_time(t_end - t_state)
             on_ref = False
         t_state = t_end
+        k += 1
     if len(ts) and ts[-1] >= Q.t[-1] - 1e-12:  # the last sample sits on the last knot
         q[-1], qd[-1], qdd[-1] = state
     extra = []

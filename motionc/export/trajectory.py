@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import os
 from collections.abc import Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -46,6 +47,25 @@ def _attr(v):
     return v
 
 
+# Per-frame and per-sample datasets are chunked and compressed losslessly (byte shuffle + a filter
+# h5py always ships; docs/corpus.md has the size/speed measurements); small ones stay contiguous.
+COMPRESSION = os.environ.get("MOTIONC_H5_COMPRESSION", "gzip")  # gzip | lzf | none
+GZIP_LEVEL = 1
+CHUNK_BYTES = 1 << 18  # ~256 kB of rows per chunk
+MIN_COMPRESSED = 4096  # bytes: smaller datasets are stored as they are
+
+
+def _storage(arr: np.ndarray) -> dict:
+    """create_dataset keyword arguments for a numeric array: chunked rows, shuffle + compression."""
+    if COMPRESSION == "none" or arr.ndim == 0 or arr.nbytes < MIN_COMPRESSED or arr.dtype.kind not in "fiub":
+        return {}
+    rows = max(1, min(arr.shape[0], CHUNK_BYTES // max(1, arr[0].nbytes)))
+    opts = {"chunks": (rows,) + arr.shape[1:], "shuffle": arr.dtype.itemsize > 1, "compression": COMPRESSION}
+    if COMPRESSION == "gzip":
+        opts["compression_opts"] = GZIP_LEVEL
+    return opts
+
+
 def write_trajectory(path: str | Path, traj: Trajectory, force: bool = True, inputs: Iterable = ()) -> Path:
     """Write atomically (temporary file beside `path`, fsync, link or rename: `motionc.fsio`).
 
@@ -76,7 +96,7 @@ def file_image(traj: Trajectory) -> bytes:
             if arr.dtype.kind in "UO":
                 f.create_dataset(name, data=np.asarray(arr, dtype=object), dtype=_STR)
             else:
-                f.create_dataset(name, data=arr)
+                f.create_dataset(name, data=arr, **_storage(arr))
             if i == len(traj.datasets) // 2:
                 fsio.pause_point("image", Path(f.filename))  # test-only (MOTIONC_TEST_PAUSE_IN_IMAGE)
         g = f.create_group("summary")
