@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import os
 import sys
-import time
 from pathlib import Path
 
 import click
@@ -106,13 +105,15 @@ def compile(paths, robot_spec, output, solver, qpsol, frames, units, joint_map, 
     skipped on a rerun, OUTDIR/summary.csv and .json get one row per clip (docs/corpus.md)."""
     smoothing = None if no_smooth else {"rate": rate, "policy": policy, "rest_ends": rest_ends}
     corpus_opts = jobs or shard or executor != "local" or scheduler
-    single = (len(paths) == 1 and not Path(paths[0]).is_dir() and Path(paths[0]).suffix.lower() == ".bvh"
-              and not (output is not None and (output.is_dir() or output.suffix.lower() != ".h5")) and not corpus_opts)
+    single = (len(paths) == 1 and not paths[0].is_dir() and paths[0].suffix.lower() not in (".txt", ".list")
+              and not (output is not None and output.is_dir()) and not corpus_opts)
     if not single:
-        sys.exit(_compile_corpus(paths, output, robot_spec, dict(solver=solver, qpsol=qpsol, avoid=avoid,
-                                                                 scene=str(scene) if scene else None),
-                                 backend, smoothing, units, joint_map, frames, do_validate, force, jobs, shard,
-                                 executor, scheduler))
+        from motionc.corpus import compile_corpus
+
+        sys.exit(compile_corpus(paths, output, robot_spec, dict(solver=solver, qpsol=qpsol, avoid=avoid,
+                                                                scene=str(scene) if scene else None),
+                                backend, smoothing, units, joint_map, frames, do_validate, force, jobs, shard,
+                                executor, scheduler))
     clip = paths[0]
     from motionc.bounds import check_rate
     from motionc.compiler import compile_clip, to_trajectory
@@ -199,81 +200,6 @@ def compile(paths, robot_spec, output, solver, qpsol, frames, units, joint_map, 
 def _inputs(robot, *paths) -> list[Path]:
     """The files a command reads (never written over, motionc.fsio); a device or FIFO is refused here."""
     return [fsio.check_input(p) for p in (robot.config_file, robot.model_file, *paths) if p is not None]
-
-
-def _compile_corpus(paths, outdir, robot_spec, solver, backend, smoothing, units, joint_map, frames, do_validate,
-                    force, jobs, shard, executor, scheduler) -> int:
-    """`motionc compile PATH... -o OUTDIR`: the corpus (motionc.corpus). Exit 1 if any clip failed."""
-    from motionc import corpus
-
-    if outdir is None:
-        raise MotioncError("a corpus needs an output folder (-o OUTDIR)", "-o")
-    if outdir.exists() and not outdir.is_dir():
-        raise MotioncError("output exists and is not a folder", outdir)
-    from motionc.sources.keypoints import UNITS, load_joint_map
-
-    if units is not None and units not in UNITS:  # bad options are refused once here, not on every clip
-        try:
-            ok = float(units) > 0 and float(units) < float("inf")
-        except ValueError:
-            ok = False
-        if not ok:
-            raise MotioncError(f"unknown unit '{units}' (use {', '.join(UNITS)} or metres per unit)", "--units")
-    if joint_map is not None:
-        load_joint_map(joint_map)
-    from motionc.robot import load_robot
-
-    robot = load_robot(robot_spec)
-    all_jobs = corpus.discover(list(paths), outdir, robot.name)
-    if not all_jobs:
-        raise MotioncError("no clips found (motionc reads .bvh)", paths[0])
-    todo_jobs, stem = all_jobs, "summary"
-    if shard:
-        k, n = corpus.parse_shard(shard)
-        todo_jobs, stem = corpus.select_shard(all_jobs, k, n), f"summary.shard-{k}-of-{n}"
-    cfg = corpus.CorpusConfig(robot=robot_spec, solver=solver, backend=backend, smoothing=smoothing, units=units,
-                              joint_map=str(joint_map) if joint_map else None, frames=frames, validate=do_validate)
-    n_jobs = jobs or corpus.default_jobs()
-    bar: dict = {}
-
-    def on_plan(skipped, todo):
-        click.echo(f"corpus: {len(todo_jobs)} clip(s){f' (shard {shard} of {len(all_jobs)})' if shard else ''}, "
-                   f"{len(skipped)} already compiled, {len(todo)} to compile"
-                   + (f" on {n_jobs} {'Dask worker' if executor == 'dask' else 'process'}(es)" if todo else ""),
-                   err=True)
-        bar["p"] = corpus.Progress(todo)
-
-    rows, failed = [], 0
-    t0 = time.perf_counter()
-    try:
-        for row in corpus.run_corpus(cfg, todo_jobs, n_jobs, force, executor, scheduler, on_plan):
-            rows.append(row)
-            if row["status"] == "failed":
-                failed += 1
-                click.echo(f"{chr(13) if sys.stderr.isatty() else ''}motionc: failed: {row['error']}", err=True)
-            if row["status"] != "skipped":
-                bar["p"].update(row)
-    except KeyboardInterrupt:
-        if "p" in bar:
-            bar["p"].close()
-        done = {r["clip"] for r in rows}
-        rows += [corpus._row(j, "not run") for j in todo_jobs if j.rel not in done]
-        corpus.write_summary(outdir, rows, stem)
-        raise
-    finally:
-        if "p" in bar:
-            bar["p"].close()
-    csv_path, _ = corpus.write_summary(outdir, rows, stem)
-    n_ok = sum(r["status"] == "compiled" for r in rows)
-    n_skip = sum(r["status"] == "skipped" for r in rows)
-    frames_done = sum(int(r["frames"] or 0) for r in rows if r["status"] == "compiled")
-    el = time.perf_counter() - t0
-    click.echo(f"corpus: {n_ok} compiled ({frames_done} frames, {el:.1f} s, {frames_done / max(el, 1e-9):,.0f} "
-               f"frames/s), {n_skip} skipped, {failed} failed; summary: {csv_path} (and .json)")
-    if do_validate:
-        bad = sum(r["validation"] == "failed" for r in rows)
-        click.echo(f"validation: {bad} of {len(rows) - failed} failed")
-    return 1 if failed or (do_validate and any(r["validation"] == "failed" for r in rows)) else 0
 
 
 def _report_dir(path: Path) -> Path:

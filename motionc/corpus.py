@@ -6,6 +6,7 @@ yet in a process pool (each worker loads the robot, workspace and compiled step 
 per process) or on a Dask cluster, and yields one summary row per clip, failures included. Outputs
 are written atomically (`write_trajectory`), so an interrupted or killed run leaves only complete
 files, and a rerun skips them. Light at import: numpy and the solver load in the workers.
+Over 400 lines (about 460): the corpus flow (discover, skip, run, summarise, report) reads best in one place.
 """
 
 from __future__ import annotations
@@ -25,7 +26,7 @@ from pathlib import Path
 from motionc.errors import MotioncError
 
 CLIP_SUFFIXES = (".bvh",)  # what `motionc.sources.load_clip` reads
-MANIFEST_SUFFIXES = (".txt", ".list", ".lst", ".manifest")
+MANIFEST_SUFFIXES = (".txt", ".list")
 SUMMARY_FIELDS = ("clip", "status", "error", "frames", "duration_s", "wrist_pos_err_mean", "wrist_pos_err_max",
                   "wrist_rot_err_mean", "wrist_rot_err_max", "elbow_pos_err_mean", "elbow_pos_err_max",
                   "frames_clamped", "frames_unreachable", "frames_at_limit", "validation", "compile_s", "output")
@@ -383,5 +384,82 @@ class Progress:
             self.stream.write("\n")
 
 
-__all__ = ["CorpusConfig", "Job", "Progress", "Session", "compile_job", "discover", "done_row", "parse_shard",
-           "run_corpus", "select_shard", "session", "write_summary"]
+def compile_corpus(paths, outdir, robot_spec, solver, backend, smoothing, units, joint_map, frames, do_validate,
+                    force, jobs, shard, executor, scheduler) -> int:
+    """`motionc compile PATH... -o OUTDIR` (the CLI's options): messages, bar, summary; the exit code
+    (1 if any clip failed, or with --validate any validation failed)."""
+    import click
+
+    corpus = sys.modules[__name__]
+    if outdir is None:
+        raise MotioncError("a corpus needs an output folder (-o OUTDIR)", "-o")
+    if outdir.exists() and not outdir.is_dir():
+        raise MotioncError("output exists and is not a folder", outdir)
+    from motionc.sources.keypoints import UNITS, load_joint_map
+
+    if units is not None and units not in UNITS:  # bad options are refused once here, not on every clip
+        try:
+            ok = float(units) > 0 and float(units) < float("inf")
+        except ValueError:
+            ok = False
+        if not ok:
+            raise MotioncError(f"unknown unit '{units}' (use {', '.join(UNITS)} or metres per unit)", "--units")
+    if joint_map is not None:
+        load_joint_map(joint_map)
+    from motionc.robot import load_robot
+
+    robot = load_robot(robot_spec)
+    all_jobs = corpus.discover(list(paths), outdir, robot.name)
+    if not all_jobs:
+        raise MotioncError("no clips found (motionc reads .bvh)", paths[0])
+    todo_jobs, stem = all_jobs, "summary"
+    if shard:
+        k, n = corpus.parse_shard(shard)
+        todo_jobs, stem = corpus.select_shard(all_jobs, k, n), f"summary.shard-{k}-of-{n}"
+    cfg = corpus.CorpusConfig(robot=robot_spec, solver=solver, backend=backend, smoothing=smoothing, units=units,
+                              joint_map=str(joint_map) if joint_map else None, frames=frames, validate=do_validate)
+    n_jobs = jobs or corpus.default_jobs()
+    bar: dict = {}
+
+    def on_plan(skipped, todo):
+        click.echo(f"corpus: {len(todo_jobs)} clip(s){f' (shard {shard} of {len(all_jobs)})' if shard else ''}, "
+                   f"{len(skipped)} already compiled, {len(todo)} to compile"
+                   + (f" on {n_jobs} {'Dask worker(s)' if executor == 'dask' else 'process(es)'}" if todo else ""),
+                   err=True)
+        bar["p"] = corpus.Progress(todo)
+
+    rows, failed = [], 0
+    t0 = time.perf_counter()
+    try:
+        for row in corpus.run_corpus(cfg, todo_jobs, n_jobs, force, executor, scheduler, on_plan):
+            rows.append(row)
+            if row["status"] == "failed":
+                failed += 1
+                click.echo(f"{chr(13) if sys.stderr.isatty() else ''}motionc: failed: {row['error']}", err=True)
+            if row["status"] != "skipped":
+                bar["p"].update(row)
+    except KeyboardInterrupt:
+        if "p" in bar:
+            bar["p"].close()
+        done = {r["clip"] for r in rows}
+        rows += [corpus._row(j, "not run") for j in todo_jobs if j.rel not in done]
+        corpus.write_summary(outdir, rows, stem)
+        raise
+    finally:
+        if "p" in bar:
+            bar["p"].close()
+    csv_path, _ = corpus.write_summary(outdir, rows, stem)
+    n_ok = sum(r["status"] == "compiled" for r in rows)
+    n_skip = sum(r["status"] == "skipped" for r in rows)
+    frames_done = sum(int(r["frames"] or 0) for r in rows if r["status"] == "compiled")
+    el = time.perf_counter() - t0
+    click.echo(f"corpus: {n_ok} compiled ({frames_done} frames, {el:.1f} s, {frames_done / max(el, 1e-9):,.0f} "
+               f"frames/s), {n_skip} skipped, {failed} failed; summary: {csv_path} (and .json)")
+    if do_validate:
+        bad = sum(r["validation"] == "failed" for r in rows)
+        click.echo(f"validation: {bad} of {len(rows) - failed} failed")
+    return 1 if failed or (do_validate and any(r["validation"] == "failed" for r in rows)) else 0
+
+
+__all__ = ["compile_corpus", "CorpusConfig", "Job", "Progress", "Session", "compile_job", "discover", "done_row",
+           "parse_shard", "run_corpus", "select_shard", "session", "write_summary"]

@@ -1,0 +1,208 @@
+"""Corpus compiles (`motionc compile PATH... -o OUTDIR`): a real subprocess over real clip folders.
+Results must not depend on --jobs, --shard or the executor; reruns skip finished clips; a bad clip is
+one line and the others go on; an interrupted or killed run leaves only complete files."""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import h5py
+import pytest
+
+ROOT = Path(__file__).resolve().parent.parent
+MOCAP = ROOT / "mocap"
+FRAMES = ["--frames", "1:90"]  # short clips: the suite stays fast
+
+
+def run(*args: str, timeout: float = 300) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "motionc.cli", *args], capture_output=True, text=True, cwd=ROOT,
+                          env=os.environ.copy(), timeout=timeout)
+
+
+def make_corpus(d: Path, broken: bool = True) -> Path:
+    """d/in: the three sample clips at the top and again two folders down, plus a truncated clip."""
+    src = d / "in"
+    for sub in (src, src / "b" / "c"):
+        sub.mkdir(parents=True, exist_ok=True)
+        for name in ("box_lift.bvh", "cross_chest.bvh", "ellipse.bvh"):
+            shutil.copy(MOCAP / name, sub / name)
+    (src / "notes.md").write_text("not a clip: ignored by the folder walk\n")
+    if broken:
+        (src / "b" / "broken.bvh").write_text((MOCAP / "ellipse.bvh").read_text()[:9000])
+    return src
+
+
+def outputs(d: Path) -> dict[str, bytes]:
+    """Relative output path -> the bytes of its /q."""
+    res = {}
+    for p in sorted(d.rglob("*.h5")):
+        with h5py.File(p) as f:
+            res[p.relative_to(d).as_posix()] = f["q"][()].tobytes()
+    return res
+
+
+def summary(d: Path, stem: str = "summary") -> list[dict]:
+    with open(d / f"{stem}.csv") as f:
+        rows = list(csv.DictReader(f))
+    assert rows == [{k: ("" if v is None else str(v)) for k, v in r.items()}
+                    for r in json.loads((d / f"{stem}.json").read_text())]
+    return rows
+
+
+EXPECTED = ["b/c/box_lift.ruina.h5", "b/c/cross_chest.ruina.h5", "b/c/ellipse.ruina.h5", "box_lift.ruina.h5",
+            "cross_chest.ruina.h5", "ellipse.ruina.h5"]
+
+
+def test_folder_corpus_jobs_resume_and_force(tmp_path):
+    src = make_corpus(tmp_path)
+    o1, o2 = tmp_path / "o1", tmp_path / "o2"
+    r1 = run("compile", str(src), "-o", str(o1), "--jobs", "1", *FRAMES)
+    r2 = run("compile", str(src), "-o", str(o2), "--jobs", "2", *FRAMES)
+    for r in (r1, r2):
+        assert r.returncode == 1, r.stderr  # one clip failed, the others completed
+        failed = [ln for ln in r.stderr.splitlines() if "failed:" in ln]
+        assert len(failed) == 1 and "broken.bvh" in failed[0] and "truncated" in failed[0], r.stderr
+        assert "Traceback" not in r.stderr
+        assert "6 compiled" in r.stdout and "1 failed" in r.stdout
+    q1, q2 = outputs(o1), outputs(o2)
+    assert sorted(q1) == EXPECTED  # the input tree, mirrored
+    assert q1 == q2  # byte-identical whatever --jobs
+    rows = summary(o1)
+    assert [r["clip"] for r in rows] == ["b/broken.bvh", "b/c/box_lift.bvh", "b/c/cross_chest.bvh",
+                                         "b/c/ellipse.bvh", "box_lift.bvh", "cross_chest.bvh", "ellipse.bvh"]
+    bad = rows[0]
+    assert bad["status"] == "failed" and "truncated" in bad["error"] and bad["output"] == ""
+    for r in rows[1:]:
+        assert r["status"] == "compiled" and int(r["frames"]) == 89 and float(r["duration_s"]) > 0
+        assert float(r["wrist_pos_err_max"]) < 0.01 and r["frames_unreachable"] == "0"
+        for k in ("frames_clamped", "frames_at_limit", "elbow_pos_err_mean"):
+            assert r[k] != ""
+    # a rerun compiles only what is missing (the broken clip is tried again and fails again)
+    mtimes = {p: p.stat().st_mtime_ns for p in o1.rglob("*.h5")}
+    r = run("compile", str(src), "-o", str(o1), "--jobs", "2", *FRAMES)
+    assert r.returncode == 1 and "6 already compiled, 1 to compile" in r.stderr, r.stderr
+    assert {p: p.stat().st_mtime_ns for p in o1.rglob("*.h5")} == mtimes
+    rows2 = summary(o1)
+    assert [r["status"] for r in rows2] == ["failed"] + ["skipped"] * 6
+    for a, b in zip(rows[1:], rows2[1:], strict=True):  # the rows of skipped clips come from their files
+        assert a["frames"] == b["frames"] and float(a["wrist_pos_err_max"]) == float(b["wrist_pos_err_max"])
+    # --force compiles everything again, to the same bytes
+    (src / "b" / "broken.bvh").unlink()
+    r = run("compile", str(src), "-o", str(o1), "--force", *FRAMES)
+    assert r.returncode == 0 and "6 compiled" in r.stdout, r.stderr
+    assert outputs(o1) == q2
+    assert all(p.stat().st_mtime_ns != mtimes[p] for p in o1.rglob("*.h5"))
+
+
+@pytest.mark.slow
+def test_shards_partition_the_corpus(tmp_path):
+    src = make_corpus(tmp_path, broken=False)
+    whole, parts = tmp_path / "whole", tmp_path / "parts"
+    assert run("compile", str(src), "-o", str(whole), *FRAMES).returncode == 0
+    seen = []
+    for k in range(2):
+        r = run("compile", str(src), "-o", str(parts), "--shard", f"{k}/2", "--jobs", "1", *FRAMES)
+        assert r.returncode == 0, r.stderr
+        rows = summary(parts, f"summary.shard-{k}-of-2")
+        assert len(rows) == 3 and all(r["status"] == "compiled" for r in rows)
+        seen += [r["clip"] for r in rows]
+    assert sorted(seen) == sorted(set(seen)) and len(seen) == 6  # disjoint, and together all of it
+    assert outputs(parts) == outputs(whole)  # byte-identical whatever --shard
+    # the split is deterministic
+    again = tmp_path / "again"
+    assert run("compile", str(src), "-o", str(again), "--shard", "1/2", *FRAMES).returncode == 0
+    assert [r["clip"] for r in summary(again, "summary.shard-1-of-2")] == \
+        [r["clip"] for r in summary(parts, "summary.shard-1-of-2")]
+
+
+def test_manifest_and_several_paths(tmp_path):
+    src = make_corpus(tmp_path, broken=False)
+    man = tmp_path / "clips.txt"
+    man.write_text("# two clips\nin/box_lift.bvh\n\n" + str(src / "b" / "c" / "ellipse.bvh") + "  # absolute\n")
+    out = tmp_path / "out"
+    r = run("compile", str(man), str(src / "cross_chest.bvh"), "-o", str(out), *FRAMES)
+    assert r.returncode == 0, r.stderr
+    assert sorted(outputs(out)) == ["cross_chest.ruina.h5", "in/b/c/ellipse.ruina.h5", "in/box_lift.ruina.h5"]
+    # bad input is one line naming the file (and line), exit 2, nothing written
+    man.write_text("in/box_lift.bvh\nin/nothere.bvh\n")
+    r = run("compile", str(man), "-o", str(tmp_path / "o2"))
+    assert r.returncode == 2 and "clips.txt:2" in r.stderr and "nothere.bvh" in r.stderr
+    assert len(r.stderr.strip().splitlines()) == 1 and not (tmp_path / "o2").exists()
+    r = run("compile", str(src), "-o", str(tmp_path / "o3"), "--shard", "3/3")
+    assert r.returncode == 2 and "--shard" in r.stderr
+    r = run("compile", str(src), "-o", str(tmp_path / "o3"), "--units", "parsec")
+    assert r.returncode == 2 and "--units" in r.stderr
+    (tmp_path / "a").mkdir()
+    (tmp_path / "b").mkdir()
+    shutil.copy(MOCAP / "ellipse.bvh", tmp_path / "a")
+    shutil.copy(MOCAP / "ellipse.bvh", tmp_path / "b")
+    r = run("compile", str(tmp_path / "a"), str(tmp_path / "b"), "-o", str(tmp_path / "o4"))
+    assert r.returncode == 2 and "one output" in r.stderr
+
+
+@pytest.mark.slow
+def test_dask_executor_on_a_local_cluster(tmp_path):
+    pytest.importorskip("distributed", reason="the dask extra is not installed (pip install 'motionc[dask]')")
+    src = make_corpus(tmp_path)
+    local, dask = tmp_path / "local", tmp_path / "dask"
+    assert run("compile", str(src), "-o", str(local), "--jobs", "1", *FRAMES).returncode == 1
+    r = run("compile", str(src), "-o", str(dask), "--executor", "dask", "--jobs", "2", *FRAMES)
+    assert r.returncode == 1, r.stderr
+    assert "Dask" in r.stderr and len([ln for ln in r.stderr.splitlines() if "failed:" in ln]) == 1
+    assert outputs(dask) == outputs(local)  # byte-identical whatever the executor
+    assert [r["status"] for r in summary(dask)] == [r["status"] for r in summary(local)]
+
+
+def _wait_for_outputs(d: Path, n: int, proc: subprocess.Popen, timeout: float = 240) -> None:
+    t0 = time.monotonic()
+    while len(list(d.rglob("*.h5"))) < n:
+        assert proc.poll() is None, "the run ended before it could be interrupted"
+        assert time.monotonic() - t0 < timeout
+        time.sleep(0.05)
+
+
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGKILL])
+def test_interrupted_run_leaves_complete_files_and_resumes(tmp_path, sig):
+    src = tmp_path / "in"
+    src.mkdir()
+    for i in range(8):  # enough clips that the run is still going after the first output
+        shutil.copy(MOCAP / "cross_chest.bvh", src / f"clip{i}.bvh")
+    out = tmp_path / "out"
+    args = [sys.executable, "-m", "motionc.cli", "compile", str(src), "-o", str(out), "--jobs", "2",
+            "--frames", "1:200"]
+    p = subprocess.Popen(args, cwd=ROOT, env=os.environ.copy(), stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                         text=True, start_new_session=True)
+    _wait_for_outputs(out, 1, p)
+    os.killpg(p.pid, sig) if sig == signal.SIGKILL else p.send_signal(sig)
+    _, err = p.communicate(timeout=120)
+    time.sleep(0.5)
+    if sig == signal.SIGINT:
+        assert p.returncode == 130 and "interrupted" in err and "Traceback" not in err
+    done = sorted(out.rglob("*.h5"))
+    assert 1 <= len(done) < 8
+    for f in done:  # every file under its final name is complete
+        with h5py.File(f) as h:
+            assert h["q"].shape[0] > 0 and "summary" in h
+    if sig == signal.SIGINT:
+        assert not [x for x in out.rglob("*") if x.name.endswith(".tmp")]
+    r = run("compile", str(src), "-o", str(out), "--jobs", "2", "--frames", "1:200")
+    assert r.returncode == 0, r.stderr
+    assert f"{len(done)} already compiled, {8 - len(done)} to compile" in r.stderr
+    assert len(list(out.rglob("*.h5"))) == 8 and not [x for x in out.rglob("*") if x.name.endswith(".tmp")]
+    assert [r["status"] for r in summary(out)].count("compiled") == 8 - len(done)
+
+
+def test_version_does_not_load_numpy():
+    code = ("import sys; sys.argv = ['motionc', '--version']\nfrom motionc.cli import main\ntry:\n    main()\n"
+            "except SystemExit:\n    pass\nprint(sorted(m for m in ('numpy', 'h5py', 'casadi', 'pinocchio') "
+            "if m in sys.modules), file=sys.stderr)")
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT)
+    assert r.stderr.strip().splitlines()[-1] == "[]", r.stderr
