@@ -133,28 +133,27 @@ def select_shard(jobs: list[Job], k: int, n: int) -> list[Job]:
 # -- the per-clip task (runs in workers) -------------------------------------------------------------
 
 class Session:
-    """One per process: the robot, solver options, workspace and compiled step, loaded once."""
+    """One per process: the robot, solver options and a `compiler.Compiler` (workspace, compiled step,
+    wrist-only stepper), loaded once and shared by every clip the process compiles."""
 
     def __init__(self, cfg: CorpusConfig):
         from motionc.cli import _solver_options
+        from motionc.compiler import Compiler
         from motionc.robot import load_robot
-        from motionc.solver.backends import stepper
 
         self.cfg = cfg
         self.robot = load_robot(cfg.robot)
         s = cfg.solver
         self.options = _solver_options(self.robot, s.get("solver"), s.get("qpsol"), s.get("avoid"), s.get("scene"))
-        from motionc.retarget import robot_workspace
-
-        robot_workspace(self.robot)  # cached on disk: computed once here, not per clip
-        self.stepper = stepper(self.robot, self.options, cfg.backend)  # builds the C step once
+        self.compiler = Compiler(self.robot, self.options, cfg.backend)
+        self.compiler.workspace, self.compiler.stepper  # noqa: B018 - built now, before the clips
 
     def compile(self, job: Job) -> dict:
-        from motionc.compiler import compile_clip, to_trajectory
+        from motionc.compiler import to_trajectory
         from motionc.export.trajectory import write_trajectory
 
-        c = compile_clip(job.clip, self.robot, self.options, frames=self.cfg.frames, units=self.cfg.units,
-                         joint_map=self.cfg.joint_map, backend=self.cfg.backend, smoothing=self.cfg.smoothing)
+        c = self.compiler.compile(job.clip, frames=self.cfg.frames, units=self.cfg.units,
+                                  joint_map=self.cfg.joint_map, smoothing=self.cfg.smoothing)
         job.output.parent.mkdir(parents=True, exist_ok=True)
         write_trajectory(job.output, to_trajectory(c))
         return dict(c.summary)

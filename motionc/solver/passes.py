@@ -54,6 +54,36 @@ def wrist_errors(err: dict) -> tuple[np.ndarray, np.ndarray]:
     return (np.stack([err[f"{s}_wrist_pos"] for s in SIDES]), np.stack([err[f"{s}_wrist_rot"] for s in SIDES]))
 
 
+REJOIN_TOL = 1e-9  # rad: a trial this close to the current solution at a frame has rejoined it
+
+
+def _until_rejoined(st: InterpretedStepper, q_from: np.ndarray, targets: RobotTargets, elbow: dict, trial: dict,
+                    a: int, hi: int, Q: np.ndarray, frame_time: float, block: int):
+    """Track frames a.. from `q_from` with the elbow targets `trial` on a..hi-1 and `elbow` after,
+    only until the solution rejoins the current one `Q` (every joint within REJOIN_TOL), in blocks of
+    `block` frames after hi: the cost of a trial is its window, not the rest of the clip.
+    Returns (Q, failed, slack) of frames a..j-1, and j (the frame where it rejoined, or N)."""
+    N = len(Q)
+    parts, fails, slacks = [], [], []
+    lo, stop, q = a, hi, q_from
+    while True:
+        el = {s: trial[s][lo - a:stop - a] if lo < hi else elbow[s][lo:stop] for s in SIDES}
+        T = replace(frames(targets, slice(lo, stop)), elbow_tracked=el).packed()
+        Qb = st.run(q, T, frame_time)
+        fb, sb = st.last_failed.copy(), st.last_slack.copy()
+        if lo >= hi:  # past the eased frames: has it rejoined?
+            same = np.flatnonzero(np.abs(Qb - Q[lo:stop]).max(axis=1) <= REJOIN_TOL)
+            if same.size:
+                m = int(same[0])
+                parts.append(Qb[:m]), fails.append(fb[:m]), slacks.append(sb[:m])
+                return np.concatenate(parts), np.concatenate(fails), np.concatenate(slacks), lo + m
+        parts.append(Qb), fails.append(fb), slacks.append(sb)
+        if stop >= N:
+            return np.concatenate(parts), np.concatenate(fails), np.concatenate(slacks), N
+        lo, stop, q = stop, min(N, stop + block), Qb[-1]
+        block *= 2  # a trial that takes long to rejoin costs O(its length), not O(length / block) calls
+
+
 def frames(t: RobotTargets, sl: slice) -> RobotTargets:
     """The targets of frames `sl`."""
     def cut(d):
@@ -140,29 +170,30 @@ def wrist_first(st: InterpretedStepper, wrist_only: Callable[[], InterpretedStep
             k1 += 1 + int(np.argmax(any_worse[k1 + 1:min(N, k1 + 1 + lead)]))
         for r in range(3):
             L = lead * 2**r
-            a = max(0, k0 - 2 * L)
-            base_cost = float(np.sum(ep[:, a:] + w_rot * er[:, a:]))
-            mask = np.zeros((2, N), dtype=bool)
-            mask[:, k0:k1 + 1] = worse[:, k0:k1 + 1]
-            trial = {}
-            changed_any = np.zeros(N, dtype=bool)
+            # the easing changes frames a..hi-1 only (lead L and cosine ramps of L around the stretch)
+            a, hi = max(0, k0 - 2 * L), min(N, k1 + 3 + L)
+            mask = worse[:, a:hi].copy()
+            mask[:, :k0 - a] = False
+            mask[:, k1 + 1 - a:] = False
+            trial, changed_any = {}, np.zeros(hi - a, dtype=bool)
             for i, s in enumerate(SIDES):
-                trial[s], changed = ease_elbow_targets(elbow[s], ach_qp[f"{s}_elbow_pos"], mask[i], L, L)
+                trial[s], changed = ease_elbow_targets(elbow[s][a:hi], ach_qp[f"{s}_elbow_pos"][a:hi], mask[i], L, L)
                 changed_any |= changed
-            new = replace(targets, elbow_tracked=trial)
             q_from = Q[a - 1] if a else sol.q_start
-            Qn = Q.copy()
-            Qn[a:] = st.run(q_from, new.packed()[a:], frame_time)
-            e_new = tracking_errors(achieved_poses(st, Qn[a:]), frames(new, slice(a, N)))
-            ep_n, er_n = wrist_errors(e_new)
+            Qn, fn, sn, j = _until_rejoined(st, q_from, targets, elbow, trial, a, hi, Q, frame_time,
+                                            block=max(32, lead))
+            ep_n, er_n = wrist_errors(tracking_errors(achieved_poses(st, Qn), frames(targets, slice(a, j))))
+            # frames from j on are the current solution's (the trial rejoined it there): compare a..j-1
+            base_cost = float(np.sum(ep[:, a:j] + w_rot * er[:, a:j]))
             cost = float(np.sum(ep_n + w_rot * er_n))
             if cost < base_cost - 1e-12:
-                elbow, Q = trial, Qn
-                failed[a:], slack[a:] = st.last_failed, st.last_slack
-                ep[:, a:], er[:, a:] = ep_n, er_n
-                eased |= changed_any
-                worse = (ep > ep_qp + p.tol_pos) | (er > er_qp + p.tol_rot)
-                any_worse = worse.any(axis=0)
+                for s in SIDES:
+                    elbow[s][a:hi] = trial[s]
+                Q[a:j], failed[a:j], slack[a:j] = Qn, fn, sn
+                ep[:, a:j], er[:, a:j] = ep_n, er_n
+                eased[a:hi] |= changed_any
+                worse[:, a:j] = (ep[:, a:j] > ep_qp[:, a:j] + p.tol_pos) | (er[:, a:j] > er_qp[:, a:j] + p.tol_rot)
+                any_worse[a:j] = worse[:, a:j].any(axis=0)
                 break
         k = k1 + 1
     if not eased.any():
