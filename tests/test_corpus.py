@@ -206,3 +206,23 @@ def test_version_does_not_load_numpy():
             "if m in sys.modules), file=sys.stderr)")
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT)
     assert r.stderr.strip().splitlines()[-1] == "[]", r.stderr
+
+
+def test_joint_poses_in_chunks_equal_whole_clip_fk(monkeypatch):
+    """Long clips: FK of only the joints the keypoints need, in frame chunks, gives the poses FK of the
+    whole clip gives (C and numpy paths; root position channels decided on the clip's first frame)."""
+    import numpy as np
+
+    from motionc.sources import bvh
+
+    clip = bvh.read_bvh(MOCAP / "box_lift.bvh")
+    joints = [3, 0, 7, len(clip.skeleton.names) - 1]
+    monkeypatch.setattr(bvh, "FK_CHUNK", 7)  # many chunks, the last one short
+    for use_c in (True, False):
+        whole = bvh.forward_kinematics(clip, 0.01, joints, use_c=use_c)
+        if not use_c:
+            monkeypatch.setattr(bvh, "_c_fk", lambda: None)
+        part = bvh.joint_poses(clip, 0.01, joints)
+        assert part.R_joint.shape == (4, clip.n_frames, 3, 3)
+        np.testing.assert_array_equal(part.R_joint, whole.R_joint[joints])
+        np.testing.assert_array_equal(part.p_joint, whole.p_joint[joints])

@@ -33,6 +33,7 @@ _AXES = {"X": 0, "Y": 1, "Z": 2}
 _CHANNELS = {f"{a}{kind}" for a in "XYZ" for kind in ("position", "rotation")}
 MAX_FRAMES = 10_000_000
 MAX_JOINTS = 10_000
+_TOKEN = re.compile(r"\S+")
 
 
 @dataclass(frozen=True)
@@ -237,10 +238,9 @@ def read_bvh(path: str | Path) -> Clip:
         raise MotioncError("HIERARCHY has no ROOT", path, motion_ln + 1)
 
     # MOTION header: "Frames: N" and "Frame Time: t", tolerant of spacing.
-    tail = text[mm.end():]
-    hdr = []
-    for t in re.finditer(r"\S+", tail):
-        hdr.append((t.group(), motion_ln + 1 + tail.count("\n", 0, t.start()), t.end()))
+    hdr = []  # (token, line, end offset in text); the motion body is never copied out of `text`
+    for t in _TOKEN.finditer(text, mm.end()):
+        hdr.append((t.group(), motion_ln + 1 + text.count("\n", mm.end(), t.start()), t.end()))
         if len(hdr) == 5:
             break
     if len(hdr) < 2 or hdr[0][0].upper() != "FRAMES:":
@@ -257,14 +257,14 @@ def read_bvh(path: str | Path) -> Clip:
     if n_frames < 0 or n_frames > MAX_FRAMES:
         raise MotioncError(f"frame count {n_frames} out of range", path, hdr[1][1])
     data_ln = hdr[4][1]  # 1-based line of the Frame Time value; the numbers follow it
-    body = tail[hdr[4][2]:]
+    off = hdr[4][2]  # the motion body is text[off:]
     n_ch = sum(len(c) for c in channels)
     expected = n_frames * n_ch
-    if expected > (len(body) + 1) // 2:  # every number takes at least 2 characters with its separator
-        _motion_error(path, body, data_ln, n_frames, n_ch)  # truncated: raises before allocating
-    motion = _fast_numbers(body, expected, raw if text_is_raw else None)
+    if expected > (len(text) - off + 1) // 2:  # every number takes at least 2 characters with its separator
+        _motion_error(path, text[off:], data_ln, n_frames, n_ch)  # truncated: raises before allocating
+    motion = _fast_numbers(text, off, expected, raw if text_is_raw else None)
     if motion is None or motion.size != expected or not np.all(np.isfinite(motion)):
-        _motion_error(path, body, data_ln, n_frames, n_ch)  # raises with file and line
+        _motion_error(path, text[off:], data_ln, n_frames, n_ch)  # raises with file and line
     motion = motion.reshape(n_frames, n_ch)
 
     starts = np.cumsum([0] + [len(c) for c in channels])[:-1]
@@ -290,7 +290,7 @@ def _c_parser():
 
             lib = ctypes.CDLL(str(build_helper("motionc_parse")))
             f = lib.motionc_parse_doubles
-            f.argtypes = [ctypes.c_char_p, ctypes.c_long, ctypes.c_void_p, ctypes.c_long]
+            f.argtypes = [ctypes.c_void_p, ctypes.c_long, ctypes.c_void_p, ctypes.c_long]
             f.restype = ctypes.c_long
             _PARSER = f
         except Exception:  # no compiler, or a build failure: fall back to numpy
@@ -298,24 +298,29 @@ def _c_parser():
     return _PARSER or None
 
 
-def _fast_numbers(body: str, expected: int, raw: bytes | None = None) -> np.ndarray | None:
-    """All whitespace-separated numbers of the motion section; None if any token is not a number or
-    the count is not `expected` (the slow path then finds the fault and reports its line)."""
+def _fast_numbers(text: str, off: int, expected: int, raw: bytes | None = None) -> np.ndarray | None:
+    """All whitespace-separated numbers of the motion section text[off:]; None if any token is not a
+    number or the count is not `expected` (the slow path then finds the fault and reports its line).
+    With `raw` (the file's bytes, when they equal the text) the C parser reads them in place."""
     import warnings
 
-    if not body.strip():
+    if _TOKEN.search(text, off) is None:
         return np.empty(0)
     parse = _c_parser()
     if parse is not None:
+        import ctypes
+
         # the body is the end of the file: parse the file's own bytes when they are plain ASCII
-        data = raw[len(raw) - len(body):] if raw is not None else body.encode("ascii", errors="replace")
+        data = raw if raw is not None else text[off:].encode("ascii", errors="replace")
+        start = off if raw is not None else 0
         out = np.empty(expected)
-        n = parse(data, len(data), out.ctypes.data, expected)
+        n = parse(ctypes.cast(ctypes.c_char_p(data), ctypes.c_void_p).value + start, len(data) - start,
+                  out.ctypes.data, expected)
         return out if n == expected else None
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         try:
-            return np.fromstring(body, dtype=np.float64, sep=" ")
+            return np.fromstring(text[off:], dtype=np.float64, sep=" ")
         except (ValueError, DeprecationWarning):
             return None
 
@@ -377,19 +382,23 @@ def _absolute(sk: Skeleton, m: np.ndarray, j: int, scale: float) -> bool:
     return bool(np.linalg.norm(pos - sk.offsets[j] * scale) < np.linalg.norm(pos))
 
 
-def forward_kinematics(clip: Clip, scale: float = 1.0, joints=None, use_c: bool = True) -> GlobalPoses:
+def forward_kinematics(clip: Clip, scale: float = 1.0, joints=None, use_c: bool = True,
+                       absolute: list[bool] | None = None) -> GlobalPoses:
     """World rotation and position (metres) of every joint on every frame.
 
     `joints` (indices) restricts the work to those joints and their ancestors; the others are left
     as NaN. Rotation channels compose in the listed order; position channels: see the module
     docstring. Runs in C (runtime/motionc_fk.c) when a compiler is available, else in numpy,
-    vectorised over frames; both give the same result (a test checks it)."""
+    vectorised over frames; both give the same result (a test checks it). `absolute`: per joint,
+    whether its position channels replace the OFFSET [default: decided on this clip's first frame]."""
     sk, m = clip.skeleton, clip.motion
     F, J = m.shape[0], len(sk.names)
     need = _needed(sk.parents, range(J) if joints is None else joints)
+    if absolute is None:
+        absolute = [_absolute(sk, m, j, scale) for j in range(J)]
     fk = _c_fk() if use_c else None
     if fk is None or F == 0:
-        return _forward_kinematics_numpy(clip, scale, need)
+        return _forward_kinematics_numpy(clip, scale, need, absolute)
     R = np.empty((J, F, 3, 3))
     p = np.empty((J, F, 3))
     R[~need] = np.nan
@@ -397,10 +406,30 @@ def forward_kinematics(clip: Clip, scale: float = 1.0, joints=None, use_c: bool 
     chans = [c for ch in sk.channels for c in ch]
     i32 = lambda a: np.ascontiguousarray(a, dtype=np.int32)  # noqa: E731
     args = [i32(sk.parents), np.ascontiguousarray(sk.offsets * scale), i32(need),
-            i32([_absolute(sk, m, j, scale) for j in range(J)]),
+            i32(absolute),
             i32(np.r_[sk.channel_start, len(chans)]), i32([c.endswith("rotation") for c in chans]),
             i32([_AXES[c[0]] for c in chans]), np.ascontiguousarray(m, dtype=np.float64)]
     fk(J, F, m.shape[1], *[a.ctypes.data for a in args], scale, R.ctypes.data, p.ctypes.data)
+    return GlobalPoses(R_joint=R, p_joint=p)
+
+
+FK_CHUNK = 8192  # frames per chunk in `joint_poses`
+
+
+def joint_poses(clip: Clip, scale: float, joints) -> GlobalPoses:
+    """World poses of `joints` only (indices): a GlobalPoses whose row i is joints[i] (not the joint
+    index). Frames are processed in chunks of FK_CHUNK, so the ancestors' poses and every other joint
+    never take memory proportional to the clip: O(len(joints) x frames) instead of O(J x frames)."""
+    sk, m = clip.skeleton, clip.motion
+    F, joints = m.shape[0], [int(j) for j in joints]
+    R = np.empty((len(joints), F, 3, 3))
+    p = np.empty((len(joints), F, 3))
+    absolute = [_absolute(sk, m, j, scale) for j in range(len(sk.names))]  # from the clip's first frame
+    for a in range(0, F, FK_CHUNK):
+        g = forward_kinematics(Clip(clip.path, clip.sha256, sk, m[a:a + FK_CHUNK], clip.frame_time, clip.motion_line),
+                               scale, joints, absolute=absolute)
+        R[:, a:a + FK_CHUNK] = g.R_joint[joints]
+        p[:, a:a + FK_CHUNK] = g.p_joint[joints]
     return GlobalPoses(R_joint=R, p_joint=p)
 
 
@@ -425,7 +454,7 @@ def _c_fk():
     return _FK or None
 
 
-def _forward_kinematics_numpy(clip: Clip, scale: float, need: np.ndarray) -> GlobalPoses:
+def _forward_kinematics_numpy(clip: Clip, scale: float, need: np.ndarray, absolute: list[bool]) -> GlobalPoses:
     """numpy FK, vectorised over frames (a Python loop over joints only)."""
     sk, m = clip.skeleton, clip.motion
     F, J = m.shape[0], len(sk.names)
@@ -445,7 +474,7 @@ def _forward_kinematics_numpy(clip: Clip, scale: float, need: np.ndarray) -> Glo
                 pos = np.zeros((F, 3))
                 for col, ax in pos_cols:
                     pos[:, ax] = m[:, col] * scale
-                t = pos if _absolute(sk, m, j, scale) else off + pos
+                t = pos if absolute[j] else off + pos
             for k, c in enumerate(chans):
                 if c.endswith("rotation"):
                     Rk = axis_rotation(_AXES[c[0]], np.deg2rad(m[:, c0 + k]))

@@ -28,7 +28,7 @@ from pathlib import Path
 import numpy as np
 
 from motionc.errors import MotioncError
-from motionc.sources.bvh import Clip, forward_kinematics, rest_positions
+from motionc.sources.bvh import Clip, forward_kinematics, joint_poses, rest_positions
 
 SKELETON_DIR = Path(str(files("motionc.sources").joinpath("skeletons")))  # package data
 SIDES = ("left", "right")
@@ -300,9 +300,11 @@ def operator_keypoints(clip: Clip, jmap: JointMap, scale: float, drop_rest_frame
         nat = (R_n, X_n, (A_pel if R_n is None else R_n[J["pelvis"]] @ A_pel)[:, 0])
     hand_axes = {s: _hand_axes(clip, J, s, ref, nat, notes) for s in SIDES}
     sub = clip if frames is None else replace(clip, motion=clip.motion[frames])
-    g = forward_kinematics(sub, scale, joints=list(J.values()))
-    R_wp = g.R_joint[J["pelvis"]] @ A_pel  # (F, 3, 3) world <- pelvis
-    p_wp = g.p_joint[J["pelvis"]]
+    uniq = list(dict.fromkeys(J.values()))
+    g = joint_poses(sub, scale, uniq)  # only these joints' poses are kept, computed in frame chunks
+    Jg = {role: uniq.index(v) for role, v in J.items()}  # role -> row of g
+    R_wp = g.R_joint[Jg["pelvis"]] @ A_pel  # (F, 3, 3) world <- pelvis
+    p_wp = g.p_joint[Jg["pelvis"]]
 
     def to_root(p_world: np.ndarray) -> np.ndarray:
         return np.einsum("fba,fb->fa", R_wp, p_world - p_wp)
@@ -310,11 +312,11 @@ def operator_keypoints(clip: Clip, jmap: JointMap, scale: float, drop_rest_frame
     wrist_pos, wrist_rot, elbow_pos, shoulder_pos, upper, fore = {}, {}, {}, {}, {}, {}
     rest = rest_positions(clip.skeleton, scale)
     for s in SIDES:
-        R_wh = g.R_joint[J[f"{s}_hand"]] @ hand_axes[s]
+        R_wh = g.R_joint[Jg[f"{s}_hand"]] @ hand_axes[s]
         wrist_rot[s] = np.einsum("fba,fbc->fac", R_wp, R_wh)
-        wrist_pos[s] = to_root(g.p_joint[J[f"{s}_wrist"]])
-        elbow_pos[s] = to_root(g.p_joint[J[f"{s}_elbow"]])
-        shoulder_pos[s] = to_root(g.p_joint[J[f"{s}_shoulder"]])
+        wrist_pos[s] = to_root(g.p_joint[Jg[f"{s}_wrist"]])
+        elbow_pos[s] = to_root(g.p_joint[Jg[f"{s}_elbow"]])
+        shoulder_pos[s] = to_root(g.p_joint[Jg[f"{s}_shoulder"]])
         upper[s] = float(np.linalg.norm(rest[J[f"{s}_elbow"]] - rest[J[f"{s}_shoulder"]]))
         fore[s] = float(np.linalg.norm(rest[J[f"{s}_wrist"]] - rest[J[f"{s}_elbow"]]))
         if upper[s] < 1e-6 or fore[s] < 1e-6:
