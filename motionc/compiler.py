@@ -22,7 +22,7 @@ from motionc.export.trajectory import FORMAT, FORMAT_VERSION, Trajectory
 from motionc.metrics import summarise
 from motionc.retarget import RobotTargets, retarget, robot_workspace
 from motionc.robot import Robot
-from motionc.smooth import Smoothed, fd_derivatives, smooth
+from motionc.smooth import Smoothed, peak_ratios, smooth
 from motionc.solver import passes
 from motionc.solver.backends import InterpretedStepper, stepper
 from motionc.solver.options import SolverOptions
@@ -191,15 +191,12 @@ class Compiler:
             sm = smooth(kp.time, sol.q, robot.limits, **opts_s)
             timings["smooth_s"] = time.perf_counter() - t_s
             timings["total_s"] += timings["smooth_s"]
-            v, a, j = fd_derivatives(sm.q, 1.0 / sm.rate)
-            lim = robot.limits
+            pv, pa, pj = peak_ratios(sm.q, 1.0 / sm.rate, robot.limits)
             summ.update({
                 "control_rate": sm.rate, "limits_policy": sm.policy, "duration_s": float(sm.time[-1]),
                 "time_added_s": sm.time_added, "max_deviation_rad": sm.max_deviation,
                 "ruckig_fraction": sm.ruckig_fraction,
-                "peak_velocity_ratio": float((np.abs(v) / lim.velocity).max()) if len(v) else 0.0,
-                "peak_acceleration_ratio": float((np.abs(a) / lim.acceleration).max()) if len(a) else 0.0,
-                "peak_jerk_ratio": float((np.abs(j) / lim.jerk).max()) if len(j) else 0.0,
+                "peak_velocity_ratio": pv, "peak_acceleration_ratio": pa, "peak_jerk_ratio": pj,
             })
         summ["total_time_s"] = timings["total_s"]
         return Compiled(clip, robot, options, jmap, scale, unit_name, kp, targets, sol, ach, err, summ, notes,

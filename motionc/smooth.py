@@ -56,29 +56,26 @@ class Quintic:
         for i in range(0, M, CHUNK):
             t = tq[i:i + CHUNK]
             k = np.clip(np.searchsorted(self.t, t, side="right") - 1, 0, len(self.t) - 2)
-            for o, d in zip(out, _horner(self.c[k], (t - self.t[k])[:, None], orders), strict=True):
-                o[i:i + CHUNK] = d
+            d = np.matmul(_basis(t - self.t[k], orders), self.c[k])  # (m, orders, n)
+            for j, o in enumerate(out):
+                o[i:i + CHUNK] = d[:, j]
         return out
 
 
 CHUNK = 1 << 15  # samples (or segments) per chunk in the vectorised evaluations
 
 
-def _horner(c: np.ndarray, s: np.ndarray, orders) -> list[np.ndarray]:
-    """Derivatives `orders` of quintics with coefficients c (..., 6, n) at offsets s (broadcasting
-    against c[..., 0, :]): a list of arrays of that broadcast shape."""
-    c0, c1, c2, c3, c4, c5 = (c[..., p, :] for p in range(6))
-    res = []
-    for order in orders:
-        if order == 0:
-            res.append(((((c5 * s + c4) * s + c3) * s + c2) * s + c1) * s + c0)
-        elif order == 1:
-            res.append((((5 * c5 * s + 4 * c4) * s + 3 * c3) * s + 2 * c2) * s + c1)
-        elif order == 2:
-            res.append(((20 * c5 * s + 12 * c4) * s + 6 * c3) * s + 2 * c2)
-        else:
-            res.append((60 * c5 * s + 24 * c4) * s + 6 * c3)
-    return res
+_DERIV = np.array([[1, 1, 1, 1, 1, 1], [0, 1, 2, 3, 4, 5], [0, 0, 2, 6, 12, 20], [0, 0, 0, 6, 24, 60]], dtype=float)
+
+
+def _basis(s: np.ndarray, orders) -> np.ndarray:
+    """Rows that give derivatives `orders` of a quintic from its coefficients: (..., len(orders), 6),
+    row o, column p = p! / (p - o)! s^(p - o) (0 for p < o)."""
+    pw = np.asarray(s, dtype=float)[..., None] ** np.arange(6.0)  # (..., 6): s^0 .. s^5
+    out = np.zeros(pw.shape[:-1] + (len(orders), 6))
+    for j, o in enumerate(orders):
+        out[..., j, o:] = _DERIV[o, o:] * pw[..., :6 - o]
+    return out
 
 
 def savgol(q: np.ndarray, dt: float, window: float, rest_ends: bool
@@ -146,13 +143,17 @@ def _segment_ratio(Q: Quintic, lim: JointLimits, samples: int = 12, jerk: bool =
     checks = [(1, lim.velocity, 1.0), (2, lim.acceleration, 0.5)] + ([(3, lim.jerk, 1.0 / 3.0)] if jerk else [])
     orders = tuple(o for o, _, _ in checks)
     r = np.zeros(K)
+    # on the unit interval (s = T u) segment k's coefficients are c_p T^p, and d^o/dt^o = T^-o d^o/du^o:
+    # one fixed (samples x orders, 6) basis for every segment
+    B = _basis(u, orders).reshape(samples * len(orders), 6)
     step = max(1, CHUNK // samples)
     for a in range(0, K, step):
         b = min(K, a + step)
-        s = np.minimum(T[a:b, None] * u[None, :], T[a:b, None] - 1e-12)[:, :, None]  # (k, S, 1)
-        ds = _horner(Q.c[a:b, None, :, :], s, orders)  # each (k, S, n)
-        for d, (_, lim_k, power) in zip(ds, checks, strict=True):
-            r[a:b] = np.maximum(r[a:b], (np.abs(d).max(axis=1) / lim_k).max(axis=1) ** power)
+        Tk = T[a:b]
+        cu = Q.c[a:b] * (Tk[:, None] ** np.arange(6.0))[:, :, None]  # (k, 6, n)
+        d = np.abs(np.matmul(B, cu)).reshape(b - a, samples, len(orders), -1).max(axis=1)  # (k, orders, n)
+        for j, (o, lim_k, power) in enumerate(checks):
+            r[a:b] = np.maximum(r[a:b], (d[:, j] / (lim_k * Tk[:, None] ** o)).max(axis=1) ** power)
     return r
 
 
@@ -176,6 +177,18 @@ def fd_derivatives(q: np.ndarray, dt: float):
     a = np.diff(q, n=2, axis=0) / dt**2
     j = np.diff(q, n=3, axis=0) / dt**3
     return v, a, j
+
+
+def peak_ratios(q: np.ndarray, dt: float, lim: JointLimits) -> tuple[float, float, float]:
+    """Largest |velocity|, |acceleration| and |jerk| over their limits, from finite differences of the
+    samples q (M, n) at spacing dt (as `fd_derivatives`), in chunks: memory O(chunk), not O(M)."""
+    peaks = [0.0, 0.0, 0.0]
+    for i in range(0, max(len(q) - 1, 0), CHUNK):
+        v, a, j = fd_derivatives(q[i:i + CHUNK + 3], dt)  # overlapping by 3: every difference is seen
+        for k, (d, lk) in enumerate(((v, lim.velocity), (a, lim.acceleration), (j, lim.jerk))):
+            if len(d):
+                peaks[k] = max(peaks[k], float((np.abs(d) / lk).max()))
+    return peaks[0], peaks[1], peaks[2]
 
 
 def _feasible_target(v, acc, lim: JointLimits):
@@ -215,7 +228,9 @@ def _follow(Q: Quintic, ts: np.ndarray, lim: JointLimits, rest_end: bool, margin
     t_state = Q.t[0]
     on_ref = not changed
     planned = 0
-    inside = np.all((P >= lim.lower + margin) & (P <= lim.upper - margin), axis=1)
+    lo_m, hi_m = lim.lower + margin, lim.upper - margin
+    inside = np.concatenate([np.all((P[i:i + CHUNK] >= lo_m) & (P[i:i + CHUNK] <= hi_m), axis=1)
+                             for i in range(0, len(P), CHUNK)] or [np.zeros(0, bool)])
     # segments the reference covers as it is (on it, within the limits): skipped in runs, not one by one
     n_out = np.concatenate([[0], np.cumsum(~inside)])
     copy_ok = ok & (n_out[bounds[1:]] == n_out[bounds[:-1]])
@@ -318,12 +333,13 @@ def smooth(t_ik: np.ndarray, q_ik: np.ndarray, lim: JointLimits, rate: float, po
     ts = np.arange(M) * dt
     margin = np.full(len(lim.lower), 0.002)
     for _ in range(4):
+        q = qd = qdd = None  # a retry's arrays replace the last ones (memory: one set at a time)
         q, qd, qdd, planned = _follow(Q, ts, lim, rest_ends, margin)
-        over = np.maximum(lim.lower - q, q - lim.upper).max(axis=0)
+        over = np.maximum(lim.lower - q.min(axis=0), q.max(axis=0) - lim.upper)
         if np.all(over <= 1e-9):
             break
         margin = np.where(over > 1e-9, 4 * (margin + over), margin)  # joints that overshot: a wider margin
-    over = float(np.maximum(lim.lower - q, q - lim.upper).max())
+    over = float(np.maximum(lim.lower - q.min(axis=0), q.max(axis=0) - lim.upper).max())
     if over > 1e-9:
         raise MotioncError(f"smoothed trajectory leaves the joint position limits by {over:.3g} rad")
     time = np.arange(q.shape[0]) * dt

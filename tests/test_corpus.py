@@ -226,3 +226,16 @@ def test_joint_poses_in_chunks_equal_whole_clip_fk(monkeypatch):
         assert part.R_joint.shape == (4, clip.n_frames, 3, 3)
         np.testing.assert_array_equal(part.R_joint, whole.R_joint[joints])
         np.testing.assert_array_equal(part.p_joint, whole.p_joint[joints])
+
+
+def test_peak_ratios_in_chunks_equal_whole_array(monkeypatch, ruina):
+    import numpy as np
+
+    from motionc import smooth
+
+    q = np.cumsum(np.random.default_rng(1).normal(size=(1000, ruina.nq)), axis=0) * 1e-3
+    lim = ruina.limits
+    v, a, j = smooth.fd_derivatives(q, 0.002)
+    whole = tuple(float((np.abs(d) / k).max()) for d, k in ((v, lim.velocity), (a, lim.acceleration), (j, lim.jerk)))
+    monkeypatch.setattr(smooth, "CHUNK", 37)  # chunk edges everywhere
+    assert smooth.peak_ratios(q, 0.002, lim) == whole

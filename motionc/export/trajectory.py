@@ -49,7 +49,7 @@ def _attr(v):
 
 # Per-frame and per-sample datasets are chunked and compressed losslessly (byte shuffle + a filter
 # h5py always ships; docs/corpus.md has the size/speed measurements); small ones stay contiguous.
-COMPRESSION = os.environ.get("MOTIONC_H5_COMPRESSION", "gzip")  # gzip | lzf | none
+COMPRESSION = os.environ.get("MOTIONC_H5_COMPRESSION", "lzf")  # lzf | gzip | none
 GZIP_LEVEL = 1
 CHUNK_BYTES = 1 << 18  # ~256 kB of rows per chunk
 MIN_COMPRESSED = 4096  # bytes: smaller datasets are stored as they are
