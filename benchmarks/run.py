@@ -198,6 +198,9 @@ def main() -> int:
 
     res["compare"] = [compare_clip(robot, clip, repeats=3) for clip in clips]
     res["compare_charts"] = [p.name for p in charts(res["compare"], out)]
+    import corpus as corpus_bench  # issue 17: corpus runs, long clips, start-up (subprocesses on every core)
+
+    res["corpus"] = corpus_bench.main()
     (out / "bench.json").write_text(json.dumps(res, indent=2))
 
     m = res["machine"]
@@ -235,6 +238,7 @@ def main() -> int:
     print(markdown(res["compare"]))
     print("\nIssue 6's acceptance, from the table above (elbow: HQP under half of QP's):\n")
     print(criteria(res["compare"]))
+    print("\n" + corpus_bench.markdown(res["corpus"]))
     print(f"\nwritten: {out / 'bench.json'} and charts {', '.join(res['compare_charts'])}")
     return 0
 
