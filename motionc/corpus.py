@@ -145,8 +145,12 @@ class Session:
         self.robot = load_robot(cfg.robot)
         s = cfg.solver
         self.options = _solver_options(self.robot, s.get("solver"), s.get("qpsol"), s.get("avoid"), s.get("scene"))
-        self.compiler = Compiler(self.robot, self.options, cfg.backend)
-        self.compiler.workspace, self.compiler.stepper  # noqa: B018 - built now, before the clips
+        self.compiler = Compiler(self.robot, self.options, cfg.backend)  # builds what it needs on first use
+
+    def prepare(self) -> Session:
+        """Build the workspace and the compiled step now (before forking workers that share them)."""
+        self.compiler.workspace, self.compiler.stepper  # noqa: B018
+        return self
 
     def compile(self, job: Job) -> dict:
         from motionc.compiler import to_trajectory
@@ -249,7 +253,7 @@ def _worker_init(cfg: CorpusConfig) -> None:
         pass
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, _exit_on_term)  # a clip in flight removes its temporary file
-    session(cfg)
+    session(cfg).prepare()
 
 
 def _exit_on_term(signum, frame):
@@ -264,7 +268,7 @@ def _run_local(cfg: CorpusConfig, jobs: list[Job], n_jobs: int) -> Iterator[dict
     import multiprocessing as mp
 
     ctx = mp.get_context("fork" if sys.platform.startswith("linux") else "spawn")
-    session(cfg)  # built once in the parent; forked workers inherit it (and the C step is built once)
+    session(cfg).prepare()  # built once in the parent; forked workers inherit it (the C step is built once)
     pool = ProcessPoolExecutor(min(n_jobs, len(jobs)), mp_context=ctx, initializer=_worker_init, initargs=(cfg,))
     pending = {}
     try:
@@ -330,6 +334,7 @@ def run_corpus(cfg: CorpusConfig, jobs: list[Job], n_jobs: int = 0, force: bool 
     yield from skipped
     if not todo:
         return
+    todo = sorted(todo, key=lambda j: -j.clip.stat().st_size)  # longest first: the pool's makespan is shortest
     if executor == "dask":
         yield from _run_dask(cfg, todo, n_jobs, address)
     elif executor == "local":
