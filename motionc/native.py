@@ -7,6 +7,7 @@ emptied, changed, removed, or partial) is removed and rebuilt with one line on s
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import json
 import os
@@ -30,6 +31,7 @@ def compiler() -> str:
     return cc
 
 
+@functools.lru_cache(maxsize=8)
 def compiler_id(cc: str) -> str:
     try:
         return subprocess.run([cc, "--version"], capture_output=True, text=True, timeout=30).stdout.splitlines()[0]

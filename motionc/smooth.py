@@ -49,10 +49,19 @@ class Quintic:
         return self.evaluate_orders(tq, (order,))[0]
 
     def evaluate_orders(self, tq: np.ndarray, orders=(0, 1, 2)) -> list[np.ndarray]:
-        """Several derivatives at times tq (M,) in one pass: a list of (M, n)."""
-        tq = np.asarray(tq, dtype=float)
+        """Several derivatives at times tq (M,) in one pass: a list of (M, n). In C when a compiler is
+        available (runtime/motionc_quintic.c), else in numpy chunks."""
+        tq = np.ascontiguousarray(tq, dtype=float)
         M, n = tq.shape[0], self.c.shape[2]
         out = [np.empty((M, n)) for _ in orders]
+        lib = _c_quintic()
+        if lib is not None and set(orders) <= {0, 1, 2} and len(self.t) >= 2:
+            ptr = {o: out[i].ctypes.data for i, o in enumerate(orders)}
+            c = np.ascontiguousarray(self.c, dtype=float)
+            t = np.ascontiguousarray(self.t, dtype=float)
+            lib.motionc_quintic_eval(len(t) - 1, n, t.ctypes.data, c.ctypes.data, M, tq.ctypes.data,
+                                     ptr.get(0), ptr.get(1), ptr.get(2))
+            return out
         for i in range(0, M, CHUNK):
             t = tq[i:i + CHUNK]
             k = np.clip(np.searchsorted(self.t, t, side="right") - 1, 0, len(self.t) - 2)
@@ -63,6 +72,30 @@ class Quintic:
 
 
 CHUNK = 1 << 15  # samples (or segments) per chunk in the vectorised evaluations
+_QUINTIC = None
+
+
+def _c_quintic():
+    """The C evaluator (runtime/motionc_quintic.c), built once into the cache; None without a C
+    compiler (numpy computes the same then)."""
+    global _QUINTIC
+    if _QUINTIC is None:
+        _QUINTIC = False
+        try:
+            import ctypes
+
+            from motionc.native import build_helper
+
+            lib = ctypes.CDLL(str(build_helper("motionc_quintic")))
+            L, P = ctypes.c_long, ctypes.c_void_p
+            lib.motionc_quintic_eval.argtypes = [L, L, P, P, L, P, P, P, P]
+            lib.motionc_quintic_eval.restype = None
+            lib.motionc_quintic_ratio.argtypes = [L, L, P, P, L, P, P, P, ctypes.c_int, P]
+            lib.motionc_quintic_ratio.restype = None
+            _QUINTIC = lib
+        except Exception:  # no compiler, or a build failure: numpy evaluates
+            _QUINTIC = False
+    return _QUINTIC or None
 
 
 _DERIV = np.array([[1, 1, 1, 1, 1, 1], [0, 1, 2, 3, 4, 5], [0, 0, 2, 6, 12, 20], [0, 0, 0, 6, 24, 60]], dtype=float)
@@ -138,6 +171,14 @@ def _segment_ratio(Q: Quintic, lim: JointLimits, samples: int = 12, jerk: bool =
     """Per segment, the factor by which its duration must grow for v, a (and j) to fit the limits
     (each checked at `samples` points of the segment; segments in chunks: memory O(chunk))."""
     K = len(Q.t) - 1
+    lib = _c_quintic()
+    if lib is not None and K > 0:
+        r = np.empty(K)
+        c, t = np.ascontiguousarray(Q.c, dtype=float), np.ascontiguousarray(Q.t, dtype=float)
+        lims = [np.ascontiguousarray(x, dtype=float) for x in (lim.velocity, lim.acceleration, lim.jerk)]
+        lib.motionc_quintic_ratio(K, c.shape[2], t.ctypes.data, c.ctypes.data, samples, *(x.ctypes.data for x in lims),
+                                  int(jerk), r.ctypes.data)
+        return r
     u = np.linspace(0.0, 1.0, samples)
     T = Q.t[1:] - Q.t[:-1]
     checks = [(1, lim.velocity, 1.0), (2, lim.acceleration, 0.5)] + ([(3, lim.jerk, 1.0 / 3.0)] if jerk else [])
