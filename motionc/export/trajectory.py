@@ -55,11 +55,26 @@ CHUNK_BYTES = 1 << 18  # ~256 kB of rows per chunk
 MIN_COMPRESSED = 4096  # bytes: smaller datasets are stored as they are
 
 
+MIN_SAVING = 0.15  # compress only datasets whose first chunk deflates by at least this fraction
+
+
+def _pays(chunk: np.ndarray) -> bool:
+    """Whether compressing pays: the byte-shuffled first chunk, deflated (level 1) as an estimate of
+    the filter, shrinks by MIN_SAVING. Noise-like samples (accelerations) are stored as they are."""
+    import zlib
+
+    b = np.ascontiguousarray(chunk).view(np.uint8).reshape(-1, chunk.dtype.itemsize).T.tobytes()
+    return len(zlib.compress(b, 1)) <= (1 - MIN_SAVING) * len(b)
+
+
 def _storage(arr: np.ndarray) -> dict:
-    """create_dataset keyword arguments for a numeric array: chunked rows, shuffle + compression."""
+    """create_dataset keyword arguments for a numeric array: chunked rows, shuffle + compression where
+    it pays (`_pays`)."""
     if COMPRESSION == "none" or arr.ndim == 0 or arr.nbytes < MIN_COMPRESSED or arr.dtype.kind not in "fiub":
         return {}
     rows = max(1, min(arr.shape[0], CHUNK_BYTES // max(1, arr[0].nbytes)))
+    if not _pays(arr[:rows]):
+        return {"chunks": (rows,) + arr.shape[1:]}
     opts = {"chunks": (rows,) + arr.shape[1:], "shuffle": arr.dtype.itemsize > 1, "compression": COMPRESSION}
     if COMPRESSION == "gzip":
         opts["compression_opts"] = GZIP_LEVEL
