@@ -110,6 +110,8 @@ def compile(paths, robot_spec, output, solver, qpsol, frames, units, joint_map, 
     if not single:
         from motionc.corpus import compile_corpus
 
+        if exports:
+            raise MotioncError("exports apply to one clip: run `motionc export` on the corpus's files", "--export")
         sys.exit(compile_corpus(paths, output, robot_spec, dict(solver=solver, qpsol=qpsol, avoid=avoid,
                                                                 scene=str(scene) if scene else None),
                                 backend, smoothing, units, joint_map, frames, do_validate, force, jobs, shard,

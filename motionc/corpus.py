@@ -25,7 +25,7 @@ from pathlib import Path
 
 from motionc.errors import MotioncError
 
-CLIP_SUFFIXES = (".bvh",)  # what `motionc.sources.load_clip` reads
+CLIP_SUFFIXES = (".bvh", ".c3d")  # what `motionc.sources.load_keypoints` reads
 MANIFEST_SUFFIXES = (".txt", ".list")
 SUMMARY_FIELDS = ("clip", "status", "error", "frames", "duration_s", "wrist_pos_err_mean", "wrist_pos_err_max",
                   "wrist_rot_err_mean", "wrist_rot_err_max", "elbow_pos_err_mean", "elbow_pos_err_max",
@@ -399,7 +399,7 @@ def compile_corpus(paths, outdir, robot_spec, solver, backend, smoothing, units,
         raise MotioncError("a corpus needs an output folder (-o OUTDIR)", "-o")
     if outdir.exists() and not outdir.is_dir():
         raise MotioncError("output exists and is not a folder", outdir)
-    from motionc.sources.keypoints import UNITS, load_joint_map
+    from motionc.sources.keypoints import UNITS
 
     if units is not None and units not in UNITS:  # bad options are refused once here, not on every clip
         try:
@@ -408,14 +408,14 @@ def compile_corpus(paths, outdir, robot_spec, solver, backend, smoothing, units,
             ok = False
         if not ok:
             raise MotioncError(f"unknown unit '{units}' (use {', '.join(UNITS)} or metres per unit)", "--units")
-    if joint_map is not None:
-        load_joint_map(joint_map)
+    if joint_map is not None and not Path(joint_map).is_file():
+        raise MotioncError("file not found", joint_map)
     from motionc.robot import load_robot
 
     robot = load_robot(robot_spec)
     all_jobs = corpus.discover(list(paths), outdir, robot.name)
     if not all_jobs:
-        raise MotioncError("no clips found (motionc reads .bvh)", paths[0])
+        raise MotioncError(f"no clips found (motionc reads {', '.join(CLIP_SUFFIXES)})", paths[0])
     todo_jobs, stem = all_jobs, "summary"
     if shard:
         k, n = corpus.parse_shard(shard)
