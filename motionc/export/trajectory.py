@@ -73,7 +73,7 @@ def _storage(arr: np.ndarray) -> dict:
     if COMPRESSION == "none" or arr.ndim == 0 or arr.nbytes < MIN_COMPRESSED or arr.dtype.kind not in "fiub":
         return {}
     rows = max(1, min(arr.shape[0], CHUNK_BYTES // max(1, arr[0].nbytes)))
-    if not _pays(arr[:rows]):
+    if not _pays(arr[:max(1, min(rows, (1 << 16) // max(1, arr[0].nbytes)))]):  # a 64 kB sample decides
         return {"chunks": (rows,) + arr.shape[1:]}
     opts = {"chunks": (rows,) + arr.shape[1:], "shuffle": arr.dtype.itemsize > 1, "compression": COMPRESSION}
     if COMPRESSION == "gzip":
