@@ -160,11 +160,12 @@ def quintic(t: np.ndarray, q: np.ndarray, v: np.ndarray, a: np.ndarray) -> Quint
     """Quintic Hermite segments through (q, v, a) at the knots t."""
     T = (t[1:] - t[:-1])[:, None]
     p0, p1, v0, v1, a0, a1 = q[:-1], q[1:], v[:-1], v[1:], a[:-1], a[1:]
-    c0, c1, c2 = p0, v0, a0 / 2
-    c3 = (20 * (p1 - p0) - (8 * v1 + 12 * v0) * T - (3 * a0 - a1) * T**2) / (2 * T**3)
-    c4 = (30 * (p0 - p1) + (14 * v1 + 16 * v0) * T + (3 * a0 - 2 * a1) * T**2) / (2 * T**4)
-    c5 = (12 * (p1 - p0) - 6 * (v1 + v0) * T - (a0 - a1) * T**2) / (2 * T**5)
-    return Quintic(t=t, c=np.stack([c0, c1, c2, c3, c4, c5], axis=1))
+    c = np.empty((len(T), 6, q.shape[1]))  # filled in place (no stacking copy)
+    c[:, 0], c[:, 1], c[:, 2] = p0, v0, a0 / 2
+    c[:, 3] = (20 * (p1 - p0) - (8 * v1 + 12 * v0) * T - (3 * a0 - a1) * T**2) / (2 * T**3)
+    c[:, 4] = (30 * (p0 - p1) + (14 * v1 + 16 * v0) * T + (3 * a0 - 2 * a1) * T**2) / (2 * T**4)
+    c[:, 5] = (12 * (p1 - p0) - 6 * (v1 + v0) * T - (a0 - a1) * T**2) / (2 * T**5)
+    return Quintic(t=t, c=c)
 
 
 def _segment_ratio(Q: Quintic, lim: JointLimits, samples: int = 12, jerk: bool = True) -> np.ndarray:

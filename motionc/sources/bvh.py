@@ -428,8 +428,9 @@ def joint_poses(clip: Clip, scale: float, joints) -> GlobalPoses:
     for a in range(0, F, FK_CHUNK):
         g = forward_kinematics(Clip(clip.path, clip.sha256, sk, m[a:a + FK_CHUNK], clip.frame_time, clip.motion_line),
                                scale, joints, absolute=absolute)
-        R[:, a:a + FK_CHUNK] = g.R_joint[joints]
-        p[:, a:a + FK_CHUNK] = g.p_joint[joints]
+        for i, j in enumerate(joints):  # row by row: no gathered temporary
+            R[i, a:a + FK_CHUNK] = g.R_joint[j]
+            p[i, a:a + FK_CHUNK] = g.p_joint[j]
     return GlobalPoses(R_joint=R, p_joint=p)
 
 
