@@ -16,7 +16,11 @@ import click
 from motionc import __version__, fsio
 from motionc.cliexit import MotioncGroup
 from motionc.errors import MotioncError
-from motionc.solver.options import QP_BACKENDS, SOLVERS
+
+# The solver's choices (motionc.robot.config), spelled out: importing them loads numpy, and `motionc
+# --version` / `--help` should not (tests/test_corpus.py keeps the two equal).
+SOLVERS = ("qp", "wqp", "hqp-original", "hqp-nullspace")
+QP_BACKENDS = ("daqp", "qrqp")
 
 # Offscreen rendering without a display: MuJoCo picks its OpenGL backend when it is first imported.
 if not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):

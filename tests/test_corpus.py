@@ -200,6 +200,13 @@ def test_interrupted_run_leaves_complete_files_and_resumes(tmp_path, sig):
     assert [r["status"] for r in summary(out)].count("compiled") == 8 - len(done)
 
 
+def test_cli_choices_are_the_solvers():
+    from motionc import cli
+    from motionc.solver import options
+
+    assert cli.SOLVERS == options.SOLVERS and cli.QP_BACKENDS == options.QP_BACKENDS
+
+
 def test_version_does_not_load_numpy():
     code = ("import sys; sys.argv = ['motionc', '--version']\nfrom motionc.cli import main\ntry:\n    main()\n"
             "except SystemExit:\n    pass\nprint(sorted(m for m in ('numpy', 'h5py', 'casadi', 'pinocchio') "
