@@ -63,6 +63,18 @@ class Compiled:
     status: np.ndarray | None = None  # (N,) uint8 per-frame status flags (STATUS_*)
 
 
+def _without_samples(clip):
+    """The clip without its per-frame arrays (each becomes a zero-width (F, 0) array, so its frame
+    count stays): path, hash, timing and frame count are all the file needs once the keypoints exist."""
+    import dataclasses
+
+    n = clip.n_frames
+    big = {f.name: np.empty((n, 0)) for f in dataclasses.fields(clip)
+           if isinstance(v := getattr(clip, f.name), np.ndarray) and v.ndim >= 2 and v.shape[0] == n and v.size}
+    out = dataclasses.replace(clip, **big) if big else clip
+    return out if out.n_frames == n else clip
+
+
 def parse_frames(spec: str | None, n: int) -> slice:
     """'A:B' (Python slice semantics, either side optional) -> slice over n frames."""
     if spec is None:
@@ -121,6 +133,7 @@ class Compiler:
         src = load_keypoints(clip_path, units, joint_map, lambda n: parse_frames(frames, n))
         clip, jmap, scale, unit_name, kp, notes = src.clip, src.mapping, src.scale, src.units, src.keypoints, \
             list(src.notes)
+        clip, src = _without_samples(clip), None  # the keypoints are all that is used from here (long clips)
         bounds.check_frames(len(kp.frames), robot.nq)  # memory bounds, before anything is allocated
         if smoothing is not None:
             bounds.check_samples(float(kp.time[-1] - kp.time[0]), smoothing.get("rate") or robot.control_rate, robot.nq)
