@@ -235,10 +235,22 @@ def done_row(cfg: CorpusConfig, job: Job) -> dict | None:
 
 
 def _remove_stale_temps(job: Job) -> None:
-    """Temporary files a killed run left beside the job's output (write_trajectory's naming)."""
-    if job.output.parent.is_dir():
-        for t in job.output.parent.glob(f".{job.output.name}.*.tmp"):
-            t.unlink(missing_ok=True)
+    """Temporary files a killed run left beside the job's output (`fsio.tmp_path` names: the writer's
+    pid after the name); those of a process still alive are left alone."""
+    from motionc.fsio import TMP_SUFFIX
+
+    if not job.output.parent.is_dir():
+        return
+    for t in job.output.parent.glob(f".{job.output.name[:200]}.*{TMP_SUFFIX}"):
+        pid = t.name[len(job.output.name[:200]) + 2:].split("-", 1)[0]
+        try:
+            os.kill(int(pid), 0)
+            continue  # its writer is running
+        except (ValueError, ProcessLookupError):
+            pass
+        except PermissionError:
+            continue
+        t.unlink(missing_ok=True)
 
 
 # -- executors --------------------------------------------------------------------------------------

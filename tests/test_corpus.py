@@ -192,11 +192,11 @@ def test_interrupted_run_leaves_complete_files_and_resumes(tmp_path, sig):
         with h5py.File(f) as h:
             assert h["q"].shape[0] > 0 and "summary" in h
     if sig == signal.SIGINT:
-        assert not [x for x in out.rglob("*") if x.name.endswith(".tmp")]
+        assert not [x for x in out.rglob("*") if "tmp" in x.name]
     r = run("compile", str(src), "-o", str(out), "--jobs", "2", "--frames", "1:200")
     assert r.returncode == 0, r.stderr
     assert f"{len(done)} already compiled, {8 - len(done)} to compile" in r.stderr
-    assert len(list(out.rglob("*.h5"))) == 8 and not [x for x in out.rglob("*") if x.name.endswith(".tmp")]
+    assert len(list(out.rglob("*.h5"))) == 8 and not [x for x in out.rglob("*") if "tmp" in x.name]
     assert [r["status"] for r in summary(out)].count("compiled") == 8 - len(done)
 
 
