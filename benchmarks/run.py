@@ -201,6 +201,10 @@ def main() -> int:
     import corpus as corpus_bench  # issue 17: corpus runs, long clips, start-up (subprocesses on every core)
 
     res["corpus"] = corpus_bench.main()
+    if sh is not None:  # issue 18: every robot onboarded by `robot init`, every shared clip
+        from robots import bench_robots
+
+        res["robots"] = bench_robots(sh)
     (out / "bench.json").write_text(json.dumps(res, indent=2))
 
     m = res["machine"]
@@ -239,6 +243,12 @@ def main() -> int:
     print("\nIssue 6's acceptance, from the table above (elbow: HQP under half of QP's):\n")
     print(criteria(res["compare"]))
     print("\n" + corpus_bench.markdown(res["corpus"]))
+    if "robots" in res:
+        from robots import markdown as robots_markdown
+
+        print("\nIssue 18, per robot (configs from `motionc robot init`, unedited) and shared clip "
+              "(errors re-checked with Pinocchio from the file):\n")
+        print(robots_markdown(res["robots"]))
     print(f"\nwritten: {out / 'bench.json'} and charts {', '.join(res['compare_charts'])}")
     return 0
 

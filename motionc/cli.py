@@ -410,6 +410,16 @@ def inspect(file, allow_model_change):
             r = np.abs(d) / lim
             k = int(np.argmax(r.max(axis=0)))
             click.echo(f"  peak {name:<11} {r.max():.3f} x limit (joint {t['joint_names'][k]})")
+    summ = t.summary
+    if "wrist_pos_err_mean" in summ:
+        click.echo(f"  {'wrist error':<16} to the tracked target (solver accuracy): mean "
+                   f"{1e3 * summ['wrist_pos_err_mean']:.2f} mm, p99 {1e3 * summ['wrist_pos_err_p99']:.2f} mm, "
+                   f"max {1e3 * summ['wrist_pos_err_max']:.2f} mm")
+    if "wrist_pos_err_mapped_mean" in summ:
+        click.echo(f"  {'':<16} to the mapped target (what the robot could not do): mean "
+                   f"{1e3 * summ['wrist_pos_err_mapped_mean']:.2f} mm, p99 {1e3 * summ['wrist_pos_err_mapped_p99']:.2f}"
+                   f" mm, max {1e3 * summ['wrist_pos_err_mapped_max']:.2f} mm; {summ['frames_far_from_mapped']} "
+                   f"of {summ.get('frames', '?')} frames over 50 mm")
     click.echo("  datasets:")
     for k, v in t.datasets.items():
         click.echo(f"    /{k:<28} {v.dtype} {tuple(v.shape)}")
@@ -476,6 +486,26 @@ def robots():
     for name in bundled_robots():
         r = load_robot(name)
         click.echo(f"{name:<10} {r.nq} active joints, {r.control_rate:g} Hz  {r.config.description}")
+
+
+@main.group("robot", cls=MotioncGroup)
+def robot_group() -> None:
+    """Onboard a robot model (MJCF or URDF)."""
+
+
+@robot_group.command("init")
+@click.argument("model", type=click.Path(path_type=Path))
+@click.option("-o", "--output", type=click.Path(path_type=Path), required=True,
+              help="Folder to write robot.toml into (created if missing).")
+@click.option("--force", is_flag=True, help="Overwrite an existing robot.toml.")
+def robot_init(model, output, force):
+    """Write OUTPUT/robot.toml for MODEL: arms, frames, locked joints, limits, calibration pose."""
+    from motionc.robot.onboard import describe, init_robot
+
+    ob = init_robot(model, output, force=force)
+    for line in describe(ob):
+        click.echo(line)
+    click.echo(f"wrote {output / 'robot.toml'}  (try: motionc compile CLIP --robot {output})")
 
 
 @main.command("samples")

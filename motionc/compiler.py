@@ -19,11 +19,11 @@ import numpy as np
 from motionc import __version__, bounds
 from motionc.errors import MotioncError
 from motionc.export.trajectory import FORMAT, FORMAT_VERSION, Trajectory
-from motionc.metrics import summarise
-from motionc.retarget import RobotTargets, retarget, robot_workspace
+from motionc.metrics import mapped_errors, summarise, summarise_mapped
+from motionc.retarget import RobotTargets, retarget, robot_workspace, swivel_project
 from motionc.robot import Robot
 from motionc.smooth import Smoothed, peak_ratios, smooth
-from motionc.solver import passes
+from motionc.solver import global_ik, passes
 from motionc.solver.backends import InterpretedStepper, stepper
 from motionc.solver.options import SolverOptions
 from motionc.solver.tracking import IKSolution
@@ -146,13 +146,22 @@ class Compiler:
             on_start(len(kp.frames))
         tr = passes.track(st, targets, clip.frame_time, progress)
         rcfg = robot.config.retarget
-        tr, unreachable_mask = passes.reachability(st, tr, clip.frame_time, rcfg.reach_tol)
-        n_unreachable = int(unreachable_mask.sum())
-        if n_unreachable:
-            notes.append(f"{n_unreachable} frame(s) had wrist targets the robot could not reach from its "
-                         "tracked configuration, even without velocity limits"
-                         + (" (nor without touching itself: collision avoidance is on)" if options.collision else "")
-                         + "; clamped to the nearest pose reached")
+        reach_tol = rcfg.reach_tol
+        ws = self.workspace
+
+        def elbow_for(side, elbow, wrist):
+            w = ws[side]
+            return swivel_project(elbow, w.shoulder, wrist, w.upper_arm, w.forearm)
+
+        def reach(tr):
+            """Frames where a wrist lags: solved globally (motionc.solver.global_ik). With collision
+            avoidance on, the local pass from the tracked (collision-free) configuration: global
+            starts may lie in collision, which the velocity dampers cannot undo."""
+            if options.collision:
+                tr, unreach = passes.reachability(st, tr, clip.frame_time, reach_tol)
+                return tr, unreach, np.zeros(len(unreach), dtype=bool)
+            return global_ik.reachability(st, tr, clip.frame_time, reach_tol, elbow_for)
+
         eased = np.zeros(len(kp.frames), dtype=bool)
         if options.solver != "qp" and rcfg.wrist_first:
             params = passes.WristFirstParams(
@@ -162,6 +171,17 @@ class Compiler:
             if eased.any():
                 notes.append(f"{int(eased.sum())} frame(s): elbow targets eased towards the wrist-only solution, "
                              "where following the elbow cost wrist accuracy (here or a few frames later)")
+        # then reachability, last, so that no later pass re-tracks through the frames it repaired
+        tr, unreachable_mask, solved_globally = reach(tr)
+        n_unreachable = int(unreachable_mask.sum())
+        if solved_globally.any():
+            notes.append(f"{int(solved_globally.sum())} frame(s) where a wrist lagged its target were solved globally")
+        if n_unreachable:
+            notes.append(f"{n_unreachable} frame(s) had wrist targets "
+                         + ("the robot could not reach from its tracked configuration without touching itself "
+                            "(collision avoidance is on)" if options.collision else
+                            "that no configuration found inside the joint limits reaches (global multi-start IK)")
+                         + "; clamped to the nearest pose reached")
         targets, sol, ach, err = tr.targets, tr.solution, tr.achieved, tr.errors
         t_solve = time.perf_counter()
         if not np.all(np.isfinite(sol.q)):  # cannot happen: failed steps hold the configuration
@@ -175,12 +195,13 @@ class Compiler:
                   + eased * STATUS_ELBOW_EASED
                   + (kp.gap if kp.gap is not None else 0) * STATUS_MARKER_GAP).astype(np.uint8)
         summ = summarise(err, sol.q, robot)
+        summ.update(summarise_mapped(mapped_errors(ach, targets)))
         n = len(kp.frames)
         summ.update({
             "frames": n, "frames_clamped": int(targets.clamped.sum()),
             "frames_rate_limited": int(targets.rate_limited.sum()),
             "frames_bend_limited": int(targets.bend_limited.sum()),
-            "frames_unreachable": n_unreachable,
+            "frames_unreachable": n_unreachable, "frames_solved_globally": int(solved_globally.sum()),
             "frames_step_failed": int(sol.failed.sum()),
             "frames_elbow_eased": int(eased.sum()),
             **({} if kp.gap is None else {"frames_marker_gap": int(kp.gap.sum()),
@@ -251,6 +272,12 @@ def to_trajectory(c: Compiled) -> Trajectory:
         for k in ("shoulder", "elbow", "wrist"):
             d[f"operator/{s}_{k}_pos"] = getattr(kp, f"{k}_pos")[s]
         d[f"operator/{s}_wrist_rot"] = kp.wrist_rot[s]
+        if c.targets.wrist_pos_mapped is not None:  # eq. (2) before any clamp or repair
+            d[f"targets/{s}_wrist_pos_mapped"] = c.targets.wrist_pos_mapped[s]
+            d[f"targets/{s}_elbow_pos_mapped"] = c.targets.elbow_pos_mapped[s]
+            for k, v in mapped_errors(c.achieved, c.targets).items():
+                if k.startswith(s):
+                    d[f"ik/errors/{k}_mapped"] = v
     if c.smoothed is not None:
         d["qd"], d["qdd"] = c.smoothed.qd, c.smoothed.qdd
         d["ik/time_in_output"] = c.smoothed.knot_time

@@ -43,3 +43,30 @@ def summarise(errors: dict, q: np.ndarray, robot: Robot, tol: float = 1e-6) -> d
         "frames_at_limit": int(at_lim.any(axis=1).sum()),
         "limit_hits": int(at_lim.sum()),
     }
+
+
+FAR_FROM_MAPPED = 0.05  # m: a wrist this far from its mapped target is motion the robot did not do
+
+
+def mapped_errors(achieved: dict, targets: RobotTargets) -> dict[str, np.ndarray]:
+    """Per-frame distances (m) of the achieved wrists/elbows to the mapped targets (eq. 2, before
+    any clamp or repair): what the robot could not do. Empty when the targets carry none."""
+    if targets.wrist_pos_mapped is None:
+        return {}
+    e = {}
+    for s in SIDES:
+        e[f"{s}_wrist_pos"] = np.linalg.norm(achieved[f"{s}_wrist_pos"] - targets.wrist_pos_mapped[s], axis=1)
+        e[f"{s}_elbow_pos"] = np.linalg.norm(achieved[f"{s}_elbow_pos"] - targets.elbow_pos_mapped[s], axis=1)
+    return e
+
+
+def summarise_mapped(errors: dict) -> dict[str, float]:
+    """Summary figures of `mapped_errors` (m; frames where either wrist is over FAR_FROM_MAPPED)."""
+    if not errors:
+        return {}
+    w = np.concatenate([errors[f"{s}_wrist_pos"] for s in SIDES])
+    el = np.concatenate([errors[f"{s}_elbow_pos"] for s in SIDES])
+    far = np.max([errors[f"{s}_wrist_pos"] for s in SIDES], axis=0) > FAR_FROM_MAPPED
+    return {"wrist_pos_err_mapped_mean": float(w.mean()), "wrist_pos_err_mapped_p99": float(np.percentile(w, 99)),
+            "wrist_pos_err_mapped_max": float(w.max()), "elbow_pos_err_mapped_mean": float(el.mean()),
+            "frames_far_from_mapped": int(far.sum()), "fraction_far_from_mapped": float(far.mean())}

@@ -14,10 +14,15 @@ below H_s stays inside U_min. Where we differ from the paper, and why:
   each scale is capped at `max_scale` times the ratio of robot to operator arm length (with the
   default 1.0 and a robot box larger than the clip's, this is plain proportional scaling about
   the shoulder, which keeps the operator's arm directions).
-Targets are then made reachable: clamped to the (shrunk) workspace box and to the shell of
-wrist-shoulder distances the robot can reach (`reach_margin` short of full extension, away from the
-elbow singularity); elbows are put at the robot's upper-arm distance from the shoulder. Frames
-whose wrist targets had to be clamped are counted.
+Targets are then made reachable: eq. (3)'s scales are first reduced (per axis and side) until at
+most `max_outside` of the mapped wrists fall outside the sampled reachable volume (not its bounding
+box); the mapped targets of eq. (2) are kept (`RobotTargets.*_mapped`); then wrist targets still
+outside go to the nearest sampled wrist position (`reachable_volume = false`: clamped to the shrunk
+box instead, the paper's way), and all to the shell of wrist-shoulder distances the robot can reach
+(`reach_margin` short of full extension, away from the elbow singularity); elbows are put on the
+swivel circle of the robot's arm. Frames whose wrist targets moved are counted (`clamped`).
+The reachable volume (`volume_cells`, `inside`, `fit_scales`, `reachable`) lives here too, which
+takes the module just over 400 lines: eq. (3)'s scales are fitted to it, so the two read together.
 Orientation (eq. 4): R_U(t) = R_H(t) @ R_HU with R_HU = inv(R_H_cal) @ R_U_cal, where the
 calibration pose is arms hanging, palms facing the thighs (operator: the anatomical hand frame in
 that pose; robot: its `[calibration]` pose). Hand orientations of real clips carry glitches (a 177
@@ -66,6 +71,8 @@ class ArmWorkspace:
     wrist_cal: np.ndarray  # (3,) wrist position in the calibration pose (U_s of the wrist)
     elbow_cal: np.ndarray  # (3,) elbow position in the calibration pose (U_s of the elbow)
     wrist_rot_cal: np.ndarray  # (3, 3) wrist rotation in the calibration pose (R_U_cal of eq. 4)
+    wrist_samples: np.ndarray  # (S, 3) sampled wrist positions: the reachable volume (`reachable`)
+    volume: np.ndarray  # (C,) int64 sorted cell keys of the reachable volume (`volume_cells`)
 
 
 @dataclass(frozen=True)
@@ -80,6 +87,8 @@ class RobotTargets:
     bend_limited: np.ndarray  # (N,) bool, a hand bent too far against the forearm was swung back
     elbow_tracked: dict[str, np.ndarray] | None = None  # (N, 3) m, when the solver tracked other elbow
     # targets than `elbow_pos` (eased where the elbow cost wrist accuracy); errors are against elbow_pos
+    wrist_pos_mapped: dict[str, np.ndarray] | None = None  # (N, 3) m, eq. (2) before any clamp or repair
+    elbow_pos_mapped: dict[str, np.ndarray] | None = None  # (N, 3) m, eq. (2) before the swivel projection
 
     @property
     def tracked_elbow(self) -> dict[str, np.ndarray]:
@@ -114,7 +123,7 @@ def robot_workspace(robot: Robot, samples: int | None = None, seed: int | None =
     samples = int(samples if samples is not None else ws.samples)
     seed = int(seed if seed is not None else ws.seed)
     shrink = ws.shrink
-    key = hashlib.sha256(f"{robot.fingerprint()}|{samples}|{seed}|{shrink}|v4".encode()).hexdigest()[:24]
+    key = hashlib.sha256(f"{robot.fingerprint()}|{samples}|{seed}|{shrink}|v7".encode()).hexdigest()[:24]
     path = cache_dir("workspace") / f"{robot.name}-{key}.npz"
     if path.is_file():
         try:
@@ -125,9 +134,11 @@ def robot_workspace(robot: Robot, samples: int | None = None, seed: int | None =
             path.unlink(missing_ok=True)  # corrupt cache entry: recompute
     rng = np.random.default_rng(seed)
     lo, hi = robot.limits.lower, robot.limits.upper
-    Q = rng.uniform(lo, hi, size=(samples, robot.nq))
+    n_all = samples * VOLUME_SAMPLES_FACTOR  # the volume needs more samples than the box
+    Q = rng.uniform(lo, hi, size=(n_all, robot.nq))
     f = _root_frame_function(robot)
-    out = [np.asarray(o) for o in f.map(samples)(Q.T)]
+    out_all = [np.asarray(o) for o in f.map(n_all)(Q.T)]
+    out = [o[:, :samples] if o.shape[0] == 3 and o.shape[1] == n_all else o[:, :3 * samples] for o in out_all]
     cal = [np.asarray(o) for o in f(robot.q_calibration)]
     result = {}
     for i, s in enumerate(SIDES):
@@ -142,12 +153,89 @@ def robot_workspace(robot: Robot, samples: int | None = None, seed: int | None =
         result[s] = ArmWorkspace(wmin, wmax, emin, emax, float(reach.min()), float(reach.max()),
                                  float(np.linalg.norm(el - sh, axis=1).mean()),
                                  float(np.linalg.norm(wr - el, axis=1).mean()), cal[4 * i].ravel(),
-                                 cal[4 * i + 2].ravel(), cal[4 * i + 1].ravel(), cal[4 * i + 3])
+                                 cal[4 * i + 2].ravel(), cal[4 * i + 1].ravel(), cal[4 * i + 3],
+                                 out_all[4 * i + 2].T.copy(), volume_cells(out_all[4 * i + 2].T))
     buf = io.BytesIO()
     np.savez(buf, **{f"{s}_{k}": np.asarray(getattr(result[s], k)) for s in SIDES
                      for k in ArmWorkspace.__dataclass_fields__})
     atomic_write_bytes(path, buf.getvalue())
     return result
+
+
+VOLUME_SAMPLES_FACTOR = 4  # wrist samples of the reachable volume per workspace sample
+VOXEL = 0.03  # m, cell size of the sampled reachable volume
+VOLUME_DILATE = 1  # a point in a neighbour of a sampled cell counts as inside
+FIT_TOL = 0.02  # m, beyond the sampled reach by more than this counts as outside when fitting the scale
+
+
+def _voxel_keys(P: np.ndarray) -> np.ndarray:
+    k = np.floor(P / VOXEL).astype(np.int64) + (1 << 20)
+    return (k[:, 0] << 42) | (k[:, 1] << 21) | k[:, 2]
+
+
+def volume_cells(samples: np.ndarray) -> np.ndarray:
+    """Sorted keys of the VOXEL cells holding a sampled wrist position (S, 3)."""
+    return np.unique(_voxel_keys(samples))
+
+
+_NEIGHBOURS = np.stack(np.meshgrid([-1, 0, 1], [-1, 0, 1], [-1, 0, 1]), axis=-1).reshape(-1, 3)
+
+
+def inside(P: np.ndarray, cells: np.ndarray, dilate: int = VOLUME_DILATE) -> np.ndarray:
+    """(N,) whether points P (N, 3) lie in the sampled reachable volume: a cell of `volume_cells`,
+    or with `dilate` = 1 one of its neighbours (samples are sparse at the boundary)."""
+    offs = _NEIGHBOURS if dilate else np.zeros((1, 3), dtype=int)
+    out = np.zeros(len(P), dtype=bool)
+    for o in offs:
+        k = _voxel_keys(P + o * VOXEL)
+        i = np.clip(np.searchsorted(cells, k), 0, len(cells) - 1)
+        out |= cells[i] == k
+    return out
+
+
+def fit_scales(U: np.ndarray, U_s: np.ndarray, ws: ArmWorkspace, max_outside: float) -> np.ndarray:
+    """Eq. (3)'s scales from the reachable volume: factors (2, 3) on the mapping about U_s, per axis
+    and side (row 0: below U_s, row 1: above), so that at most `max_outside` of the mapped wrist
+    targets U (N, 3) fall outside the reachable volume or more than FIT_TOL beyond the sampled reach
+    (the hanging arm is at nearly full reach, and targets beside it lie just beyond: shrinking the
+    motion cannot bring those in, and they need only millimetres). Greedy: the axis side whose
+    reduction by 0.05 leaves fewest targets outside, down to 0.5."""
+    cells = ws.volume
+    d = U - U_s
+    up = d >= 0
+
+    def outside(A):
+        P = U_s + np.where(up, A[1], A[0]) * d
+        r = np.linalg.norm(P - ws.shoulder, axis=1)
+        return ~inside(P, cells) | (r < ws.reach_min - FIT_TOL) | (r > ws.reach_max + FIT_TOL)
+
+    A = np.ones((2, 3))
+    out = outside(A)
+    while out.mean() > max_outside:
+        best = None
+        for side, ax in np.ndindex(2, 3):
+            if A[side, ax] <= 0.5 + 1e-9 or not np.any(out & (up[:, ax] == bool(side)) & (d[:, ax] != 0)):
+                continue
+            B = A.copy()
+            B[side, ax] -= 0.05
+            o = outside(B)
+            if best is None or o.sum() < best[0]:
+                best = (o.sum(), B, o)
+        if best is None:
+            break
+        _, A, out = best
+    return A
+
+
+def reachable(P: np.ndarray, ws: ArmWorkspace) -> tuple[np.ndarray, np.ndarray]:
+    """Points P (N, 3) moved into the sampled reachable volume (`inside`): a point outside goes to the
+    nearest sample. Returns (points, moved)."""
+    samples = ws.wrist_samples
+    out = ~inside(P, ws.volume)
+    P = P.copy()
+    for j in np.flatnonzero(out):  # few: most targets are inside
+        P[j] = samples[np.argmin(np.sum((samples - P[j]) ** 2, axis=1))]
+    return P, out
 
 
 def map_axis(H: np.ndarray, H_s: np.ndarray, H_min: np.ndarray, H_max: np.ndarray,
@@ -273,8 +361,9 @@ def retarget(kp: OperatorKeypoints, robot: Robot, workspace: dict[str, ArmWorksp
     max_scale, reach_margin = rcfg.max_scale, rcfg.reach_margin
     max_w = rcfg.max_hand_angular_speed
     max_bend = np.radians(rcfg.max_wrist_bend)
+    volume, max_outside = rcfg.reachable_volume, rcfg.max_outside
     dt = float(np.median(np.diff(kp.time))) if len(kp.time) > 1 else 1.0
-    wrist_pos, wrist_rot, elbow_pos = {}, {}, {}
+    wrist_pos, wrist_rot, elbow_pos, mapped = {}, {}, {}, {"wrist": {}, "elbow": {}}
     clamped = np.zeros(len(kp.frames), dtype=bool)
     rate_limited = np.zeros(len(kp.frames), dtype=bool)
     bend_limited = np.zeros(len(kp.frames), dtype=bool)
@@ -284,6 +373,7 @@ def retarget(kp: OperatorKeypoints, robot: Robot, workspace: dict[str, ArmWorksp
             n = len(kp.frames)
             wrist_pos[s], elbow_pos[s] = np.tile(ws.wrist_cal, (n, 1)), np.tile(ws.elbow_cal, (n, 1))
             wrist_rot[s] = np.tile(ws.wrist_rot_cal, (n, 1, 1))
+            mapped["wrist"][s], mapped["elbow"][s] = wrist_pos[s], elbow_pos[s]  # held: mapped there too
             continue
         arm_h = kp.upper_arm[s] + kp.forearm[s]
         ratio = ws.reach_max / arm_h
@@ -292,23 +382,34 @@ def retarget(kp: OperatorKeypoints, robot: Robot, workspace: dict[str, ArmWorksp
         H_s_w = sh + np.array([0.0, 0.0, -arm_h])
         H_s_e = sh + np.array([0.0, 0.0, -kp.upper_arm[s]])
         cap = np.full(3, max_scale * ratio)
+        U = {}
         for name, H, Hs, Us, Umin, Umax in (
             ("wrist", kp.wrist_pos[s], H_s_w, ws.wrist_cal, ws.wrist_min, ws.wrist_max),
             ("elbow", kp.elbow_pos[s], H_s_e, ws.elbow_cal, ws.elbow_min, ws.elbow_max),
         ):
             Hmin = np.minimum(H.min(axis=0), Hs)
             Hmax = np.maximum(H.max(axis=0), Hs)
-            U = map_axis(H, Hs, Hmin, Hmax, Us, Umin, Umax, cap)
-            Uc = np.clip(U, Umin, Umax)
-            if name == "wrist":
-                Uc = _shell_clamp(Uc, ws.shoulder, ws.reach_min / reach_margin, ws.reach_max * reach_margin)
-                clamped |= np.linalg.norm(Uc - U, axis=1) > 1e-9
-                wrist_pos[s] = Uc
-            else:
-                elbow_pos[s] = swivel_project(Uc, ws.shoulder, wrist_pos[s], ws.upper_arm, ws.forearm)
+            U[name] = map_axis(H, Hs, Hmin, Hmax, Us, Umin, Umax, cap)
+        shell = (ws.reach_min / reach_margin, ws.reach_max * reach_margin)
+        if volume:  # eq. (3)'s scales from the reachable volume: shrink about U_s until few fall outside
+            A = fit_scales(U["wrist"], ws.wrist_cal, ws, max_outside)
+            for name, Us in (("wrist", ws.wrist_cal), ("elbow", ws.elbow_cal)):
+                d = U[name] - Us
+                U[name] = Us + np.where(d >= 0, A[1], A[0]) * d
+        mapped["wrist"][s], mapped["elbow"][s] = U["wrist"], U["elbow"]
+        # wrists: into the sampled reachable volume (or, the paper's way, the shrunk box), and the shell
+        Uc = U["wrist"] if volume else np.clip(U["wrist"], ws.wrist_min, ws.wrist_max)
+        Uc = _shell_clamp(Uc, ws.shoulder, *shell)
+        if volume:
+            Uc, _ = reachable(Uc, ws)
+        clamped |= np.linalg.norm(Uc - U["wrist"], axis=1) > 1e-9
+        wrist_pos[s] = Uc
+        Ue = np.clip(U["elbow"], ws.elbow_min, ws.elbow_max)
+        elbow_pos[s] = swivel_project(Ue, ws.shoulder, wrist_pos[s], ws.upper_arm, ws.forearm)
         R_HU = R_HAND_HANGING.T @ ws.wrist_rot_cal
         R_h, bent = limit_bend(kp.wrist_rot[s], kp.wrist_pos[s] - kp.elbow_pos[s], max_bend)
         wrist_rot[s], changed = rate_limit_rotations(R_h @ R_HU, max_w * dt)
         rate_limited |= changed
         bend_limited |= bent
-    return RobotTargets(wrist_pos, wrist_rot, elbow_pos, clamped, rate_limited, bend_limited)
+    return RobotTargets(wrist_pos, wrist_rot, elbow_pos, clamped, rate_limited, bend_limited,
+                        wrist_pos_mapped=mapped["wrist"], elbow_pos_mapped=mapped["elbow"])

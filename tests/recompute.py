@@ -39,6 +39,9 @@ def recompute(path: Path) -> dict:
             out[f"{s}_wrist_pos"][i] = np.linalg.norm(Tw.translation - targets[f"{s}_wrist_pos"][i])
             out[f"{s}_elbow_pos"][i] = np.linalg.norm(Te.translation - targets[f"{s}_elbow_pos"][i])
             out[f"{s}_wrist_rot"][i] = np.linalg.norm(pin.log3(targets[f"{s}_wrist_rot"][i].T @ Tw.rotation))
+            if f"{s}_wrist_pos_mapped" in targets:  # distance to the mapped target (eq. 2, before clamps)
+                out.setdefault(f"{s}_wrist_pos_mapped", np.zeros(N))[i] = np.linalg.norm(
+                    Tw.translation - targets[f"{s}_wrist_pos_mapped"][i])
     lo = model.lowerPositionLimit[idx]
     hi = model.upperPositionLimit[idx]
     out["limit_violation"] = float(max(0.0, (lo - q_ik).max(), (q_ik - hi).max()))

@@ -222,7 +222,11 @@ def test_keypoints_and_targets_unchanged(shared, ruina, name, want):
     assert (m.name, unit, scale) == (want["joint_map"], want["units"], want["scale"])
     kp, notes = operator_keypoints(c, m, scale)
     assert [int(kp.frames[0]), len(kp.frames)] == want["frames"] and notes == want["notes"]
-    t = retarget(kp, ruina, robot_workspace(ruina))
+    # the baseline predates issue 18's reachable volume: compare with the paper's box clamp
+    from dataclasses import replace
+
+    box = replace(ruina, config=replace(ruina.config, retarget=replace(ruina.config.retarget, reachable_volume=False)))
+    t = retarget(kp, box, robot_workspace(box))
     idx = want["samples"]
     for s in SIDES:
         assert kp.upper_arm[s] == want[f"{s}_upper_arm"] and kp.forearm[s] == want[f"{s}_forearm"]

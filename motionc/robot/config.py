@@ -320,8 +320,11 @@ class RetargetConfig:
     max_hand_angular_speed: float = key(12.0, "rate limit of the wrist target orientation", "rad/s", POSITIVE)
     max_wrist_bend: float = key(85.0, "the hand's direction is held within this of the forearm's", "deg",
                                 Range(0.0, 180.0, lo_open=True))
-    reach_tol: float = key(1e-3, "frames tracked worse than this get a static IK (reachability pass)", "m",
+    reach_tol: float = key(1e-3, "frames tracked worse than this are solved globally (reachability pass)", "m",
                            POSITIVE)
+    reachable_volume: bool = key(True, "map into the sampled reachable volume (false: clamp to the shrunk box)")
+    max_outside: float = key(0.02, "eq. 3's scales shrink until at most this fraction of mapped wrists lies "
+                             "outside the reachable volume", "", Range(0.0, 1.0))
     wrist_first: bool = key(True, "ease elbow targets where following the elbow costs wrist accuracy later")
     wrist_first_tol: float = key(1e-4, "wrist-first: worse than the wrist-only QP by this", "m", POSITIVE)
     wrist_first_rot_tol: float = key(1e-3, "wrist-first: worse than the wrist-only QP by this", "rad", POSITIVE)

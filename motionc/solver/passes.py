@@ -89,7 +89,7 @@ def frames(t: RobotTargets, sl: slice) -> RobotTargets:
     def cut(d):
         return None if d is None else {s: v[sl] for s, v in d.items()}
     return RobotTargets(cut(t.wrist_pos), cut(t.wrist_rot), cut(t.elbow_pos), t.clamped[sl], t.rate_limited[sl],
-                        t.bend_limited[sl], cut(t.elbow_tracked))
+                        t.bend_limited[sl], cut(t.elbow_tracked), cut(t.wrist_pos_mapped), cut(t.elbow_pos_mapped))
 
 
 def reachability(st: InterpretedStepper, tr: Tracked, frame_time: float, tol: float,

@@ -1,0 +1,446 @@
+"""`motionc robot init MODEL -o FOLDER`: write a `robot.toml` for an MJCF or URDF humanoid.
+
+Every choice comes from the model's topology and geometry; names only break ties:
+- arms: the two mirrored serial chains of 1-DOF revolute joints that branch from one body (the
+  torso) and end at a tip (a joint with no revolute child, or where a hand's fingers branch). Of the
+  candidate pairs (legs are mirrored chains too), the one whose chains start above the root frame
+  and whose names read like arms wins. Left is the chain at +y of the root frame.
+- elbow: the chain joint that changes the shoulder-to-wrist distance most (sampled inside the
+  limits); shoulder frame: the body of the chain's first joint; wrist frame: the body of its last.
+- root frame: a body named like a pelvis, else the body of the root joint (the base link).
+- locked: every other joint, at the model's first keyframe (MJCF), else its reference value
+  (MuJoCo `qpos0`: a free joint at its body's standing height), else Pinocchio's neutral value;
+  clipped into the joint's limits.
+- limits: position limits from the model; velocity (URDF `velocity`) and effort (URDF `effort`,
+  MJCF `actuatorfrcrange` or an actuator's `forcerange` x gear) where the model has them, else
+  `DEFAULT_VELOCITY`; acceleration and jerk are always `DEFAULT_ACCELERATION` / `DEFAULT_JERK`.
+- calibration: arms hanging, palms to the thighs, by optimisation inside the limits (IPOPT via
+  CasADi): upper arm straight down, forearm `CAL_ELBOW_BEND` forward of down (so the elbow flexes
+  forward, as it does with the palm facing the thigh), wrist joints as near their zero as allowed
+  (the hand continuing the forearm).
+- priority levels: the paper's [wrist pose] > [elbow], unless a wrist joint's range is under
+  `SHORT_WRIST_RANGE`: then [wrist position] > [wrist orientation] > [elbow] (a short-ranged wrist
+  cannot follow the operator's hand orientation, and the position should not pay for that).
+Where the model cannot decide, a MotioncError says in one line what to add.
+Over 400 lines for one reason: the rules above read best beside each other (model facts, the
+choices, the calibration, the file), and each piece is small.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import re
+import tempfile
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import pinocchio as pin
+
+from motionc.errors import MotioncError
+from motionc.layout import SIDES
+from motionc.robot.model import _load_model
+
+DEFAULT_VELOCITY = 10.0  # rad/s, where the model has no velocity limit (MJCF never has one)
+DEFAULT_ACCELERATION = 100.0  # rad/s^2
+DEFAULT_JERK = 5000.0  # rad/s^3
+CAL_ELBOW_BEND = math.radians(10.0)  # forearm forward of straight down in the calibration pose
+MIN_ARM_JOINTS = 4
+SHORT_WRIST_RANGE = 1.2  # rad (upper - lower) of a joint after the elbow: below it, position first
+POSITION_FIRST = [["wrist_position"], ["wrist_orientation"], ["elbow_position"]]
+
+ARM_WORDS = {"arm", "shoulder", "elbow", "wrist", "hand", "forearm", "upperarm", "humerus", "palm", "sho", "elb"}
+LEG_WORDS = {"leg", "hip", "knee", "ankle", "foot", "toe", "thigh", "shin", "calf", "wheel", "femur", "tibia"}
+FINGER_WORDS = {"finger", "thumb", "index", "middle", "ring", "pinky", "little", "gripper", "grip", "claw"}
+PELVIS_WORDS = {"pelvis", "pelvic", "hips"}
+LEFT_WORDS, RIGHT_WORDS = {"left", "l", "lft"}, {"right", "r", "rgt", "rt"}
+
+
+def words(name: str) -> set[str]:
+    """Lower-case words of a name: split at non-letters and camelCase humps ('LArm_2' -> l, arm)."""
+    parts = re.findall(r"[A-Z]+(?![a-z])|[A-Z]?[a-z]+", name)
+    return {p.lower() for p in parts}
+
+
+@dataclass
+class ArmChoice:
+    joints: list[str]
+    shoulder_frame: str
+    elbow_frame: str
+    wrist_frame: str
+    elbow_index: int
+
+
+@dataclass
+class Onboarding:
+    """What `robot init` chose for a model (written as robot.toml by `render_toml`)."""
+
+    model_file: Path
+    name: str
+    root_frame: str
+    arms: dict[str, ArmChoice]
+    locked: dict[str, list[float]]  # joint -> value(s), Pinocchio order (free joint: x y z qx qy qz qw)
+    limits: dict[str, dict[str, float]]  # arm joint -> velocity, acceleration, jerk (, effort)
+    limit_sources: dict[str, str]  # arm joint -> where its velocity/effort came from
+    position_limits: dict[str, tuple[float, float]]
+    calibration: dict[str, float] = field(default_factory=dict)
+    calibration_residual: dict[str, float] = field(default_factory=dict)  # side -> rad
+    levels: list[list[str]] | None = None  # [solver] levels, None: the paper's default
+    levels_reason: str = ""
+    notes: list[str] = field(default_factory=list)
+
+
+# ---------------------------------------------------------------------------------- model facts
+def _mujoco_facts(model_file: Path) -> tuple[dict, dict]:
+    """MJCF only: joint -> reference q (first keyframe, else qpos0; MuJoCo order) and joint -> effort (N m)."""
+    import mujoco
+
+    try:
+        m = mujoco.MjModel.from_xml_path(str(model_file))
+    except Exception as exc:  # MuJoCo raises ValueError with its own message
+        raise MotioncError(f"MuJoCo cannot load the model: {str(exc).strip().splitlines()[0]}", model_file) from None
+    qref = np.array(m.key_qpos[0] if m.nkey else m.qpos0)
+    ref, effort = {}, {}
+    for j in range(m.njnt):
+        name = mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_JOINT, j)
+        if not name:
+            continue
+        nq = {0: 7, 1: 4}.get(int(m.jnt_type[j]), 1)
+        adr = int(m.jnt_qposadr[j])
+        ref[name] = qref[adr:adr + nq].copy()
+        if m.jnt_actfrclimited[j]:
+            effort[name] = float(np.max(np.abs(m.jnt_actfrcrange[j])))
+    for a in range(m.nu):
+        if m.actuator_trntype[a] != mujoco.mjtTrn.mjTRN_JOINT or not m.actuator_forcelimited[a]:
+            continue
+        name = mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_JOINT, int(m.actuator_trnid[a, 0]))
+        if name and name not in effort:
+            effort[name] = float(np.max(np.abs(m.actuator_forcerange[a])) * abs(m.actuator_gear[a, 0]))
+    return ref, effort
+
+
+def _reference_q(full: pin.Model, model_file: Path) -> tuple[np.ndarray, dict, list[str]]:
+    """Full-model configuration to lock joints at, the efforts found, notes."""
+    q = pin.neutral(full)
+    notes: list[str] = []
+    effort: dict[str, float] = {}
+    if model_file.suffix.lower() == ".xml":
+        ref, effort = _mujoco_facts(model_file)
+        for i in range(1, full.njoints):
+            jm, name = full.joints[i], full.names[i]
+            if name not in ref:
+                continue
+            v = ref[name]
+            if jm.nq == 7 and v.size == 7:
+                v = np.r_[v[:3], v[4:7], v[3]]  # MuJoCo wxyz -> Pinocchio xyzw
+            elif jm.nq == 4 and v.size == 4:
+                v = np.r_[v[1:4], v[0]]
+            if v.size == jm.nq:
+                q[jm.idx_q:jm.idx_q + jm.nq] = v
+    else:  # URDF: a free root joint (if any) stands on its lowest body
+        for i in range(1, full.njoints):
+            if full.joints[i].shortname() == "JointModelFreeFlyer" and full.parents[i] == 0:
+                data = full.createData()
+                pin.framesForwardKinematics(full, data, q)
+                zmin = min(data.oMf[f].translation[2] for f in range(full.nframes))
+                q[full.joints[i].idx_q + 2] = -zmin
+    lo, hi = full.lowerPositionLimit, full.upperPositionLimit
+    for i in range(1, full.njoints):
+        jm = full.joints[i]
+        if jm.nq != 1:
+            continue
+        k = jm.idx_q
+        if np.isfinite(lo[k]) and np.isfinite(hi[k]) and not lo[k] <= q[k] <= hi[k]:
+            q[k] = min(max(q[k], lo[k]), hi[k])
+            notes.append(f"locked joint '{full.names[i]}': its reference value is outside its limits; "
+                         f"locked at {q[k]:.4g}")
+    return q, effort, notes
+
+
+def _revolute(full: pin.Model, i: int) -> bool:
+    jm = full.joints[i]
+    return jm.nq == 1 and jm.nv == 1 and ("JointModelR" in jm.shortname() and "Unbounded" not in jm.shortname())
+
+
+def _body_frame(full: pin.Model, joint: int) -> str:
+    """The body a joint moves (its first BODY frame)."""
+    for f in full.frames:
+        if f.parentJoint == joint and f.type == pin.FrameType.BODY:
+            return f.name
+    raise MotioncError(f"joint '{full.names[joint]}' moves no body", None)
+
+
+def _path(full: pin.Model, j: int) -> list[int]:
+    out = []
+    while j > 0:
+        out.append(j)
+        j = full.parents[j]
+    return out[::-1]
+
+
+def _tips(full: pin.Model) -> list[int]:
+    """Revolute joints where a serial revolute chain ends: no revolute child that is not a finger,
+    or several (a hand's fingers branch there)."""
+    kids: dict[int, list[int]] = {i: [] for i in range(full.njoints)}
+    for i in range(1, full.njoints):
+        kids[full.parents[i]].append(i)
+    tips = []
+    for i in range(1, full.njoints):
+        if not _revolute(full, i) or words(full.names[i]) & FINGER_WORDS:
+            continue
+        rk = [k for k in kids[i] if _revolute(full, k) and not words(full.names[k]) & FINGER_WORDS]
+        if len(rk) != 1:
+            tips.append(i)
+    return tips
+
+
+def _root_frame(full: pin.Model) -> str:
+    bodies = [f for f in full.frames if f.type == pin.FrameType.BODY and f.name not in ("universe", "world")]
+    for f in bodies:
+        if words(f.name) & PELVIS_WORDS:
+            return f.name
+    for f in bodies:  # the body of the root joint (a free joint), or a fixed base's root link
+        if f.parentJoint == 0 or full.parents[f.parentJoint] == 0 and not _revolute(full, f.parentJoint):
+            return f.name
+    raise MotioncError("cannot find a root (pelvis) body; add root_frame to robot.toml", None)
+
+
+def find_arms(full: pin.Model, q: np.ndarray, root_frame: str, source: Path) -> dict[str, list[int]]:
+    """Joint ids of the left and right arm chains (see the module docstring)."""
+    data = full.createData()
+    pin.framesForwardKinematics(full, data, q)
+    oMr = data.oMf[full.getFrameId(root_frame)]
+
+    def pos(j):  # joint origin in the root frame
+        return oMr.actInv(data.oMi[j]).translation
+
+    tips = _tips(full)
+    best, best_score = None, -np.inf
+    for ia, a in enumerate(tips):
+        for b in tips[ia + 1:]:
+            pa, pb = _path(full, a), _path(full, b)
+            k = 0
+            while k < min(len(pa), len(pb)) and pa[k] == pb[k]:
+                k += 1
+            ca, cb = pa[k:], pb[k:]
+            if len(ca) != len(cb) or len(ca) < MIN_ARM_JOINTS:
+                continue
+            if not all(_revolute(full, j) for j in ca + cb):
+                continue
+            sa, sb = pos(ca[0]), pos(cb[0])
+            if abs(sa[1] + sb[1]) > 0.02 + 0.1 * abs(sa[1] - sb[1]) or abs(sa[1] - sb[1]) < 0.02:
+                continue  # not mirrored about the root's x-z plane
+            names = [w for j in ca + cb for w in words(full.names[j])]
+            score = (2.0 * sum(w in ARM_WORDS for w in names) - 4.0 * sum(w in LEG_WORDS for w in names)) / len(names)
+            score += 2.0 if min(sa[2], sb[2]) > 0.0 else -2.0  # arms start above the pelvis, legs below
+            score += 0.5 if len(ca) == 7 else 0.0
+            if score > best_score:
+                best, best_score = (ca, cb), score
+    if best is None:
+        raise MotioncError("found no two mirrored serial chains of >= 4 revolute joints (arms); "
+                           "write [arms.left] and [arms.right] in robot.toml by hand (docs/robots.md)", source)
+    ca, cb = best
+    if best_score < 0:
+        raise MotioncError(f"the best pair of mirrored chains ('{full.names[ca[-1]]}', '{full.names[cb[-1]]}') "
+                           "does not look like arms; write [arms.left] and [arms.right] by hand", source)
+    return {"left": ca, "right": cb} if pos(ca[0])[1] > pos(cb[0])[1] else {"left": cb, "right": ca}
+
+
+def _elbow_index(full: pin.Model, chain: list[int], q_ref: np.ndarray, seed: int = 0) -> int:
+    """The chain joint with the largest mean |d(shoulder-wrist distance)/dq| over samples in the limits."""
+    rng = np.random.default_rng(seed)
+    data = full.createData()
+    lo, hi = full.lowerPositionLimit, full.upperPositionLimit
+    idx = [full.joints[j].idx_q for j in chain]
+    sens = np.zeros(len(chain))
+    for _ in range(24):
+        q = q_ref.copy()
+        q[idx] = rng.uniform(lo[idx], hi[idx])
+        for i, k in enumerate(idx):
+            r = []
+            for d in (-1e-4, 1e-4):
+                qq = q.copy()
+                qq[k] += d
+                pin.forwardKinematics(full, data, qq)
+                r.append(np.linalg.norm(data.oMi[chain[-1]].translation - data.oMi[chain[0]].translation))
+            sens[i] += abs(r[1] - r[0]) / 2e-4
+    return int(np.argmax(sens))
+
+
+# ---------------------------------------------------------------------------------- the choice
+def onboard(model_file: str | Path) -> Onboarding:
+    """Everything robot.toml needs for `model_file`, except the calibration (see `calibrate`)."""
+    model_file = Path(model_file).resolve()
+    full = _load_model(model_file)
+    q_ref, effort, notes = _reference_q(full, model_file)
+    root = _root_frame(full)
+    chains = find_arms(full, q_ref, root, model_file)
+    arms, limits, sources, plim = {}, {}, {}, {}
+    lo, hi = full.lowerPositionLimit, full.upperPositionLimit
+    for s in SIDES:
+        ch = chains[s]
+        e = _elbow_index(full, ch, q_ref)
+        arms[s] = ArmChoice([full.names[j] for j in ch], _body_frame(full, ch[0]), _body_frame(full, ch[e]),
+                            _body_frame(full, ch[-1]), e)
+        for j in ch:
+            name, k, kv = full.names[j], full.joints[j].idx_q, full.joints[j].idx_v
+            if not (np.isfinite(lo[k]) and np.isfinite(hi[k]) and lo[k] < hi[k]):
+                raise MotioncError(f"arm joint '{name}' has no position limits in the model; add them "
+                                   "(MJCF range=, URDF <limit lower upper>)", model_file)
+            plim[name] = (float(lo[k]), float(hi[k]))
+            v = float(full.velocityLimit[kv])
+            f = effort.get(name, float(full.effortLimit[kv]))
+            has_v = np.isfinite(v) and v > 0
+            limits[name] = {"velocity": v if has_v else DEFAULT_VELOCITY, "acceleration": DEFAULT_ACCELERATION,
+                            "jerk": DEFAULT_JERK}
+            if np.isfinite(f) and f > 0:
+                limits[name]["effort"] = f
+            sources[name] = ("velocity from the model" if has_v else "default velocity") + \
+                (", effort from the model" if "effort" in limits[name] else ", no effort limit in the model")
+    active = {n for s in SIDES for n in arms[s].joints}
+    locked = {}
+    for i in range(1, full.njoints):
+        jm = full.joints[i]
+        if full.names[i] not in active and jm.nq > 0:
+            locked[full.names[i]] = [float(x) for x in q_ref[jm.idx_q:jm.idx_q + jm.nq]]
+    name = re.sub(r"[^A-Za-z0-9_]+", "_", model_file.stem).strip("_") or "robot"
+    ob = Onboarding(model_file, name, root, arms, locked, limits, sources, plim, notes=notes)
+    wrist = [(plim[j][1] - plim[j][0], j) for s in SIDES for j in arms[s].joints[arms[s].elbow_index + 1:]]
+    if wrist and min(wrist)[0] < SHORT_WRIST_RANGE:
+        ob.levels = POSITION_FIRST
+        ob.levels_reason = f"'{min(wrist)[1]}' ranges over only {min(wrist)[0]:.2f} rad"
+    return ob
+
+
+def calibrate(ob: Onboarding, robot) -> None:
+    """Fill `ob.calibration`: arms hanging, palms to the thighs (module docstring), per arm, by IPOPT
+    inside the joint limits from a few starts; the residual (rad) of the direction terms is kept."""
+    import casadi as ca
+
+    from motionc.robot.kinematics import SymbolicKinematics, _joint_kind
+
+    k = SymbolicKinematics(robot.model)
+    root = k.frame(robot.root_frame)
+    lo, hi = robot.limits.lower, robot.limits.upper
+    zero = np.clip(0.0, lo, hi)
+    down = ca.DM([0.0, 0.0, -1.0])
+    fwd = ca.DM([math.sin(CAL_ELBOW_BEND), 0.0, -math.cos(CAL_ELBOW_BEND)])
+    q_cal = zero.copy()
+    rng = np.random.default_rng(0)
+    for s in SIDES:
+        arm = ob.arms[s]
+        idx = robot.arm_indices(s)
+        ps, pe, pw = (ca.mtimes(root.R.T, k.frame(f).p - root.p)
+                      for f in (arm.shoulder_frame, arm.elbow_frame, arm.wrist_frame))
+        ue = (pe - ps) / ca.norm_2(pe - ps)
+        fw = (pw - pe) / ca.norm_2(pw - pe)
+        jm = robot.model.joints[robot.model.getJointId(arm.joints[arm.elbow_index])]
+        axis = ca.mtimes(ca.mtimes(root.R.T, k.frame(arm.elbow_frame).R), ca.DM(_joint_kind(jm)[1]))
+        rng_w = (hi - lo)[idx]
+        # wrist joints nearest zero (the hand continues the forearm), shoulder joints near zero, elbow free
+        order = np.arange(len(idx))
+        w = np.where(order > arm.elbow_index, 3.0, np.where(order < arm.elbow_index, 0.3, 0.0))
+        qa = k.q[idx.tolist()]
+        # the upper arm may splay a little where the shoulder's axes do not meet (link offsets)
+        direction = 0.3 * ca.sumsqr(ue - down) + ca.sumsqr(fw - fwd) + (1.0 - axis[1] ** 2)
+        reg = ca.sumsqr(ca.DM(np.sqrt(w) / rng_w) * (qa - ca.DM(zero[idx])))
+        x = ca.SX.sym("x", len(idx))
+        qfull = ca.vertcat(*[x[list(idx).index(i)] if i in idx else zero[i] for i in range(robot.nq)])
+        f = ca.substitute(direction + reg, k.q, qfull)
+        solver = ca.nlpsol("cal", "ipopt", {"x": x, "f": f},
+                           {"ipopt.print_level": 0, "print_time": 0, "ipopt.sb": "yes", "ipopt.max_iter": 300})
+        dirf = ca.Function("d", [x], [ca.substitute(direction, k.q, qfull)])
+        starts = [zero[idx]] + [rng.uniform(lo[idx], hi[idx]) for _ in range(5)]
+        best = None
+        for x0 in starts:
+            r = solver(x0=x0, lbx=lo[idx], ubx=hi[idx])
+            xv = np.clip(np.asarray(r["x"]).ravel(), lo[idx], hi[idx])
+            cost = float(r["f"])
+            if best is None or cost < best[0] - 1e-9:
+                best = (cost, xv)
+        q_cal[idx] = best[1]
+        ob.calibration_residual[s] = float(math.sqrt(max(float(dirf(best[1])), 0.0)))
+        if ob.calibration_residual[s] > 0.35:
+            ob.notes.append(f"{s} arm: the joint limits keep it {ob.calibration_residual[s]:.2f} rad from hanging "
+                            "straight down; check [calibration]")
+    ob.calibration = {n: float(q_cal[i]) for i, n in enumerate(robot.joint_names)}
+
+
+# ---------------------------------------------------------------------------------- the file
+def _fmt(x: float) -> str:
+    return repr(round(float(x), 6))
+
+
+def render_toml(ob: Onboarding, folder: Path) -> str:
+    """robot.toml for the choice (model path relative to `folder`)."""
+    folder = folder.resolve()
+    model = str(ob.model_file)  # relative when the two share more than the file system's root
+    if Path(os.path.commonpath([ob.model_file, folder])).parent != Path(folder.anchor):
+        model = os.path.relpath(ob.model_file, folder)
+    L = [f"# Written by `motionc robot init` from {ob.model_file.name}; docs/robots.md explains each choice.",
+         f"name = {json.dumps(ob.name)}", f"model = {json.dumps(model)}",
+         f"root_frame = {json.dumps(ob.root_frame)}", "control_rate = 500.0", "",
+         "[locked]   # every joint that is not an arm joint (free joints: x y z qx qy qz qw)"]
+    for j, v in ob.locked.items():
+        L.append(f"{json.dumps(j)} = " + (_fmt(v[0]) if len(v) == 1 else "[" + ", ".join(map(_fmt, v)) + "]"))
+    for s in SIDES:
+        a = ob.arms[s]
+        L += ["", f"[arms.{s}]", "joints = [" + ", ".join(json.dumps(j) for j in a.joints) + "]",
+              f"shoulder_frame = {json.dumps(a.shoulder_frame)}", f"elbow_frame = {json.dumps(a.elbow_frame)}",
+              f"wrist_frame = {json.dumps(a.wrist_frame)}"]
+    L += ["", "[calibration]   # arms hanging, palms to the thighs (optimised inside the limits), rad"]
+    L += [f"{json.dumps(j)} = {_fmt(v)}" for j, v in ob.calibration.items()]
+    if ob.levels:
+        L += ["", f"[solver]   # wrist position first: {ob.levels_reason}",
+              "levels = [" + ", ".join("[" + ", ".join(json.dumps(t) for t in lv) + "]" for lv in ob.levels) + "]"]
+    L += ["", "[limits.default]   # documented defaults (docs/robots.md); per joint below",
+          f"velocity = {DEFAULT_VELOCITY}", f"acceleration = {DEFAULT_ACCELERATION}", f"jerk = {DEFAULT_JERK}"]
+    for j, lim in ob.limits.items():
+        L += ["", f"[limits.{json.dumps(j)}]   # {ob.limit_sources[j]}"]
+        L += [f"{k} = {_fmt(v)}" + ("   # N m (or N)" if k == "effort" else "") for k, v in lim.items()]
+    return "\n".join(L) + "\n"
+
+
+def init_robot(model_file: str | Path, folder: str | Path, force: bool = False) -> Onboarding:
+    """Choose, calibrate, write FOLDER/robot.toml atomically, and load it back (the check)."""
+    from motionc.fsio import atomic_file, check_target
+    from motionc.robot.model import load_robot
+
+    folder = Path(folder)
+    out = folder / "robot.toml"
+    if folder.exists():  # before the work
+        check_target(out, inputs=[model_file], force=force, what="robot config")
+    else:
+        check_target(folder, what="robot folder")  # its parent must exist
+    ob = onboard(model_file)
+    folder.mkdir(exist_ok=True)  # only once there is something to write
+    with tempfile.TemporaryDirectory(dir=folder) as tmp:  # a first config without calibration
+        draft = Path(tmp) / "robot.toml"
+        draft.write_text(render_toml(ob, Path(tmp)))
+        calibrate(ob, load_robot(draft))
+    text = render_toml(ob, folder)
+    with atomic_file(out, force=force, inputs=[model_file], what="robot config") as tmp:
+        Path(tmp).write_text(text)
+    load_robot(out)
+    return ob
+
+
+def describe(ob: Onboarding) -> list[str]:
+    """What was chosen, one line each (the CLI prints these)."""
+    lines = [f"model        {ob.model_file}", f"root frame   {ob.root_frame}"]
+    for s in SIDES:
+        a = ob.arms[s]
+        lines.append(f"{s:<5} arm    {len(a.joints)} joints {a.joints[0]} .. {a.joints[-1]}; "
+                     f"shoulder {a.shoulder_frame}, "
+                     f"elbow {a.elbow_frame} (joint {a.joints[a.elbow_index]}), wrist {a.wrist_frame}")
+    lines.append(f"locked       {len(ob.locked)} joints: " + ", ".join(ob.locked))
+    srcs = sorted(set(ob.limit_sources.values()))
+    lines.append("limits       position from the model; " + "; ".join(srcs))
+    lines.append("levels       " + (" > ".join("[" + ", ".join(lv) + "]" for lv in ob.levels) +
+                                    f" ({ob.levels_reason})" if ob.levels else "the paper's [wrist pose] > [elbow]"))
+    lines.append("calibration  " + ", ".join(f"{j}={v:+.3f}" for j, v in ob.calibration.items() if abs(v) > 1e-6))
+    lines.append("             residual from hanging straight: " +
+                 ", ".join(f"{s} {r:.3f} rad" for s, r in ob.calibration_residual.items()))
+    return lines + [f"note         {n}" for n in ob.notes]

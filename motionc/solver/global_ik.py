@@ -1,0 +1,229 @@
+"""Tracking that never gets stuck: global IK where the wrists lag, a continuous branch, re-tracking.
+
+The velocity-level HQP follows one branch of the arm's IK solutions and can run into a joint limit
+where another branch would reach the target. Offline we can afford more (METHOD.md's tracker sees
+one frame; this pass sees the clip):
+1. lagging frames: a wrist farther than `tol` from its target after tracking;
+2. candidates: the tracked configuration itself, and a multi-start static IK (no velocity limits,
+   position limits hard) from the tracked configuration, its neighbours' configurations, the
+   calibration pose and seeded random configurations inside the limits (`starts`);
+3. continuous candidates: from the tracked configuration before (after) a stretch and the best
+   candidates of its first (last) frame, static IK frame after frame forwards (backwards),
+   warm-started from the previous result (`sweeps`);
+4. a branch: dynamic programming over each stretch of lagging frames, between the tracked
+   configurations before and after it, over the candidates that reach the target best (within
+   `tol` of the frame's best), minimising joint travel in units of the velocity limit per frame
+   and the elbow's error (in units of `ELBOW_SCALE`);
+   a step beyond the velocity limits costs `VELOCITY_PENALTY` per unit over;
+5. the tracker runs again from the branch's last frame up to the next stretch; kept where it lags
+   no more than the previous solution there and tracks the elbows no worse.
+Frames whose best candidate still misses the target are ones no configuration inside the limits we
+found reaches: `unreachable` (compile_clip clamps those targets to the pose reached).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from motionc import layout
+from motionc.metrics import achieved_poses, tracking_errors
+from motionc.robot import SIDES
+from motionc.solver.passes import Tracked
+from motionc.solver.tracking import IKSolution
+
+STARTS = 6  # configurations per lagging frame (tracked, its two neighbours, calibration, 2 random)
+ITERATIONS = 12  # static-IK iterations per start
+SWEEP_SEEDS = 3  # sweeps start from this many of the best candidates of a stretch's first/last frame
+SWEEP_ITERATIONS = 6  # static-IK iterations per frame of a sweep (warm-started from the previous frame)
+ROUNDS = 4  # repair passes (tracking again can lag somewhere new; the last pass does not track again)
+ELBOW_SCALE = 0.05  # m: in the DP, an elbow this far off its target costs as much as a full-speed step
+VELOCITY_PENALTY = 100.0  # DP cost per unit of |dq| / (v_max dt) above 1
+
+
+@dataclass(frozen=True)
+class GlobalRepair:
+    q: np.ndarray  # (N, n) rad, joint solution after repair
+    repaired: np.ndarray  # (N,) bool, frames solved globally
+    unreachable: np.ndarray  # (N,) bool, repaired frames whose best candidate still misses the wrist target
+    rounds: int
+
+
+def wrist_errors(stepper, Q: np.ndarray, T: np.ndarray) -> np.ndarray:
+    """(N,) the larger of the two wrists' position errors (m) of configurations Q (N, n) to targets T (N, 30)."""
+    out = stepper.poses(Q)
+    e = np.zeros(len(Q))
+    for s in SIDES:
+        p = np.asarray(out[layout.FK_OUTPUTS.index(f"{s}_wrist_pos")]).T
+        e = np.maximum(e, np.linalg.norm(p - T[:, layout.SLICES[f"{s}_wrist_pos"]], axis=1))
+    return e
+
+
+def elbow_errors(stepper, Q: np.ndarray, T: np.ndarray) -> np.ndarray:
+    """(N,) summed elbow position errors (m) of configurations Q (N, n) to the elbow targets of T (N, 30)."""
+    out = stepper.poses(Q)
+    e = np.zeros(len(Q))
+    for s in SIDES:
+        p = np.asarray(out[layout.FK_OUTPUTS.index(f"{s}_elbow_pos")]).T
+        e += np.linalg.norm(p - T[:, layout.SLICES[f"{s}_elbow_pos"]], axis=1)
+    return e
+
+
+def stretches(mask: np.ndarray) -> list[tuple[int, int]]:
+    """[(a, b)) runs of True in a boolean mask."""
+    d = np.diff(np.r_[0, mask.astype(np.int8), 0])
+    return list(zip(np.flatnonzero(d == 1).tolist(), np.flatnonzero(d == -1).tolist(), strict=True))
+
+
+def candidates(stepper, T: np.ndarray, seeds: np.ndarray,
+               iterations: int = ITERATIONS) -> tuple[np.ndarray, np.ndarray]:
+    """Static IK of M frames (M, 30) from K seeds each (M, K, n) -> configurations (M, K, n), wrist errors (M, K)."""
+    M, K, n = seeds.shape
+    Tm = np.repeat(np.repeat(T[:, None, :], K, axis=1).reshape(M * K, 1, -1), iterations, axis=1)
+    Q = stepper.run_last(seeds.reshape(M * K, n), np.ascontiguousarray(Tm), 1.0, 1e6)
+    e = wrist_errors(stepper, Q, np.repeat(T, K, axis=0))
+    return Q.reshape(M, K, n), e.reshape(M, K)
+
+
+def branch(C: np.ndarray, E: np.ndarray, q_before: np.ndarray | None, q_after: np.ndarray | None,
+           step_max: np.ndarray, tol: float, node_cost: np.ndarray | None = None) -> np.ndarray:
+    """Dynamic programming over candidates C (M, K, n) with wrist errors E (M, K): per frame, among
+    the candidates within `tol` of its best, the path of least joint travel (|dq| / step_max, the
+    velocity limit times the frame time, squared, plus the penalty above 1) from q_before to
+    q_after (either may be None), plus `node_cost` (M, K) per candidate if given (the elbow's
+    error: the lower level still counts among wrist solutions). Returns indices (M,)."""
+    M, K, _ = C.shape
+    ok = E <= E.min(axis=1, keepdims=True) + tol
+    big = 1e12
+
+    def cost(a: np.ndarray, b: np.ndarray) -> np.ndarray:  # (..., n) x (..., n) -> (...)
+        r = np.abs(a - b) / step_max
+        return np.sum(r**2, axis=-1) + VELOCITY_PENALTY * np.sum(np.maximum(r - 1.0, 0.0), axis=-1)
+
+    nc = np.zeros((M, K)) if node_cost is None else node_cost
+    J = np.where(ok[0], nc[0] + (0.0 if q_before is None else cost(C[0], q_before)), big)
+    back = np.zeros((M, K), dtype=int)
+    for m in range(1, M):
+        step = cost(C[m][:, None, :], C[m - 1][None, :, :]) + J[None, :]  # (K now, K before)
+        back[m] = np.argmin(step, axis=1)
+        J = np.where(ok[m], nc[m] + step[np.arange(K), back[m]], big)
+    if q_after is not None:
+        J = J + cost(C[-1], q_after)
+    idx = np.empty(M, dtype=int)
+    idx[-1] = int(np.argmin(J))
+    for m in range(M - 1, 0, -1):
+        idx[m - 1] = back[m, idx[m]]
+    return idx
+
+
+def sweeps(stepper, T: np.ndarray, C: np.ndarray, E: np.ndarray, q_before: np.ndarray | None = None,
+           q_after: np.ndarray | None = None, seeds: int = SWEEP_SEEDS,
+           iterations: int = SWEEP_ITERATIONS) -> tuple[np.ndarray, np.ndarray]:
+    """Continuous candidates for a stretch of M frames: from the tracked configuration before it
+    (the tracker's own branch, now without velocity limits) and from each of the `seeds` best
+    candidates of its first frame, static IK frame after frame, each warm-started from the previous
+    frame's result; the same backwards from the configuration after it and the last frame's best.
+    Returns the candidates (M, K + 2 (seeds + 1), n) (multi-start, forward, backward) and their
+    wrist errors."""
+    M, K0, n = C.shape
+    K = min(seeds, K0)
+    Tf = np.ascontiguousarray(np.repeat(T, iterations, axis=0))
+    Tb = np.ascontiguousarray(np.repeat(T[::-1], iterations, axis=0))
+    fw_from = [q_before if q_before is not None else C[0, np.argmin(E[0])]] + list(C[0, np.argsort(E[0])[:K]])
+    bw_from = [q_after if q_after is not None else C[-1, np.argmin(E[-1])]] + list(C[-1, np.argsort(E[-1])[:K]])
+    fw = np.stack([stepper.run(q, Tf, 1.0, 1e6)[iterations - 1::iterations] for q in fw_from], axis=1)
+    bw = np.stack([stepper.run(q, Tb, 1.0, 1e6)[iterations - 1::iterations][::-1] for q in bw_from], axis=1)
+    K += 1
+    out = np.concatenate([fw, bw], axis=1)
+    e = wrist_errors(stepper, out.reshape(-1, n), np.repeat(T, 2 * K, axis=0)).reshape(M, 2 * K)
+    return np.concatenate([C, out], axis=1), np.concatenate([E, e], axis=1)
+
+
+def repair(stepper, T: np.ndarray, Q: np.ndarray, q_start: np.ndarray, frame_time: float, tol: float,
+           starts: int = STARTS, rounds: int = ROUNDS, seed: int = 0, sweep_seeds: int = SWEEP_SEEDS) -> GlobalRepair:
+    """Steps 1-5 of the module docstring on a tracked clip: targets T (N, 30), solution Q (N, n)
+    from q_start. Up to `rounds` passes (re-tracking can lag somewhere new). `repaired` marks every
+    frame solved globally (its tracked configuration kept where no candidate did better)."""
+    r = stepper.robot
+    lo, hi = r.limits.lower, r.limits.upper
+    step_max = r.limits.velocity * frame_time
+    rng = np.random.default_rng(seed)
+    N, n = Q.shape
+    Q = Q.copy()
+    repaired = np.zeros(N, dtype=bool)
+    unreachable = np.zeros(N, dtype=bool)
+    done = 0
+    for done in range(1, rounds + 1):  # noqa: B007 (reported)
+        err = wrist_errors(stepper, Q, T)
+        lag = (err > tol) & ~unreachable  # newly lagging frames only: re-tracking can lag somewhere new
+        if not lag.any():
+            done -= 1
+            break
+        idx = np.flatnonzero(lag)
+        M = idx.size
+        seeds = np.empty((M, starts, n))
+        seeds[:, 0] = Q[idx]
+        seeds[:, 1] = np.where((idx > 0)[:, None], Q[np.maximum(idx - 1, 0)], q_start)
+        seeds[:, 2] = Q[np.minimum(idx + 1, N - 1)]
+        seeds[:, 3] = r.q_calibration
+        seeds[:, 4:] = rng.uniform(lo, hi, (M, starts - 4, n))
+        C, E = candidates(stepper, T[idx], seeds)
+        pos = {k: i for i, k in enumerate(idx.tolist())}
+        for a, b in stretches(lag):
+            sel = [pos[k] for k in range(a, b)]
+            q_before = Q[a - 1] if a else None
+            q_after = Q[b] if b < N else None
+            Cs, Es = sweeps(stepper, T[a:b], C[sel], E[sel], q_before, q_after, seeds=sweep_seeds)
+            # the tracked solution itself: kept where no candidate reaches the target better
+            Cs, Es = np.concatenate([Q[a:b, None], Cs], axis=1), np.concatenate([err[a:b, None], Es], axis=1)
+            Ks = Cs.shape[1]
+            el = elbow_errors(stepper, Cs.reshape(-1, n), np.repeat(T[a:b], Ks, axis=0)).reshape(b - a, Ks)
+            pick = branch(Cs, Es, q_before, q_after, step_max, tol, (el / ELBOW_SCALE) ** 2)
+            Q[a:b] = Cs[np.arange(b - a), pick]
+            unreachable[a:b] = Es[np.arange(b - a), pick] > tol
+            repaired[a:b] = True
+            # track again from the branch's end up to the next lagging stretch (or the clip's end); not
+            # in the last round, whose re-tracking could lag where no round is left to repair it
+            nxt = np.flatnonzero(lag[b:])
+            c = b + int(nxt[0]) if nxt.size else N
+            if c > b and done < rounds:  # kept only where it lags no more and tracks the elbows no worse
+                Qn = stepper.run(Q[b - 1], T[b:c], frame_time)
+                lags_new = np.sum(wrist_errors(stepper, Qn, T[b:c]) > tol)
+                lags_old = np.sum(wrist_errors(stepper, Q[b:c], T[b:c]) > tol)
+                if lags_new <= lags_old and \
+                        elbow_errors(stepper, Qn, T[b:c]).mean() <= elbow_errors(stepper, Q[b:c], T[b:c]).mean():
+                    Q[b:c] = Qn
+    return GlobalRepair(np.clip(Q, lo, hi), repaired, unreachable, done)
+
+
+def reachability(st, tr: Tracked, frame_time: float, tol: float,
+                 elbow_for=None) -> tuple[Tracked, np.ndarray, np.ndarray]:
+    """The reachability pass of a compile: `repair` where a wrist lags by more than `tol` (m); where
+    even that cannot reach the wrist targets, no configuration inside the limits we found does, and
+    those targets are replaced by the nearest pose reached (clamped), and, given `elbow_for(side,
+    elbow (M, 3), wrist (M, 3)) -> elbow (M, 3)` (retargeting's swivel projection), their elbow
+    targets are put where the robot's elbow can be with the wrist there. Returns the clip, the (N,)
+    mask of frames found unreachable and the (N,) mask of frames solved globally."""
+    targets, sol = tr.targets, tr.solution
+    rep = repair(st, targets.packed(), sol.q, sol.q_start, frame_time, tol)
+    if not rep.repaired.any():
+        return tr, rep.unreachable, rep.repaired
+    ach = achieved_poses(st, rep.q)
+    if rep.unreachable.any():
+        idx = np.flatnonzero(rep.unreachable)
+        wp = {s: targets.wrist_pos[s].copy() for s in SIDES}
+        wr = {s: targets.wrist_rot[s].copy() for s in SIDES}
+        for s in SIDES:
+            wp[s][idx] = ach[f"{s}_wrist_pos"][idx]
+            wr[s][idx] = ach[f"{s}_wrist_rot"][idx]
+        clamped = targets.clamped.copy()
+        clamped[idx] = True
+        targets = replace(targets, wrist_pos=wp, wrist_rot=wr, clamped=clamped)
+        if elbow_for is not None:
+            ep = {s: targets.elbow_pos[s].copy() for s in SIDES}
+            for s in SIDES:
+                ep[s][idx] = elbow_for(s, ep[s][idx], wp[s][idx])
+            targets = replace(targets, elbow_pos=ep)
+    sol = IKSolution(rep.q, sol.q_start, sol.start_error, sol.failed & ~rep.repaired, sol.slack)
+    return Tracked(targets, sol, ach, tracking_errors(ach, targets)), rep.unreachable, rep.repaired

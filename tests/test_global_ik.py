@@ -1,0 +1,103 @@
+"""Global IK where the tracked wrist lags (motionc.solver.global_ik) and the mapped-target datasets."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from motionc import layout
+from motionc.compiler import compile_clip, to_trajectory
+from motionc.export.trajectory import read_trajectory, write_trajectory
+from motionc.metrics import FAR_FROM_MAPPED, achieved_poses
+from motionc.solver.backends import stepper
+from motionc.solver.global_ik import branch, repair, stretches, wrist_errors
+from motionc.solver.options import SolverOptions
+from tests.recompute import recompute
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def test_stretches():
+    m = np.array([0, 1, 1, 0, 0, 1, 0, 1], dtype=bool)
+    assert stretches(m) == [(1, 3), (5, 6), (7, 8)]
+    assert stretches(np.zeros(3, dtype=bool)) == []
+
+
+def test_branch_prefers_the_continuous_path():
+    """Two branches per frame (q near +1 and near -1); frame 2's -1 branch reaches slightly better,
+    but within tol: the path stays on the branch it starts next to; outside tol it must switch."""
+    M = 4
+    C = np.stack([np.stack([np.full(2, 1.0 + 0.01 * m), np.full(2, -1.0)]) for m in range(M)])  # (M, 2, 2)
+    E = np.zeros((M, 2))
+    E[2, 0] = 1e-4
+    step = np.full(2, 0.5)
+    idx = branch(C, E, np.array([1.0, 1.0]), None, step, tol=1e-3)
+    assert idx.tolist() == [0, 0, 0, 0]
+    E[2, 0] = 0.01  # the +1 branch misses frame 2's target by 1 cm: not eligible there
+    idx = branch(C, E, np.array([1.0, 1.0]), None, step, tol=1e-3)
+    assert idx[2] == 1
+    idx = branch(C, np.zeros((M, 2)), np.array([-1.0, -1.0]), np.array([1.0, 1.0]), step, tol=1e-3)
+    assert idx[0] == 1 and np.count_nonzero(np.diff(idx)) <= 1  # from the -1 side towards +1, one switch
+
+
+@pytest.fixture(scope="module")
+def st(ruina):
+    return stepper(ruina, SolverOptions.from_robot(ruina), "compiled")
+
+
+def test_repair_reaches_reachable_targets(ruina, st):
+    """Targets from FK of a smooth path inside the limits are reachable by construction; a
+    'tracked' solution stuck at the calibration pose lags everywhere: the repair reaches them all,
+    on a path whose steps stay small."""
+    rng = np.random.default_rng(3)
+    lo, hi = ruina.limits.lower, ruina.limits.upper
+    N = 40
+    a, b = lo + 0.2 * (hi - lo), lo + 0.8 * (hi - lo)
+    q0, q1 = rng.uniform(a, b), rng.uniform(a, b)
+    s = 0.5 - 0.5 * np.cos(np.linspace(0, np.pi, N))[:, None]
+    Q_true = q0 + s * (q1 - q0)
+    ach = achieved_poses(st, Q_true)
+    T = layout.pack({k: ach[f"{k}_wrist_pos"] for k in ("left", "right")},
+                    {k: ach[f"{k}_wrist_rot"] for k in ("left", "right")},
+                    {k: ach[f"{k}_elbow_pos"] for k in ("left", "right")})
+    stuck = np.tile(ruina.q_calibration, (N, 1))
+    assert wrist_errors(st, stuck, T).min() > 0.01
+    g = repair(st, T, stuck, ruina.q_calibration, 1 / 30, 1e-3)
+    e = wrist_errors(st, g.q, T)
+    assert e.max() < 1e-3, e.max()
+    assert g.repaired.all() and not g.unreachable.any()
+    assert np.all(g.q >= lo - 1e-9) and np.all(g.q <= hi + 1e-9)
+    assert np.abs(np.diff(g.q, axis=0)).max() < 0.5  # one branch, no flips between frames
+
+
+def test_mapped_targets_in_the_file(ruina, tmp_path):
+    """/targets/*_pos_mapped hold eq. (2) before clamps: equal to the tracked targets wherever no
+    clamp acted; /ik/errors/*_mapped and the summary agree with Pinocchio's recomputation."""
+    c = compile_clip(ROOT / "mocap" / "cross_chest.bvh", ruina, SolverOptions.from_robot(ruina))
+    p = write_trajectory(tmp_path / "e.h5", to_trajectory(c))
+    t = read_trajectory(p)
+    free = ~t["targets/clamped"]
+    assert free.any()
+    for s in ("left", "right"):
+        for k in ("wrist_pos", "elbow_pos"):
+            assert t[f"targets/{s}_{k}_mapped"].shape == t[f"targets/{s}_{k}"].shape
+        np.testing.assert_allclose(t[f"targets/{s}_wrist_pos_mapped"][free], t[f"targets/{s}_wrist_pos"][free],
+                                   atol=1e-12)
+    r = recompute(p)
+    w = np.concatenate([r[f"{s}_wrist_pos_mapped"] for s in ("left", "right")])
+    for s in ("left", "right"):
+        np.testing.assert_allclose(t[f"ik/errors/{s}_wrist_pos_mapped"], r[f"{s}_wrist_pos_mapped"], atol=1e-7)
+    assert t.summary["wrist_pos_err_mapped_max"] == pytest.approx(w.max(), abs=1e-7)
+    far = np.maximum(r["left_wrist_pos_mapped"], r["right_wrist_pos_mapped"]) > FAR_FROM_MAPPED
+    assert t.summary["frames_far_from_mapped"] == int(far.sum())
+    # the tracked error is the solver's: the mapped distance is never smaller where a clamp acted
+    assert t.summary["wrist_pos_err_mapped_mean"] >= t.summary["wrist_pos_err_mean"]
+    out = subprocess.run([sys.executable, "-m", "motionc.cli", "inspect", str(p)], capture_output=True, text=True)
+    assert out.returncode == 0, out.stderr
+    assert "to the tracked target (solver accuracy)" in out.stdout
+    line = next(x for x in out.stdout.splitlines() if "to the mapped target" in x)
+    assert f"max {1e3 * t.summary['wrist_pos_err_mapped_max']:.2f} mm" in line

@@ -1,0 +1,138 @@
+"""`motionc robot init`: configs from the model alone (shared robots and our own test humanoid)."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+import tomllib
+from pathlib import Path
+
+import numpy as np
+import pinocchio as pin
+import pytest
+
+from motionc.robot import load_robot
+from motionc.robot.onboard import init_robot, words
+
+HERE = Path(__file__).resolve().parent
+TINY = HERE / "robots" / "tiny_humanoid" / "tiny_humanoid.xml"
+
+# what ../shared/robots/README.md documents for each model: arm joints, elbow body, wrist body
+SHARED_MODELS = {
+    "unitree_h1_2/h1_2_handless_nomesh.xml": (
+        [f"{{s}}_shoulder_{j}_joint" for j in ("pitch", "roll", "yaw")] + ["{s}_elbow_joint"]
+        + [f"{{s}}_wrist_{j}_joint" for j in ("roll", "pitch", "yaw")], "{s}_elbow_link", "{s}_wrist_yaw_link"),
+    "unitree_h1_2/h1_2_handless.urdf": (
+        [f"{{s}}_shoulder_{j}_joint" for j in ("pitch", "roll", "yaw")] + ["{s}_elbow_joint"]
+        + [f"{{s}}_wrist_{j}_joint" for j in ("roll", "pitch", "yaw")], "{s}_elbow_link", "{s}_wrist_yaw_link"),
+    "rainbow_rby1/rby1a_1.2_nomesh.xml": ([f"{{s}}_arm_{i}" for i in range(7)], "link_{s}_arm_3", "link_{s}_arm_6"),
+}
+
+
+def _root_poses(robot, q):
+    """Per side (shoulder, elbow, wrist) positions in the root frame, from Pinocchio."""
+    m, d = robot.model, robot.model.createData()
+    pin.framesForwardKinematics(m, d, q)
+    oMr = d.oMf[m.getFrameId(robot.root_frame)]
+    out = {}
+    for s, a in robot.arms.items():
+        out[s] = [oMr.actInv(d.oMf[m.getFrameId(f)]).translation
+                  for f in (a.shoulder_frame, a.elbow_frame, a.wrist_frame)]
+    return out
+
+
+def _check_hanging(robot):
+    """The calibration pose is inside the limits, elbows and wrists hang below the shoulders, the
+    forearm points forward of down (the elbow flexes forward), left arm at +y."""
+    q = robot.q_calibration
+    assert np.all(q >= robot.limits.lower) and np.all(q <= robot.limits.upper)
+    poses = _root_poses(robot, q)
+    for s, (sh, el, wr) in poses.items():
+        ue, fw = (el - sh) / np.linalg.norm(el - sh), (wr - el) / np.linalg.norm(wr - el)
+        assert ue[2] < -0.9, (s, ue)  # within 26 degrees of straight down
+        assert fw[2] < -0.9 and fw[0] > 0.0, (s, fw)
+    assert poses["left"][0][1] > 0 > poses["right"][0][1]
+
+
+@pytest.mark.parametrize("rel", sorted(SHARED_MODELS))
+def test_init_shared_models(shared, tmp_path, rel):
+    joints, elbow, wrist = SHARED_MODELS[rel]
+    init_robot(shared / "robots" / rel, tmp_path)
+    r = load_robot(tmp_path)
+    for s in ("left", "right"):
+        a = r.arms[s]
+        assert list(a.joints) == [j.format(s=s) for j in joints]
+        assert a.elbow_frame == elbow.format(s=s) and a.wrist_frame == wrist.format(s=s)
+    _check_hanging(r)
+    cfg = tomllib.loads((tmp_path / "robot.toml").read_text())
+    # everything else is locked: the model's joints = arm joints + locked joints
+    names = set(r.full_model.names[1:])
+    assert names == set(r.joint_names) | set(cfg["locked"])
+    # H1-2's wrist pitch ranges over 0.93 rad: wrist position first; RB-Y1's wrists: the paper's order
+    levels = cfg.get("solver", {}).get("levels")
+    assert levels == ([["wrist_position"], ["wrist_orientation"], ["elbow_position"]] if "h1_2" in rel else None)
+    if rel.endswith(".urdf"):  # URDF velocity/effort limits are taken from the file
+        assert cfg["limits"]["left_shoulder_pitch_joint"]["velocity"] == 9.0
+        assert cfg["limits"]["left_wrist_roll_joint"]["velocity"] == 31.4
+        assert cfg["limits"]["left_elbow_joint"]["effort"] == 18.0
+    elif "h1_2" in rel:  # MJCF: actuatorfrcrange; the free joint at the body's standing height
+        assert cfg["limits"]["left_shoulder_yaw_joint"]["effort"] == 18.0
+        assert cfg["locked"]["floating_base_joint"][2] == pytest.approx(1.03)
+    else:  # RB-Y1: the actuators' forcerange
+        assert cfg["limits"]["left_arm_0"]["effort"] == 70.0 and cfg["limits"]["left_arm_6"]["effort"] == 8.0
+
+
+def test_init_own_humanoid(tmp_path):
+    """A humanoid unlike the shared ones: camelCase names, a 3-DOF spine, T-pose at q = 0, fingers,
+    a motor with gear 2; the arms come from topology, the calibration from optimisation."""
+    init_robot(TINY, tmp_path)
+    r = load_robot(tmp_path)
+    assert list(r.arms["left"].joints) == [f"LArm{i}" for i in range(1, 8)]
+    assert list(r.arms["right"].joints) == [f"RArm{i}" for i in range(1, 8)]
+    assert r.arms["left"].elbow_frame == "LForeArm" and r.arms["left"].wrist_frame == "LPalm"
+    assert r.root_frame == "TrunkBase"
+    assert {"SpineZ", "SpineY", "SpineX", "LThumbJ", "root"} <= set(r.locked) | {"root"}
+    cfg = tomllib.loads((tmp_path / "robot.toml").read_text())
+    assert cfg["locked"]["root"][2] == pytest.approx(0.92)
+    assert cfg["limits"]["LArm1"]["effort"] == 80.0  # forcerange 40 x gear 2
+    assert cfg["limits"]["LArm4"]["effort"] == 30.0  # actuatorfrcrange
+    assert "effort" not in cfg["limits"]["LArm5"]
+    assert "solver" not in cfg  # wrist ranges 4, 2 and 1.6 rad: the paper's priority order
+    _check_hanging(r)  # at q = 0 the arms stick out sideways: the optimiser had to lower them
+
+
+def test_cli_and_refusals(tmp_path):
+    run = [sys.executable, "-m", "motionc.cli", "robot", "init"]
+    p = subprocess.run(run + [str(TINY), "-o", str(tmp_path / "r")], capture_output=True, text=True)
+    assert p.returncode == 0, p.stderr
+    assert "LArm1 .. LArm7" in p.stdout and "root frame   TrunkBase" in p.stdout
+    before = (tmp_path / "r" / "robot.toml").read_bytes()
+    p = subprocess.run(run + [str(TINY), "-o", str(tmp_path / "r")], capture_output=True, text=True)
+    assert p.returncode == 2 and "exists" in p.stderr and len(p.stderr.strip().splitlines()) == 1
+    assert (tmp_path / "r" / "robot.toml").read_bytes() == before
+    # a model with one arm: no mirrored pair of chains, one line saying what to write
+    one_arm = tmp_path / "one_arm.xml"
+    text = TINY.read_text()
+    a, b = text.index('<body name="RClavicle"'), text.index("<actuator>")
+    cut = text[a:b]
+    depth, end = 0, 0
+    for i in range(len(cut)):
+        if cut.startswith("<body", i):
+            depth += 1
+        elif cut.startswith("</body>", i):
+            depth -= 1
+            if depth == 0:
+                end = i + len("</body>")
+                break
+    one_arm.write_text(text[:a] + cut[end:] + text[b:]
+                       .replace('<motor joint="RArm1" forcelimited="true" forcerange="-40 40" gear="2"/>', "")
+                       .replace('<position joint="RArm2" kp="100" forcelimited="true" forcerange="-60 60"/>', ""))
+    p = subprocess.run(run + [str(one_arm), "-o", str(tmp_path / "one")], capture_output=True, text=True)
+    assert p.returncode == 2 and "[arms.left]" in p.stderr and str(one_arm) in p.stderr, p.stderr
+    assert not (tmp_path / "one" / "robot.toml").exists()
+
+
+def test_words():
+    assert words("LArm_2") == {"l", "arm"}
+    assert words("left_shoulder_pitch_joint") == {"left", "shoulder", "pitch", "joint"}
+    assert words("EE_BODY_R") == {"ee", "body", "r"}
