@@ -104,13 +104,15 @@ def compile(paths, robot_spec, output, solver, qpsol, frames, units, joint_map, 
             scheduler):
     """Compile PATHS into joint trajectories for a robot.
 
-    One clip (a BVH file or C3D markers) with -o FILE.h5; or a corpus - several clips, folders (recursive) or text
-    manifests (one path per line) - with -o OUTDIR: outputs mirror the input tree, finished ones are
-    skipped on a rerun, OUTDIR/summary.csv and .json get one row per clip (docs/corpus.md)."""
+    One clip (a BVH file or C3D markers) with -o FILE.h5 (a path ending in .h5 is always one file); or a
+    corpus - several clips, folders (recursive) or text manifests (one path per line) - with -o OUTDIR:
+    outputs mirror the input tree, finished ones are skipped on a rerun, OUTDIR/summary.csv and .json get
+    one row per clip (docs/corpus.md)."""
     smoothing = None if no_smooth else {"rate": rate, "policy": policy, "rest_ends": rest_ends}
     corpus_opts = jobs or shard or executor != "local" or scheduler
     single = (len(paths) == 1 and not paths[0].is_dir() and paths[0].suffix.lower() not in (".txt", ".list")
-              and not (output is not None and output.is_dir()) and not corpus_opts)
+              and not (output is not None and output.is_dir() and output.suffix.lower() != ".h5")
+              and not corpus_opts)  # -o NAME.h5 always names one file (an existing folder there is refused)
     if not single:
         from motionc.corpus import compile_corpus
 
