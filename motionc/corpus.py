@@ -51,6 +51,7 @@ class CorpusConfig:
     joint_map: str | None = None
     frames: str | None = None
     validate: bool = False
+    exports: tuple[str, ...] = ()  # export format names (motionc.export.formats), written beside each output
 
 
 def _clip_file(p: Path) -> bool:
@@ -160,7 +161,21 @@ class Session:
                                   joint_map=self.cfg.joint_map, smoothing=self.cfg.smoothing)
         job.output.parent.mkdir(parents=True, exist_ok=True)
         write_trajectory(job.output, to_trajectory(c))
+        write_exports(self.cfg, job)
         return dict(c.summary)
+
+
+def write_exports(cfg: CorpusConfig, job: Job) -> None:
+    """The `--export` formats of one output, beside it (as a single-clip compile writes them)."""
+    if not cfg.exports:
+        return
+    from motionc.export.formats import default_output, get_format, write_motion
+    from motionc.export.motion import load_motion
+
+    motion = load_motion(job.output)
+    for name in cfg.exports:
+        fmt = get_format(name)
+        write_motion(motion, fmt, default_output(job.output, fmt), True, [job.clip, job.output])
 
 
 _SESSIONS: dict[str, Session] = {}
@@ -224,6 +239,15 @@ def done_row(cfg: CorpusConfig, job: Job) -> dict | None:
             s["clip_fps"] = float(f.attrs.get("clip_fps", 0) or 0)
     except (OSError, KeyError):
         return None  # not a complete trajectory file: compile it again
+    if cfg.exports:
+        from motionc.export.formats import default_output, get_format
+
+        missing = [n for n in cfg.exports if not default_output(job.output, get_format(n)).is_file()]
+        if missing:
+            try:
+                write_exports(CorpusConfig(**{**asdict(cfg), "exports": tuple(missing)}), job)
+            except MotioncError:
+                return None  # compile it again (its row then carries the error)
     verdict = ""
     if cfg.validate:
         rep = job.output.with_name(job.output.stem + ".report") / "summary.json"
@@ -401,7 +425,7 @@ class Progress:
 
 
 def compile_corpus(paths, outdir, robot_spec, solver, backend, smoothing, units, joint_map, frames, do_validate,
-                    force, jobs, shard, executor, scheduler) -> int:
+                    force, jobs, shard, executor, scheduler, exports=()) -> int:
     """`motionc compile PATH... -o OUTDIR` (the CLI's options): messages, bar, summary; the exit code
     (1 if any clip failed, or with --validate any validation failed)."""
     import click
@@ -433,7 +457,8 @@ def compile_corpus(paths, outdir, robot_spec, solver, backend, smoothing, units,
         k, n = corpus.parse_shard(shard)
         todo_jobs, stem = corpus.select_shard(all_jobs, k, n), f"summary.shard-{k}-of-{n}"
     cfg = corpus.CorpusConfig(robot=robot_spec, solver=solver, backend=backend, smoothing=smoothing, units=units,
-                              joint_map=str(joint_map) if joint_map else None, frames=frames, validate=do_validate)
+                              joint_map=str(joint_map) if joint_map else None, frames=frames, validate=do_validate,
+                              exports=tuple(exports))
     n_jobs = jobs or corpus.default_jobs()
     bar: dict = {}
 

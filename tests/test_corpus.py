@@ -193,6 +193,13 @@ def test_interrupted_run_leaves_complete_files_and_resumes(tmp_path, sig):
             assert h["q"].shape[0] > 0 and "summary" in h
     if sig == signal.SIGINT:
         assert not [x for x in out.rglob("*") if "tmp" in x.name]
+    # the killed run's writers may take a moment to die (their parent's death reaches them as a signal);
+    # a temporary file of a writer still alive is rightly left alone, so wait for them to be gone
+    pids = {int(x.name.rsplit(".", 2)[-2].split("-")[0]) for x in out.rglob("*.motionc-tmp")}
+    t0 = time.monotonic()
+    while pids and time.monotonic() - t0 < 30:
+        pids = {pid for pid in pids if os.path.exists(f"/proc/{pid}")}
+        time.sleep(0.1)
     r = run("compile", str(src), "-o", str(out), "--jobs", "2", "--frames", "1:200")
     assert r.returncode == 0, r.stderr
     assert f"{len(done)} already compiled, {8 - len(done)} to compile" in r.stderr
@@ -271,3 +278,32 @@ def test_quintic_in_c_equals_numpy(monkeypatch, ruina):
         np.testing.assert_allclose(x, y, rtol=1e-11, atol=1e-9)
     np.testing.assert_allclose(c_ratio, smooth._segment_ratio(Q, ruina.limits), rtol=1e-9)
     assert np.all(c_ratio > 0)
+
+
+def test_corpus_exports_beside_each_output_and_on_resume(tmp_path):
+    """--export in corpus mode: every output gets its export files; a rerun with another format adds it
+    without compiling again; a bad format is refused before any work."""
+    import numpy as np
+
+    src = tmp_path / "in"
+    src.mkdir()
+    for name in ("box_lift.bvh", "ellipse.bvh"):
+        shutil.copy(MOCAP / name, src / name)
+    out = tmp_path / "out"
+    r = run("compile", str(src), "-o", str(out), "--jobs", "1", "--export", "csv", *FRAMES)
+    assert r.returncode == 0, r.stderr
+    for stem in ("box_lift.ruina", "ellipse.ruina"):
+        with h5py.File(out / f"{stem}.h5", "r") as f:
+            q, names = f["q"][()], [n.decode() if isinstance(n, bytes) else n for n in f["joint_names"][()]]
+        with open(out / f"{stem}.csv") as fh:
+            rows = list(csv.reader(fh))
+        cols = [rows[0].index(n) for n in names]
+        np.testing.assert_allclose(np.array([[float(r_[c]) for c in cols] for r_ in rows[1:]]), q, atol=1e-9)
+    before = (out / "box_lift.ruina.h5").stat().st_mtime_ns
+    r = run("compile", str(src), "-o", str(out), "--jobs", "1", "--export", "csv,npz", *FRAMES)
+    assert r.returncode == 0, r.stderr
+    assert (out / "box_lift.ruina.npz").is_file() and (out / "ellipse.ruina.npz").is_file()
+    assert (out / "box_lift.ruina.h5").stat().st_mtime_ns == before  # skipped, not compiled again
+    r = run("compile", str(src), "-o", str(tmp_path / "o2"), "--export", "nosuch")
+    assert r.returncode == 2 and "nosuch" in r.stderr and len(r.stderr.strip().splitlines()) == 1
+    assert not (tmp_path / "o2").exists()
