@@ -4,7 +4,9 @@ Runs pinned to one core. Writes outputs/bench/bench.json and prints Markdown tab
 1. whole `compile_clip` + write (parse, retarget, solve, write) per clip, compiled (cached build)
    and interpreted backends;
 2. the HQP step timed in C over a whole clip (the embeddable bundle's example program);
-3. one-off generation plus compilation of the step (fresh cache).
+3. one-off generation plus compilation of the step (fresh cache);
+4. the whole compile with the robot's default self-collision avoidance against without it
+   (`benchmarks/run.py avoidance` runs only this entry).
 """
 
 from __future__ import annotations
@@ -170,7 +172,43 @@ def bench_collision(robot, clips: list[Path], work: Path, counted: tuple[str, ..
     return out
 
 
-def main() -> int:
+def bench_avoidance_compile(robot, clips: list[Path], out_dir: Path, repeats: int = 3) -> list[dict]:
+    """Issue 13: the whole compile as `motionc compile CLIP` runs it (smoothing to the control rate,
+    write) with the robot's default self-collision avoidance against without it, same process,
+    interleaved, warm caches; medians of `repeats`."""
+    opts = {on: SolverOptions.from_robot(robot, collision=on) for on in (False, True)}
+    out = []
+    for clip in clips:
+        for on in (False, True):
+            compile_clip(clip, robot, opts[on], smoothing={})  # warm-up: builds, workspace
+        ts, solve = {False: [], True: []}, {False: [], True: []}
+        for _ in range(repeats):
+            for on in (False, True):
+                t0 = time.perf_counter()
+                c = compile_clip(clip, robot, opts[on], smoothing={})
+                write_trajectory(out_dir / f"{clip.stem}.avoid{int(on)}.h5", to_trajectory(c))
+                ts[on].append(time.perf_counter() - t0)
+                solve[on].append(c.timings["solve_s"])
+        r = {"clip": clip.name, "frames": c.summary["frames"], "repeats": repeats,
+             "total_s_off": statistics.median(ts[False]), "total_s_on": statistics.median(ts[True]),
+             "solve_s_off": statistics.median(solve[False]), "solve_s_on": statistics.median(solve[True])}
+        r["ratio"] = r["total_s_on"] / r["total_s_off"]
+        out.append(r)
+    return out
+
+
+def print_avoidance(rows: list[dict]) -> None:
+    print("Whole compile (as `motionc compile CLIP`: solve, smoothing, write) with the default self-collision "
+          f"avoidance against without it, same run, interleaved, median of {rows[0]['repeats'] if rows else 0}:\n")
+    print("| clip | frames | total s off | total s on | ratio | solve s off | solve s on |")
+    print("| --- | ---: | ---: | ---: | ---: | ---: | ---: |")
+    for r in rows:
+        print(f"| {r['clip']} | {r['frames']} | {r['total_s_off']:.3f} | {r['total_s_on']:.3f} | {r['ratio']:.2f} | "
+              f"{r['solve_s_off']:.3f} | {r['solve_s_on']:.3f} |")
+
+
+def main(argv: list[str]) -> int:
+    """`benchmarks/run.py [avoidance]`: everything, or only the avoidance compile-time entry."""
     if hasattr(os, "sched_setaffinity"):
         os.sched_setaffinity(0, {sorted(os.sched_getaffinity(0))[0]})
     out = ROOT / "outputs" / "bench"
@@ -183,6 +221,11 @@ def main() -> int:
                  sh / "mocap" / "cmu_iclone_006_15.bvh"] + clips
     else:
         print("note: ../shared not found (set MOTIONC_SHARED): benchmarking the bundled clips only")
+    if argv == ["avoidance"]:
+        res = {"machine": machine(), "avoidance_compile": bench_avoidance_compile(robot, clips, out)}
+        (out / "bench_avoidance.json").write_text(json.dumps(res, indent=2))
+        print_avoidance(res["avoidance_compile"])
+        return 0
     res = {"machine": machine(), "compile": [], "c_step": None, "codegen": None}
     for backend in ("compiled", "interpreted"):
         for clip in clips:
@@ -194,6 +237,7 @@ def main() -> int:
         res["collision"] = bench_collision(robot, clips + [ROOT / "mocap" / "cross_chest.bvh"], Path(d),
                                            counted=("box_lift.bvh", "cmu_max_131_03.bvh", "cross_chest.bvh"))
     res["smooth"] = bench_smooth(robot, clips[0])
+    res["avoidance_compile"] = bench_avoidance_compile(robot, clips, out)
     from compare import charts, compare_clip, criteria, markdown
 
     res["compare"] = [compare_clip(robot, clip, repeats=3) for clip in clips]
@@ -237,6 +281,8 @@ def main() -> int:
         print(f"Smoothing {sm['frames']} frames (one minute at 120 Hz, {sm['joints']} joints) to 500 Hz, {policy}: "
               f"{p['seconds_median']:.3f} s (median of {REPEATS}; Ruckig planned {p['ruckig_fraction']:.0%} of the "
               f"intervals, {p['time_added_s']:+.1f} s)")
+    print()
+    print_avoidance(res["avoidance_compile"])
     print("\nThe paper's comparison: same targets, same start, same limits, 2 iterations per frame "
           "(errors against the tracked targets; time: the frame loop alone):\n")
     print(markdown(res["compare"]))
@@ -254,4 +300,4 @@ def main() -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(main(sys.argv[1:]))

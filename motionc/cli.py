@@ -183,7 +183,8 @@ def compile(paths, robot_spec, output, solver, qpsol, frames, units, joint_map, 
             ("smoothing", f"{s['control_rate']:g} Hz, {s['limits_policy']}, {s['duration_s']:.2f} s "
                           f"({s['time_added_s']:+.2f} s), deviation from IK {s['max_deviation_rad']:.4f} rad"),
             ("peak / limit", f"velocity {s['peak_velocity_ratio']:.2f}, acceleration "
-                             f"{s['peak_acceleration_ratio']:.2f}, jerk {s['peak_jerk_ratio']:.2f}"),
+                             f"{s['peak_acceleration_ratio']:.2f}, jerk {s['peak_jerk_ratio']:.2f}, "
+                             f"joint force {s.get('peak_torque_ratio', float('nan')):.2f}"),
         ]
     rows += [
         ("time", f"{c.timings['total_s']:.2f} s ({s['frames'] / c.timings['total_s']:.0f} frames/s; "

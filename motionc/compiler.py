@@ -22,6 +22,7 @@ from motionc.export.trajectory import FORMAT, FORMAT_VERSION, Trajectory
 from motionc.metrics import mapped_errors, summarise, summarise_mapped
 from motionc.retarget import RobotTargets, retarget, robot_workspace, swivel_project
 from motionc.robot import Robot
+from motionc.robot.effort import Dynamics, robot_dynamics
 from motionc.smooth import Smoothed, peak_ratios, smooth
 from motionc.solver import global_ik, passes
 from motionc.solver.backends import InterpretedStepper, stepper
@@ -104,6 +105,7 @@ class Compiler:
         self._workspace: dict | None = None
         self._stepper: InterpretedStepper | None = None
         self._wrist_only: InterpretedStepper | None = None
+        self._dynamics: Dynamics | None = None
 
     @property
     def workspace(self) -> dict:
@@ -116,6 +118,13 @@ class Compiler:
         if self._stepper is None:
             self._stepper = stepper(self.robot, self.options, self.backend)
         return self._stepper
+
+    @property
+    def dynamics(self) -> Dynamics:
+        """Inverse dynamics and effort limits of the driven joints (`robot.effort`)."""
+        if self._dynamics is None:
+            self._dynamics = robot_dynamics(self.robot)
+        return self._dynamics
 
     def wrist_only(self) -> InterpretedStepper:
         """The wrist-only QP stepper (`SolverOptions.wrist_only`), built on first use."""
@@ -222,7 +231,7 @@ class Compiler:
         if smoothing is not None:
             t_s = time.perf_counter()
             opts_s = {"rate": robot.control_rate, **{k: v for k, v in smoothing.items() if v is not None}}
-            sm = smooth(kp.time, sol.q, robot.limits, **opts_s)
+            sm = smooth(kp.time, sol.q, robot.limits, dynamics=self.dynamics, **opts_s)
             timings["smooth_s"] = time.perf_counter() - t_s
             timings["total_s"] += timings["smooth_s"]
             pv, pa, pj = peak_ratios(sm.q, 1.0 / sm.rate, robot.limits)
@@ -231,7 +240,13 @@ class Compiler:
                 "time_added_s": sm.time_added, "max_deviation_rad": sm.max_deviation,
                 "ruckig_fraction": sm.ruckig_fraction,
                 "peak_velocity_ratio": pv, "peak_acceleration_ratio": pa, "peak_jerk_ratio": pj,
+                "peak_torque_ratio": sm.peak_torque_ratio, "samples_static_overload": sm.static_overload,
             })
+            if sm.static_overload:
+                notes.append(f"{sm.static_overload} sample(s) where gravity alone exceeds a joint's effort limit")
+            if np.isfinite(sm.peak_torque_ratio) and sm.peak_torque_ratio > 1.0:
+                notes.append(f"joint forces reach {sm.peak_torque_ratio:.2f} of the effort limits "
+                             f"({sm.policy} policy{': timing cannot slow it down' if sm.policy == 'track' else ''})")
         summ["total_time_s"] = timings["total_s"]
         return Compiled(clip, robot, options, jmap, scale, unit_name, kp, targets, sol, ach, err, summ, notes,
                         timings, sm, codegen_info, status)
@@ -279,7 +294,10 @@ def to_trajectory(c: Compiled) -> Trajectory:
                 if k.startswith(s):
                     d[f"ik/errors/{k}_mapped"] = v
     if c.smoothed is not None:
-        d["qd"], d["qdd"] = c.smoothed.qd, c.smoothed.qdd
+        sm = c.smoothed
+        d["qd"], d["qdd"] = sm.qd, sm.qdd
+        # feed-forward joint forces (N m): inverse dynamics of (q, qd, qdd), base and locked joints held
+        d["tau"] = sm.tau if sm.tau is not None else robot_dynamics(r).inverse(sm.q, sm.qd, sm.qdd)
         d["ik/time_in_output"] = c.smoothed.knot_time
     d["targets/clamped"] = c.targets.clamped
     d["targets/rate_limited"] = c.targets.rate_limited

@@ -21,7 +21,13 @@
 3. `rest_ends`: the reference starts and ends at rest (zero knot velocity and acceleration), and
    Ruckig brings the robot to rest at the last position.
 Position limits: the reference is kept inside the joint limits (clipped knots, and a check of the
-samples); Ruckig's trajectories to targets inside the limits are checked as well.
+samples); Ruckig's targets let each joint brake before its limits and plans whose extrema leave them
+are re-planned. With `dynamics`, time-scale also keeps the joint forces within the effort limits, and
+the output is verified sample by sample (docs/smoothing.md).
+
+Over 400 lines: the reference, the follower and the verification rounds share the segment and knot
+bookkeeping (segment of each sample, knot states, forced segments, slow-down factors); split apart,
+each would re-derive it.
 """
 
 from __future__ import annotations
@@ -32,8 +38,11 @@ import numpy as np
 
 from motionc.errors import MotioncError
 from motionc.robot import JointLimits
+from motionc.robot.effort import Dynamics
 
 POLICIES = ("time-scale", "track")
+RUCKIG_SHARE = 0.999999  # of each limit, given to Ruckig (less would let a reference at the limit run away)
+TORQUE_SHARE = 0.9  # of each effort limit, planned for: the rest is the controller's feedback and friction
 
 
 @dataclass(frozen=True)
@@ -211,6 +220,10 @@ class Smoothed:
     time_added: float  # s, by time scaling (and coming to rest)
     max_deviation: float  # rad, largest |q - q_ik| at the IK frames (their times in the output)
     ruckig_fraction: float  # fraction of mocap intervals that Ruckig had to plan
+    tau: np.ndarray | None = None  # (M, n) N m, inverse dynamics of (q, qd, qdd), when dynamics were given
+    peak_torque_ratio: float = float("nan")  # largest |tau| / effort limit (nan: no dynamics or no limits)
+    static_overload: int = 0  # samples where gravity alone exceeds an effort limit (timing cannot help)
+    repairs: int = 0  # verification rounds that had to re-plan segments or slow them further
 
 
 def fd_derivatives(q: np.ndarray, dt: float):
@@ -233,38 +246,63 @@ def peak_ratios(q: np.ndarray, dt: float, lim: JointLimits) -> tuple[float, floa
     return peaks[0], peaks[1], peaks[2]
 
 
-def _feasible_target(v, acc, lim: JointLimits):
-    """(v, a) clipped to a state Ruckig can reach and leave: |v| <= v_max, |a| <= a_max and
-    |v| + a^2 / (2 j_max) <= v_max. Returns the state and whether it had to change."""
-    vcap, acap = lim.velocity * 0.999999, lim.acceleration * 0.999999
+def _ruckig_limits(lim: JointLimits, jerk_share: np.ndarray) -> JointLimits:
+    """The limits Ruckig plans with: RUCKIG_SHARE of each, jerk times `jerk_share` (per joint)."""
+    return JointLimits(lim.lower, lim.upper, lim.velocity * RUCKIG_SHARE, lim.acceleration * RUCKIG_SHARE,
+                       lim.jerk * np.minimum(jerk_share, RUCKIG_SHARE))
+
+
+def _feasible_target(p, v, acc, lim: JointLimits):
+    """(v, a) at positions p clipped to a state Ruckig can reach and leave: |v| <= v_max, |a| <= a_max,
+    |v| + a^2 / (2 j_max) <= v_max, and a velocity towards a position limit that brakes to rest before
+    it (distance v t_j + v^2 / (2 a_max), t_j = a_max / j_max: jerk-limited braking from zero
+    acceleration, v counted once the acceleration is ramped to zero; such a target's acceleration is
+    zeroed). Returns the state and whether it had to change."""
+    A, J = lim.acceleration, lim.jerk  # Ruckig's limits (`_ruckig_limits`)
+    vcap, acap = lim.velocity * 0.999999, A * 0.999999
     tv = np.clip(v, -vcap, vcap)
-    room = np.sqrt(2 * lim.jerk * np.maximum(vcap - np.abs(tv), 0.0)) * 0.999
+    tj = A / J
+    brake = [0.9 * A * (np.sqrt(tj**2 + 2 * np.maximum(d, 0.0) / A) - tj) for d in (lim.upper - p, p - lim.lower)]
+    room = np.sqrt(2 * J * np.maximum(vcap - np.abs(tv), 0.0)) * 0.999
     ta = np.clip(np.clip(acc, -acap, acap), -room, room)
+    v_eff = tv + ta * np.abs(ta) / (2 * J)  # the velocity once the acceleration is ramped to zero
+    braked = (v_eff > brake[0]) | (v_eff < -brake[1])
+    tv = np.where(braked, np.clip(tv, -brake[1], brake[0]), tv)
+    ta = np.where(braked, 0.0, ta)
     return tv, ta, np.any((tv != v) | (ta != acc), axis=-1)  # per row (knot)
 
 
-def _follow(Q: Quintic, ts: np.ndarray, lim: JointLimits, rest_end: bool, margin: np.ndarray):
+def _follow(Q: Quintic, ts: np.ndarray, lim: JointLimits, rest_end: bool, margin: np.ndarray,
+            force: np.ndarray | None = None, jerk_share: np.ndarray | float = 1.0):
     """Samples of the reference Q at times ts, within the limits: a segment whose continuous velocity,
-    acceleration and jerk are within the limits, entered on the reference, is copied; any other is
-    replaced by a Ruckig trajectory from where the robot is to the segment's end state, at least as
-    long as the segment (state-to-state, so Community Ruckig suffices)."""
+    acceleration and jerk are within the limits, that stays `margin` inside the position limits up
+    to and including its end knot, and that is entered on the reference, is copied; any other (and
+    any with `force` set) is replaced by a Ruckig trajectory from where the robot is to the segment's
+    end state, at least as long as the segment (state-to-state, so Community Ruckig suffices). The
+    robot is on the reference only where its state equals the reference's (a knot moved inside the
+    margin, or a target velocity Ruckig cannot reach, keeps it off until a later knot is reached)."""
     from ruckig import InputParameter, Result, Ruckig, Trajectory
 
     n = Q.c.shape[2]
     K = len(Q.t) - 1
     ok = _segment_ratio(Q, lim) <= 0.995
+    if force is not None:
+        ok &= ~force
     P, V, A = Q.evaluate_orders(ts, (0, 1, 2))
     seg = np.clip(np.searchsorted(Q.t, ts, side="right") - 1, 0, K - 1)
     bounds = np.searchsorted(seg, np.arange(K + 1))  # samples of segment k: bounds[k]:bounds[k+1]
     # Ruckig's targets stay `margin` inside the joint limits: its trajectories may overshoot a target
-    knot_p, knot_v, knot_a = Q.evaluate_orders(Q.t, (0, 1, 2))
-    knot_p = np.clip(knot_p, lim.lower + margin, lim.upper - margin)
+    ref_p, knot_v, knot_a = Q.evaluate_orders(Q.t, (0, 1, 2))
+    knot_p = np.clip(ref_p, lim.lower + margin, lim.upper - margin)
+    moved = np.any(knot_p != ref_p, axis=1)  # knots Ruckig targets off the reference
     otg = Ruckig(n)
     inp = InputParameter(n)
     traj = Trajectory(n)
-    inp.max_velocity, inp.max_acceleration, inp.max_jerk = (lim.velocity.tolist(), lim.acceleration.tolist(),
-                                                            lim.jerk.tolist())
-    tgt_v, tgt_a, tgt_changed = _feasible_target(knot_v, knot_a, lim)  # every knot as a Ruckig target
+    rl = _ruckig_limits(lim, np.broadcast_to(jerk_share, lim.jerk.shape))
+    inp.max_velocity, inp.max_acceleration, inp.max_jerk = (x.tolist() for x in
+                                                            (rl.velocity, rl.acceleration, rl.jerk))
+    tgt_v, tgt_a, tgt_changed = _feasible_target(knot_p, knot_v, knot_a, rl)  # every knot as a Ruckig target
+    tgt_changed |= moved
     v0, a0, changed = tgt_v[0], tgt_a[0], bool(tgt_changed[0])
     state = (knot_p[0], v0, a0)
     t_state = Q.t[0]
@@ -273,9 +311,10 @@ def _follow(Q: Quintic, ts: np.ndarray, lim: JointLimits, rest_end: bool, margin
     lo_m, hi_m = lim.lower + margin, lim.upper - margin
     inside = np.concatenate([np.all((P[i:i + CHUNK] >= lo_m) & (P[i:i + CHUNK] <= hi_m), axis=1)
                              for i in range(0, len(P), CHUNK)] or [np.zeros(0, bool)])
-    # segments the reference covers as it is (on it, within the limits): skipped in runs, not one by one
+    # segments the reference covers as it is (on it, within the limits, ending on a knot Ruckig would
+    # target unchanged): skipped in runs, not one by one
     n_out = np.concatenate([[0], np.cumsum(~inside)])
-    copy_ok = ok & (n_out[bounds[1:]] == n_out[bounds[:-1]])
+    copy_ok = ok & (n_out[bounds[1:]] == n_out[bounds[:-1]]) & ~tgt_changed[1:]
     need = np.flatnonzero(~copy_ok)
     q, qd, qdd = P, V, A  # the output is the reference, but where Ruckig takes over
     k = 0
@@ -283,7 +322,8 @@ def _follow(Q: Quintic, ts: np.ndarray, lim: JointLimits, rest_end: bool, margin
         lo, hi = bounds[k], bounds[k + 1]
         if on_ref and copy_ok[k]:
             nxt = need[np.searchsorted(need, k)] if need.size and need[-1] >= k else K  # next segment to plan
-            state, t_state = (knot_p[nxt], knot_v[nxt], knot_a[nxt]), Q.t[nxt]
+            # on the reference's own state there (not a knot moved inside the margin: issue 13's glitch)
+            state, t_state = (ref_p[nxt], knot_v[nxt], knot_a[nxt]), Q.t[nxt]
             k = nxt
             continue
         tv, ta, changed = tgt_v[k + 1], tgt_a[k + 1], bool(tgt_changed[k + 1])
@@ -291,12 +331,12 @@ def _follow(Q: Quintic, ts: np.ndarray, lim: JointLimits, rest_end: bool, margin
         inp.target_position, inp.target_velocity, inp.target_acceleration = (knot_p[k + 1].tolist(), tv.tolist(),
                                                                              ta.tolist())
         inp.minimum_duration = float(Q.t[k + 1] - t_state)
-        try:
-            res = otg.calculate(inp, traj)
-        except RuntimeError as exc:
-            raise MotioncError(f"Ruckig failed in segment {k}: {str(exc).strip().splitlines()[0]}") from None
-        if res not in (Result.Working, Result.Finished):
-            raise MotioncError(f"Ruckig failed ({res}) in segment {k}")
+        _plan(otg, inp, traj, k, Result)
+        out = _outside(traj, lim)
+        if out.any():  # Community Ruckig ignores position limits: those joints re-planned to rest at the target
+            tv, ta, changed = np.where(out, 0.0, tv), np.where(out, 0.0, ta), True
+            inp.target_velocity, inp.target_acceleration = tv.tolist(), ta.tolist()
+            _plan(otg, inp, traj, k, Result)
         planned += 1
         for i in range(lo, hi):
             q[i], qd[i], qdd[i] = traj.at_time(ts[i] - t_state)
@@ -331,6 +371,21 @@ def _follow(Q: Quintic, ts: np.ndarray, lim: JointLimits, rest_end: bool, margin
     return q, qd, qdd, planned / max(K, 1)
 
 
+def _plan(otg, inp, traj, k: int, Result) -> None:
+    try:
+        res = otg.calculate(inp, traj)
+    except RuntimeError as exc:
+        raise MotioncError(f"Ruckig failed in segment {k}: {str(exc).strip().splitlines()[0]}") from None
+    if res not in (Result.Working, Result.Finished):
+        raise MotioncError(f"Ruckig failed ({res}) in segment {k}")
+
+
+def _outside(traj, lim: JointLimits) -> np.ndarray:
+    """(n,) joints whose planned trajectory leaves the position limits somewhere."""
+    return np.array([e.min < lo or e.max > hi
+                     for e, lo, hi in zip(traj.position_extrema, lim.lower, lim.upper, strict=True)])
+
+
 def _spread(sigma: np.ndarray, width: int) -> np.ndarray:
     """A slow-down profile that changes gradually: running maximum over +-width intervals, then a
     running mean over the same width (never below the input)."""
@@ -344,9 +399,70 @@ def _spread(sigma: np.ndarray, width: int) -> np.ndarray:
     return np.maximum(sigma, mean[:n])
 
 
+def _torque_sigma(Q: Quintic, dyn: Dynamics, samples: int = 4) -> tuple[np.ndarray, int]:
+    """Per segment, the slow-down factor that brings the joint forces within TORQUE_SHARE of the
+    effort limits. A local time scaling by sigma divides velocities by sigma and accelerations by
+    sigma^2, so tau = g(q) + tau_dyn / sigma^2 (tau_dyn = tau - g; viscous terms scale by 1/sigma and
+    are covered by the verification of the output). Where gravity alone exceeds a limit, no timing
+    helps: those samples are counted and left at 1."""
+    K = len(Q.t) - 1
+    s = np.linspace(0.0, 1.0, samples)
+    T = Q.t[1:] - Q.t[:-1]
+    tq = np.minimum((Q.t[:-1, None] + T[:, None] * s[None, :]).ravel(), np.repeat(Q.t[1:], samples) - 1e-12)
+    q, qd, qdd = Q.evaluate(tq, 0), Q.evaluate(tq, 1), Q.evaluate(tq, 2)
+    g = dyn.gravity(q)
+    td = dyn.inverse(q, qd, qdd) - g
+    lim = dyn.limits
+    hi, lo = TORQUE_SHARE * lim.upper - g, TORQUE_SHARE * lim.lower - g  # room left by gravity
+    with np.errstate(divide="ignore", invalid="ignore"):
+        need = np.where(td > 0, td / hi, np.where(td < 0, td / lo, 0.0))  # sigma^2
+    static = (hi <= 0) | (lo >= 0)
+    need = np.where(static | ~np.isfinite(need), 0.0, need)
+    return np.sqrt(np.maximum(need.reshape(K, samples, -1).max(axis=(1, 2)), 1.0)), int(static.any(axis=1).sum())
+
+
+def _warp(t_ik, q_k, v, a, sigma_min, lim, window, h_ik) -> tuple[np.ndarray, Quintic]:
+    """Knot times and reference after slowing each interval down by what brings its velocity,
+    acceleration and jerk within the limits (and at least `sigma_min`), spread smoothly."""
+    t = t_ik - t_ik[0]
+    Q = quintic(t, q_k, v, a)
+    sigma = np.ones(len(t) - 1)
+    width = max(1, int(round(0.25 * window / h_ik)))
+    for _ in range(6):
+        r = np.maximum(_segment_ratio(Q, lim), sigma_min / sigma)
+        if np.all(r <= 1.0):
+            break
+        sigma = _spread(sigma * np.maximum(1.0, r * 1.02), width)
+        sk = np.concatenate([[sigma[0]], np.maximum(sigma[:-1], sigma[1:]), [sigma[-1]]])  # at knots
+        t = np.concatenate([[0.0], np.cumsum(np.diff(t_ik) * sigma)])
+        Q = quintic(t, q_k, v / sk[:, None], a / sk[:, None] ** 2)
+    return t, Q
+
+
+def _violations(q, qd, qdd, dt, lim: JointLimits, dyn: Dynamics | None):
+    """Samples breaking a velocity, acceleration or jerk limit (finite differences, a sample's index
+    is the first of its stencil), and per-sample torque ratios (None without dynamics)."""
+    v, a, j = fd_derivatives(q, dt)
+    tol = 1.0 + 1e-9
+    bad = np.zeros(len(q), dtype=bool)
+    for x, L in ((v, lim.velocity), (a, lim.acceleration), (j, lim.jerk)):
+        bad[: len(x)] |= np.any(np.abs(x) > L * tol, axis=1)
+    ratio = None
+    tau = None
+    if dyn is not None:
+        tau = dyn.inverse(q, qd, qdd)
+        b = np.where(tau >= 0, dyn.limits.upper, -dyn.limits.lower)
+        ratio = np.where(np.isfinite(b), np.abs(tau) / np.maximum(b, 1e-12), 0.0).max(axis=1)
+    return bad, ratio, tau
+
+
 def smooth(t_ik: np.ndarray, q_ik: np.ndarray, lim: JointLimits, rate: float, policy: str = "time-scale",
-           rest_ends: bool = False, window: float = 0.1) -> Smoothed:
-    """Resample the IK solution (N frames) at `rate` Hz within the joint limits."""
+           rest_ends: bool = False, window: float = 0.1, dynamics: Dynamics | None = None) -> Smoothed:
+    """Resample the IK solution (N frames) at `rate` Hz within the joint limits; with `dynamics`,
+    `time-scale` also keeps the joint forces within their effort limits. The output is verified
+    (finite differences of the samples, inverse dynamics of each sample): segments with a breach are
+    re-planned by Ruckig (velocity, acceleration, jerk) or slowed further (forces), a few rounds; a
+    position, velocity, acceleration or jerk limit still broken then is an error."""
     if policy not in POLICIES:
         raise MotioncError(f"unknown policy '{policy}' (one of {', '.join(POLICIES)})", "--limits")
     if not (np.isfinite(rate) and rate > 0):
@@ -361,33 +477,79 @@ def smooth(t_ik: np.ndarray, q_ik: np.ndarray, lim: JointLimits, rate: float, po
     q_k = np.clip(q_k, lim.lower, lim.upper)
     Q = quintic(t, q_k, v, a)
     duration0 = t[-1]
-    if policy == "time-scale":
-        sigma = np.ones(len(t) - 1)
-        for _ in range(6):
-            r = _segment_ratio(Q, lim)
-            if np.all(r <= 1.0):
-                break
-            sigma = _spread(sigma * np.maximum(1.0, r * 1.02), max(1, int(round(0.25 * window / h_ik))))
-            sk = np.concatenate([[sigma[0]], np.maximum(sigma[:-1], sigma[1:]), [sigma[-1]]])  # at knots
-            t = np.concatenate([[0.0], np.cumsum(np.diff(t_ik) * sigma)])
-            Q = quintic(t, q_k, v / sk[:, None], a / sk[:, None] ** 2)
-    M = int(np.floor(t[-1] * rate + 1e-9)) + 1
-    ts = np.arange(M) * dt
+    K = len(t) - 1
+    sigma_tau = np.ones(K)
+    static = 0
+    scale = policy == "time-scale"
+    if scale and dynamics is not None and dynamics.limits.limited.any():
+        sigma_tau, static = _torque_sigma(Q, dynamics)
+    force = np.zeros(K, dtype=bool)
     margin = np.full(len(lim.lower), 0.002)
-    for _ in range(4):
-        q = qd = qdd = None  # a retry's arrays replace the last ones (memory: one set at a time)
-        q, qd, qdd, planned = _follow(Q, ts, lim, rest_ends, margin)
-        over = np.maximum(lim.lower - q.min(axis=0), q.max(axis=0) - lim.upper)
-        if np.all(over <= 1e-9):
+    # Ruckig's states at a target are exact to ~1e-8 rad, which the third finite difference at 2 ms
+    # amplifies to ~1e-3 of a 2000 rad/s^3 limit: a joint still over its jerk limit plans with 0.5% less
+    jerk_share = np.ones(len(lim.lower))
+    repairs = 0
+    for _round in range(5):
+        if scale:
+            t, Q = _warp(t_ik, q_k, v, a, sigma_tau, lim, window, h_ik)
+        M = int(np.floor(t[-1] * rate + 1e-9)) + 1
+        ts = np.arange(M) * dt
+        for _ in range(4):
+            q, qd, qdd, planned = _follow(Q, ts, lim, rest_ends, margin, force, jerk_share)
+            over = np.maximum(lim.lower - q, q - lim.upper).max(axis=0)
+            if np.all(over <= 1e-9):
+                break
+            # joints that overshot: a wider margin (at most a fifth of the range)
+            margin = np.minimum(np.where(over > 1e-9, 4 * (margin + over), margin), 0.2 * (lim.upper - lim.lower))
+        bad, tratio, tau = _violations(q, qd, qdd, dt, lim, dynamics)
+        n_ts = len(ts)
+        seg_of = np.clip(np.searchsorted(t, np.arange(len(q)) * dt, side="right") - 1, 0, K - 1)
+        fix_t = np.zeros(K, dtype=bool)
+        if scale and tratio is not None:
+            hot = np.flatnonzero(tratio > (1.0 + TORQUE_SHARE) / 2)  # half the room kept for the controller
+            hot = hot[hot < n_ts]
+            if hot.size:
+                k = seg_of[hot]
+                grow = np.ones(K)
+                np.maximum.at(grow, k, np.sqrt(tratio[hot] / TORQUE_SHARE) * 1.02)
+                grow = np.maximum(grow, np.maximum(np.roll(grow, 1), np.roll(grow, -1)))  # and neighbours
+                sigma_tau = np.maximum(sigma_tau, _current_sigma(t, t_ik) * grow) if grow.max() > 1 else sigma_tau
+                fix_t[k] = True
+        if bad.any():
+            jv = fd_derivatives(q, dt)[2]
+            if len(jv):
+                over_j = np.abs(jv).max(axis=0) > lim.jerk * (1 + 1e-9)
+                jerk_share = np.where(over_j, jerk_share * 0.995, jerk_share)
+            idx = np.flatnonzero(bad)
+            idx = np.unique(np.clip(np.concatenate([idx + o for o in range(-1, 4)]), 0, len(q) - 1))
+            ks = seg_of[idx[idx < n_ts]]
+            newly = ~force[ks]
+            if not newly.any() and not fix_t.any() and not (len(jv) and over_j.any()):
+                break
+            force[ks] = True
+        if not bad.any() and not fix_t.any():
             break
-        margin = np.where(over > 1e-9, 4 * (margin + over), margin)  # joints that overshot: a wider margin
-    over = float(np.maximum(lim.lower - q.min(axis=0), q.max(axis=0) - lim.upper).max())
+        repairs += 1
+    over = float(np.maximum(lim.lower - q, q - lim.upper).max())
     if over > 1e-9:
         raise MotioncError(f"smoothed trajectory leaves the joint position limits by {over:.3g} rad")
+    if bad.any():
+        v_, a_, j_ = fd_derivatives(q, dt)
+        worst = max(float((np.abs(x) / L).max()) if len(x) else 0.0
+                    for x, L in ((v_, lim.velocity), (a_, lim.acceleration), (j_, lim.jerk)))
+        raise MotioncError(f"smoothing could not keep the velocity, acceleration and jerk limits "
+                           f"(peak {worst:.4f} of a limit)")
     time = np.arange(q.shape[0]) * dt
     # deviation from the IK solution at the frames (in the output's time, for time-scale)
     inside = t <= time[-1] + 1e-12  # frames after the last control sample (less than 1/rate) are not compared
     qk = np.array([np.interp(t[inside], time, q[:, j]) for j in range(q.shape[1])]).T
     dev = float(np.abs(qk - q_ik[inside]).max())
+    peak_t = float(tratio.max()) if tratio is not None and dynamics.limits.limited.any() else float("nan")
     return Smoothed(time=time, q=q, qd=qd, qdd=qdd, rate=rate, policy=policy, knot_time=t,
-                    time_added=float(time[-1] - duration0), max_deviation=dev, ruckig_fraction=planned)
+                    time_added=float(time[-1] - duration0), max_deviation=dev, ruckig_fraction=planned,
+                    tau=tau, peak_torque_ratio=peak_t, static_overload=static, repairs=repairs)
+
+
+def _current_sigma(t: np.ndarray, t_ik: np.ndarray) -> np.ndarray:
+    """The slow-down factor of each interval of the warped knot times t."""
+    return np.diff(t) / np.maximum(np.diff(t_ik), 1e-12)

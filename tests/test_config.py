@@ -229,14 +229,15 @@ def test_valid_configs_parse_with_defaults_from_the_schema(shared):
     from motionc.solver.options import SolverOptions
 
     ruina = load_robot("ruina")
-    assert ruina.config.solver.orientation_weight == 0.1 and ruina.config.collision.enabled is False
+    assert ruina.config.solver.orientation_weight == 0.1 and ruina.config.collision.enabled is True  # issue 13
     assert len(ruina.config.collision.pairs) == 30 and ruina.config.validation.environment_bodies == ("world", "base")
     for variant in ("mjcf", "urdf"):
         h1 = load_robot(ROOT / "tests" / "robots" / f"unitree_h1_2_{variant}.toml")
         assert h1.config.solver == SolverConfig() and h1.nq == 14
-    # one default for collision avoidance: off, in the schema, SolverOptions() and from_robot alike
-    assert SolverOptions().collision is False and SolverOptions.from_robot(ruina).collision is False
-    assert SolverOptions.from_robot(ruina, collision=True).collision is True
+    # one default for collision avoidance: off in the schema and SolverOptions(); a robot's config turns it
+    # on (Ruina does, issue 13), the option overrides
+    assert SolverOptions().collision is False and SolverOptions.from_robot(ruina).collision is True
+    assert SolverOptions.from_robot(ruina, collision=False).collision is False
     # levels: data of [solver], checked at load, the paper's order by default
     assert SolverOptions.from_robot(ruina).levels == (("wrist_position", "wrist_orientation"), ("elbow_position",))
 

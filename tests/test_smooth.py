@@ -97,3 +97,93 @@ def test_bad_rate(ruina):
 
     with pytest.raises(MotioncError, match="rate"):
         smooth(np.arange(10) / 60, np.zeros((10, 14)), ruina.limits, -5.0)
+
+
+# --- no limit is broken anywhere: a property over random limits and clips ----------------------------
+
+from hypothesis import HealthCheck, given, settings  # noqa: E402
+from hypothesis import strategies as st  # noqa: E402
+
+from motionc.robot import JointLimits  # noqa: E402
+
+
+@st.composite
+def clip_and_limits(draw, wide: bool = False):
+    """A random clip (random walk, pushed past the position limits: clipped) and random limits; `wide`
+    reaches limits few robots have (velocity 1 rad/s, acceleration 10 rad/s^2, jerk 100 rad/s^3)
+    and clips no robot can follow (0.3 rad per frame)."""
+    n = draw(st.integers(1, 4))
+    fps = draw(st.sampled_from([30.0, 60.0, 120.0]))
+    N = draw(st.integers(8, 120))
+    rng = np.random.default_rng(draw(st.integers(0, 2**31 - 1)))
+    lower = -rng.uniform(0.2, 2.0, n)
+    upper = rng.uniform(0.2, 2.0, n)
+    v, a, j = ((1.0, 10.0, 2.0) if wide else (2.0, 20.0, 3.0))
+    lim = JointLimits(lower, upper, rng.uniform(v, 30.0, n), rng.uniform(a, 500.0, n), 10.0 ** rng.uniform(j, 5.0, n))
+    steps = rng.normal(0.0, draw(st.floats(0.005, 0.3 if wide else 0.1)), (N, n)) * (rng.random((N, n)) < 0.7)
+    q = np.cumsum(steps, axis=0) + rng.uniform(lower, upper)
+    q = np.clip(q * draw(st.floats(0.5, 3.0)), lower * 1.5, upper * 1.5)
+    return np.arange(N) / fps, q, lim
+
+
+@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(case=clip_and_limits(), rest=st.booleans(), rate=st.sampled_from([250.0, 500.0, 1000.0]))
+def test_limits_hold_on_random_clips(case, rest, rate):
+    """The default policy (time-scale), robot-like limits: every sample within every limit."""
+    t, q, lim = case
+    assert_within_limits(smooth(t, q, lim, rate, "time-scale", rest_ends=rest), lim)
+
+
+@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(case=clip_and_limits(wide=True), policy=st.sampled_from(["time-scale", "track"]),
+       rest=st.booleans(), rate=st.sampled_from([250.0, 500.0, 1000.0]))
+def test_never_a_broken_limit_silently(case, policy, rest, rate):
+    """Any policy, any limits: the result is within every limit, or smoothing refuses with a
+    one-line error (Community Ruckig plans without position limits: a `track` chase of a reference
+    far beyond what the joint can do may not stop in time); never a file that breaks one."""
+    from motionc.errors import MotioncError
+
+    t, q, lim = case
+    try:
+        s = smooth(t, q, lim, rate, policy, rest_ends=rest)
+    except MotioncError as exc:
+        assert "limits" in str(exc)
+        return
+    assert_within_limits(s, lim)
+
+
+def test_position_limit_glitch_is_gone():
+    """A joint that rides its position limit with the reference's knots just inside the margin:
+    the copied segments end on the reference's own state (H1-2 cmu_max_131_03 had a one-sample jerk
+    of 45.9x the limit at the wrist pitch limit before)."""
+    t = np.arange(0, 4, 1 / 120)
+    lim = JointLimits(np.array([-0.4625]), np.array([0.4625]), np.array([9.0]), np.array([80.0]),
+                      np.array([2000.0]))
+    q = (0.4625 - 0.0015 + 0.003 * np.sin(2 * np.pi * 0.8 * t) - 0.2 * np.maximum(0, np.sin(0.5 * t)))[:, None]
+    for policy in ("time-scale", "track"):
+        assert_within_limits(smooth(t, q, lim, 500.0, policy), lim)
+
+
+def test_joint_forces_within_effort_limits(ruina):
+    """With the robot's dynamics and effort limits a fifth of Ruina's, time-scale slows down where
+    the forces need it: every sample within the limits (inverse dynamics of the output), which the
+    same clip without dynamics breaks."""
+    from dataclasses import replace
+
+    from motionc.robot.effort import robot_dynamics
+
+    dyn = robot_dynamics(ruina)
+    lim5 = replace(dyn.limits, lower=dyn.limits.lower / 5, upper=dyn.limits.upper / 5)
+    dyn5 = replace(dyn, limits=lim5)
+    t = np.arange(0, 3, 1 / 120)
+    mid = (ruina.limits.lower + ruina.limits.upper) / 2
+    q = mid + 0.6 * np.sin(2 * np.pi * 1.2 * t)[:, None] * np.linspace(0.3, 1, 14)[None]
+    plain = smooth(t, q, ruina.limits, 500.0)
+    tau = dyn.inverse(plain.q, plain.qd, plain.qdd)
+    assert (np.abs(tau) / lim5.upper).max() > 1.2  # the clip needs the slow-down
+    s = smooth(t, q, ruina.limits, 500.0, dynamics=dyn5)
+    assert_within_limits(s, ruina.limits)
+    tau = dyn.inverse(s.q, s.qd, s.qdd)
+    assert np.allclose(tau, s.tau)
+    assert (np.abs(tau) / lim5.upper).max() <= 1.0 and s.peak_torque_ratio <= 1.0
+    assert s.time_added > plain.time_added

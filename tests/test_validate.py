@@ -136,3 +136,265 @@ def test_view_without_display(tmp_path):
     finally:
         if env_display is not None:
             os.environ["DISPLAY"] = env_display
+
+
+# --- every check can fail, on every kind of robot, and none passes vacuously --------------------------
+# Robot kinds: Ruina (bundled: fixed base, position servos, actuator forcerange), mini_float
+# (tests/robots: floating base, torque motors, joint actuatorfrcrange, menagerie-style contact bits
+# and geom groups) and, with the shared data, Unitree H1-2 (floating base, <general> actuators,
+# capsules from [[validation.geoms]]).
+
+ROBOT_KINDS = {
+    "ruina": ("ruina", "box_lift.bvh", "0:90"),
+    "mini_float": (str(ROOT / "tests" / "robots" / "mini_float"), "box_lift.bvh", "0:90"),
+    "h1_2": (str(ROOT / "tests" / "robots" / "unitree_h1_2_mjcf.toml"), "box_lift.bvh", "0:90"),
+}
+CHECKS = ["joint_limits", "self_collision", "environment_collision", "task_error", "force_limits", "tracking_error"]
+
+
+@pytest.fixture(scope="module", params=list(ROBOT_KINDS))
+def kind_file(request, tmp_path_factory):
+    robot, clip, frames = ROBOT_KINDS[request.param]
+    if request.param == "h1_2":
+        request.getfixturevalue("shared")
+    out = tmp_path_factory.mktemp(request.param) / "base.h5"
+    r = cli("compile", str(ROOT / "mocap" / clip), "--robot", robot, "-o", str(out), "--frames", frames,
+            "--backend", "interpreted", "--no-avoid-collisions")
+    assert r.returncode == 0, r.stderr
+    return request.param, out
+
+
+def _checks(summary) -> dict:
+    return {c["name"]: c for c in summary["checks"]}
+
+
+def test_unedited_file_passes_every_check(kind_file):
+    from motionc.validate import validate
+
+    name, path = kind_file
+    s = validate(path, None, video=False)
+    failed = {k: c["detail"] for k, c in _checks(s).items() if not c["passed"]}
+    assert not failed, failed
+    assert not s["warnings"], s["warnings"]
+    assert s["model"]["collision_geoms"] > 0 and s["dynamic"]["joint_tracking_max_rad"] < 0.01
+    assert all(s["forces"]["sources"].values())  # every joint has a force limit from the files
+    if name != "ruina":
+        assert any("root" in j or "floating" in j for j in s["model"]["welded_joints"])  # the base is held
+
+
+def _edit(src: Path, dst: Path, **edits) -> Path:
+    """A copy of src with datasets replaced by edits[name](array) (names with '/' as '__')."""
+    shutil.copyfile(src, dst)
+    with h5py.File(dst, "r+") as f:
+        for k, fn in edits.items():
+            k = k.replace("__", "/")
+            new = fn(f[k][()].copy())
+            del f[k]
+            f[k] = new
+    return dst
+
+
+def _collision_config(path: Path):
+    """A configuration (within the joint limits) whose left arm penetrates the rest of the robot by
+    more than 1 cm, found on the validation's own collision model."""
+    import mujoco
+
+    from motionc.export.trajectory import read_trajectory
+    from motionc.validate import Playback
+    from motionc.validate.model import arm_bodies
+
+    pb = Playback(read_trajectory(path))
+    m, d = pb.mc, pb.dc
+    left = arm_bodies(m, pb.body["left_shoulder_frame"])
+    right = arm_bodies(m, pb.body["right_shoulder_frame"])
+    rng = np.random.default_rng(1)
+    q0 = read_trajectory(path)["q"][0]
+    li = [i for i, n in enumerate(pb.names) if n.startswith("left")]
+    for _ in range(20000):
+        q = q0.copy()
+        q[li] = rng.uniform(pb.lower[li], pb.upper[li])
+        pb.set(q, d)
+        mujoco.mj_kinematics(m, d)
+        mujoco.mj_collision(m, d)
+        for c in d.contact[: d.ncon]:
+            b1, b2 = m.geom_bodyid[c.geom1], m.geom_bodyid[c.geom2]
+            if c.dist < -0.01 and (left[b1] != left[b2]) and not (right[b1] or right[b2]) \
+                    and not (pb.env_body[b1] or pb.env_body[b2]):
+                return q
+    raise AssertionError("no configuration drives the left arm into the body")
+
+
+def _planted(check: str, src: Path, tmp: Path):
+    """(file, scene or None) with a violation of `check` planted in src."""
+    from motionc.export.trajectory import read_trajectory
+
+    tr = read_trajectory(src)
+    names = [str(n) for n in tr["joint_names"]]
+    k = names.index(next(n for n in names if "elbow" in n and n.startswith("left")))
+    lower, upper = tr["limits/lower"], tr["limits/upper"]
+    M = len(tr["q"])
+    if check == "joint_limits":
+        def f(q):
+            q[M // 3:M // 3 + 20, k] = upper[k] + 0.2
+            return q
+        return _edit(src, tmp / "lim.h5", q=f), None
+    if check == "self_collision":
+        bad = _collision_config(src)
+
+        def f(q):
+            q[M // 2:M // 2 + 20] = bad
+            return q
+        return _edit(src, tmp / "col.h5", q=f), None
+    if check == "environment_collision":  # an obstacle where the left wrist is at one sample
+        from motionc.validate import Playback
+
+        pb = Playback(tr)
+        w = pb.poses(tr["q"][M // 2:M // 2 + 1])["left_wrist_pos"][0]
+        scene = tmp / "scene.toml"
+        scene.write_text(f'[[obstacle]]\nname = "post"\ntype = "sphere"\ncentre = {list(map(float, w))}\n'
+                         "radius = 0.05\n")
+        return src, scene
+    if check == "task_error":
+        return _edit(src, tmp / "task.h5", targets__left_wrist_pos=lambda p: p + 0.2), None
+    if check == "force_limits":  # the same motion 20x faster
+        return _edit(src, tmp / "fast.h5", time=lambda t: t / 20, qd=lambda v: v * 20, qdd=lambda a: a * 400,
+                     ik__time=lambda t: t / 20, ik__time_in_output=lambda t: t / 20), None
+    if check == "tracking_error":  # a 0.3 rad step no actuator can follow (qd, qdd left smooth)
+        def f(q):
+            j = q[M // 2:M // 2 + 40, k]
+            q[M // 2:M // 2 + 40, k] = np.where(j - 0.3 > lower[k], j - 0.3, j + 0.3)
+            return q
+        return _edit(src, tmp / "step.h5", q=f), None
+    raise AssertionError(check)
+
+
+@pytest.mark.parametrize("check", CHECKS)
+def test_planted_violation_fails_its_check(kind_file, check, tmp_path):
+    from motionc.validate import validate
+
+    name, src = kind_file
+    path, scene = _planted(check, src, tmp_path)
+    s = validate(path, None, video=False, scene=scene)
+    c = _checks(s)[check]
+    assert not c["passed"], (name, c)
+    assert not s["passed"]
+    assert "vacuous" not in c["detail"] and "cannot be checked" not in c["detail"]
+
+
+def _variant(kind_file, tmp_path, edit_xml) -> Path:
+    """kind_file's trajectory pointed at an edited copy of mini_float (same kinematics)."""
+    name, src = kind_file
+    folder = ROOT / "tests" / "robots" / "mini_float"
+    xml = tmp_path / "mini_float.xml"
+    xml.write_text(edit_xml((folder / "mini_float.xml").read_text()))
+    import re
+
+    # no avoidance pairs: the variant may drop the geoms they name
+    toml = re.sub(r"\npairs = \[.*?\n\]", "\npairs = []", (folder / "robot.toml").read_text(), flags=re.S)
+    (tmp_path / "robot.toml").write_text(toml)
+    dst = tmp_path / "variant.h5"
+    shutil.copyfile(src, dst)
+    with h5py.File(dst, "r+") as f:
+        f.attrs["model_file"] = str(xml)
+        f.attrs["robot_config"] = str(tmp_path / "robot.toml")
+    return dst
+
+
+def test_arm_without_collision_geometry_is_not_a_pass(kind_file, tmp_path):
+    import re
+
+    from motionc.validate import validate
+
+    if kind_file[0] != "mini_float":
+        pytest.skip("one robot suffices: the variant edits mini_float's model")
+    # the arms keep only their visual copies (no contact bits, group 2)
+    arm = r'<geom name="left_(upper_arm|forearm|hand)_geom"[^>]*/>'
+    p = _variant(kind_file, tmp_path, lambda s: re.sub(arm, "", s))
+    s = validate(p, None, video=False, allow_model_change=True, on_warning=lambda m: None)
+    c = _checks(s)["self_collision"]
+    assert not c["passed"] and "vacuous" in c["detail"] and "left" in c["detail"]
+    assert any("vacuous" in w for w in s["warnings"])
+
+
+def test_model_without_force_limits_is_not_a_pass(kind_file, tmp_path):
+    import re
+
+    from motionc.validate import validate
+
+    if kind_file[0] != "mini_float":
+        pytest.skip("one robot suffices: the variant edits mini_float's model")
+    p = _variant(kind_file, tmp_path, lambda s: re.sub(r' actuatorfrcrange="[^"]*"', "", s))
+    c = _checks(validate(p, None, video=False, allow_model_change=True, on_warning=lambda m: None))["force_limits"]
+    assert not c["passed"] and "cannot be checked" in c["detail"]
+
+
+def test_file_tau_equals_mujoco_inverse_dynamics(kind_file):
+    """/tau (Pinocchio RNEA + damping, from the compile) against mj_inverse on the validation model
+    (MuJoCo, locked joints welded; frictionloss off: /tau leaves Coulomb friction to the controller)."""
+    import mujoco
+
+    from motionc.export.trajectory import read_trajectory
+    from motionc.validate import Playback
+    from motionc.validate.dynamics import inverse_dynamics
+
+    tr = read_trajectory(kind_file[1])
+    pb = Playback(tr)
+    pb.m.opt.disableflags |= mujoco.mjtDisableBit.mjDSBL_FRICTIONLOSS
+    idx = np.linspace(0, len(tr["q"]) - 1, 50).astype(int)
+    need = inverse_dynamics(mujoco, pb.m, pb.d, pb.q_base, pb.qadr, pb.dadr, tr["q"][idx], tr["qd"][idx],
+                            tr["qdd"][idx])
+    assert np.abs(tr["tau"][idx] - need).max() < 1e-6 * max(1.0, np.abs(need).max())
+
+
+@pytest.fixture(scope="module")
+def h1_default(shared, tmp_path_factory):
+    out = tmp_path_factory.mktemp("h1") / "h1.h5"
+    r = cli("compile", str(shared / "mocap" / "cmu_mb_01_01.bvh"), "--robot",
+            str(ROOT / "tests" / "robots" / "unitree_h1_2_mjcf.toml"), "-o", str(out))
+    assert r.returncode == 0, r.stderr
+    return out
+
+
+@pytest.mark.slow
+@pytest.mark.xfail(strict=True, reason="issue 13 acceptance NOT met: H1-2's default compile of cmu_mb_01_01 "
+                   "puts the right forearm into the pelvis/torso capsules (12 mm); with --avoid-collisions the "
+                   "arms stay clear but the wrist error's 99th percentile is 64 mm")
+def test_h1_2_default_compile_passes(h1_default):
+    from motionc.validate import validate
+
+    s = validate(h1_default, None, video=False)
+    assert s["passed"], [c for c in s["checks"] if not c["passed"]]
+
+
+@pytest.mark.slow
+def test_h1_2_fast_copy_and_arm_through_torso_fail(h1_default, tmp_path):
+    """Issue 13 on H1-2 (tests/robots/unitree_h1_2_mjcf.toml): the default compile of cmu_mb_01_01
+    played 20x faster fails on force_limits; an arm driven through the torso fails on self_collision."""
+    from motionc.validate import validate
+
+    out = h1_default
+    fast, _ = _planted("force_limits", out, tmp_path)
+    c = _checks(validate(fast, None, video=False))
+    assert not c["force_limits"]["passed"] and c["force_limits"]["value"] > 5
+    col, _ = _planted("self_collision", out, tmp_path)
+    c = _checks(validate(col, None, video=False))
+    assert not c["self_collision"]["passed"]
+    assert any(k in c["self_collision"]["detail"] for k in ("torso", "chest", "pelvis"))
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("clip", ["cmu_mb_01_01.bvh", "cmu_max_131_03.bvh", "cmu_iclone_006_15.bvh",
+                                  "box_lift.bvh", "cross_chest.bvh", "ellipse.bvh"])
+def test_ruina_default_compile_passes(clip, tmp_path):
+    """Issue 13 on Ruina: `motionc compile CLIP` (no options), then `motionc validate`: PASS."""
+    from conftest import SHARED
+
+    src = (ROOT / "mocap" / clip) if (ROOT / "mocap" / clip).is_file() else (SHARED / "mocap" / clip if SHARED
+                                                                               else None)
+    if src is None:
+        pytest.skip("../shared is not present")
+    out = tmp_path / "x.h5"
+    r = cli("compile", str(src), "-o", str(out))
+    assert r.returncode == 0, r.stderr
+    r = cli("validate", str(out), "--no-video")
+    assert r.returncode == 0, r.stdout + r.stderr

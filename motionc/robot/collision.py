@@ -1,7 +1,9 @@
 """Self-collision avoidance: capsules on the robot's links, symbolic distances for the HQP.
 
 Collision bodies are the MJCF's capsule and sphere geoms (one source of truth), attached to their
-bodies (Pinocchio frames of the same name); `[collision]` of the robot config lists the pairs to keep
+bodies (Pinocchio frames of the same name), or for a model without them capsules the config adds
+with `[[collision.geoms]]` ({name, body, from, to, radius} or {name, body, centre, radius}, body
+frame, m; validation adds the same ones to its MuJoCo model); `[collision]` of the robot config lists the pairs to keep
 apart and their minimum distance. `distances(kin)` gives the SX vector of signed distances between
 the capsules' surfaces (segment-segment distance minus both radii, parallel segments handled); the
 HQP differentiates it and adds, per pair, the velocity damper
@@ -52,11 +54,20 @@ def load_collision(robot: Robot, scene: Scene | None = None, self_pairs: bool = 
 
     m = mujoco.MjModel.from_xml_path(str(robot.model_file))
     caps: dict[str, Capsule] = {}
+    extra = {e["name"]: e for e in cfg.geoms}
 
     def capsule(name: str, source=robot.config_file) -> Capsule:
         if name in caps:
             return caps[name]
         g = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, name)
+        if g < 0 and name in extra:  # [[collision.geoms]] of the config: for models without collision geoms
+            e = extra[name]
+            a = np.asarray(e.get("from", e.get("centre")), dtype=float)
+            caps[name] = Capsule(name, str(e["body"]), a, np.asarray(e.get("to", a), dtype=float), float(e["radius"]))
+            if not robot.model.existFrame(caps[name].frame):
+                raise MotioncError(f"[[collision.geoms]] '{name}': body '{e['body']}' is no frame of the model",
+                                   robot.config_file)
+            return caps[name]
         if g < 0:
             raise MotioncError(f"collision geom '{name}' is not in the model {robot.model_file.name}", source)
         body = mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_BODY, int(m.geom_bodyid[g]))

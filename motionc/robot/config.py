@@ -252,8 +252,8 @@ class JointLimitConfig:
     velocity: float | None = key(None, "joint velocity limit", "rad/s", POSITIVE)
     acceleration: float | None = key(None, "joint acceleration limit", "rad/s^2", POSITIVE)
     jerk: float | None = key(None, "joint jerk limit", "rad/s^3", POSITIVE)
-    effort: float | None = key(None, "joint force or torque limit, as the model gives it (recorded, not enforced)",
-                               "N m or N", POSITIVE)
+    effort: float | None = key(None, "joint force or torque limit where the model states none tighter: bounds "
+                                     "the time parametrisation and the force check", "N m or N", POSITIVE)
 
 
 def _joint_values(v, path, k) -> dict[str, float | tuple[float, ...]]:
@@ -361,6 +361,67 @@ def _pairs(v, path, k) -> tuple[CollisionPair, ...]:
     return tuple(out)
 
 
+def _vec3(v, path, k) -> tuple[float, float, float]:
+    if not isinstance(v, list) or len(v) != 3:
+        raise fail(path, k, f"must be a list of 3 numbers (got {_show(v)})")
+    return tuple(_float(x, path, k, {}) for x in v)
+
+
+def _geoms(v, path, k) -> tuple[dict, ...]:
+    """[[collision.geoms]] / [[validation.geoms]]: capsules {name, body, from, to, radius} or spheres
+    {name, body, centre, radius} in the body's frame (m), for models without collision geometry."""
+    if not isinstance(v, list):
+        raise fail(path, k, f"must be a list of tables (got {_type_name(v)})")
+    out, names = [], set()
+    for i, g in enumerate(v):
+        ki = f"{k}[{i}]"
+        g = _table(g, path, ki)
+        extra = set(g) - {"name", "body", "from", "to", "centre", "radius"}
+        if extra:
+            raise fail(path, f"{ki}.{sorted(extra)[0]}", "is not a key of a geom (name, body, from, to, centre, "
+                       "radius)")
+        for need in ("name", "body", "radius"):
+            if need not in g:
+                raise MotioncError(f"missing key '{ki}.{need}'", path)
+        e = {"name": _str(g["name"], path, f"{ki}.name", {}), "body": _str(g["body"], path, f"{ki}.body", {}),
+             "radius": _float(g["radius"], path, f"{ki}.radius", {"range": POSITIVE})}
+        if "centre" in g and not ("from" in g or "to" in g):
+            e["centre"] = _vec3(g["centre"], path, f"{ki}.centre")
+        elif "from" in g and "to" in g and "centre" not in g:
+            e["from"], e["to"] = _vec3(g["from"], path, f"{ki}.from"), _vec3(g["to"], path, f"{ki}.to")
+        else:
+            raise fail(path, ki, "needs from and to (a capsule) or centre (a sphere)")
+        if e["name"] in names:
+            raise fail(path, f"{ki}.name", f"'{e['name']}' names two geoms")
+        names.add(e["name"])
+        out.append(e)
+    return tuple(out)
+
+
+def _ints(v, path, k) -> tuple[int, ...]:
+    if not isinstance(v, list):
+        raise fail(path, k, f"must be a list of integers (got {_type_name(v)})")
+    return tuple(_int(x, path, k, {"range": Range(0, 31)}) for x in v)
+
+
+def _body_pairs(v, path, k) -> tuple[tuple[str, str], ...]:
+    if not isinstance(v, list) or not all(isinstance(p, list) and len(p) == 2 and all(isinstance(x, str) for x in p)
+                                          for p in v):
+        raise fail(path, k, f"must be a list of [body, body] (got {_show(v)})")
+    return tuple((p[0], p[1]) for p in v)
+
+
+def _gains(v, path, k) -> dict[str, dict[str, float]]:
+    out = {}
+    for j, g in _table(v, path, k).items():
+        g = _table(g, path, f"{k}.{j}")
+        bad = set(g) - {"kp", "kd"}
+        if bad:
+            raise fail(path, f"{k}.{j}.{sorted(bad)[0]}", "is not a gain (kp, kd)")
+        out[j] = {n: _float(x, path, f"{k}.{j}.{n}", {"range": NON_NEGATIVE}) for n, x in g.items()}
+    return out
+
+
 @dataclass(frozen=True)
 class CollisionConfig:
     enabled: bool = key(False, "self-collision avoidance by default (`--avoid-collisions` overrides)")
@@ -371,6 +432,9 @@ class CollisionConfig:
     d_safe: float = key(0.01, "minimum distance of pairs that give none", "m", NON_NEGATIVE)
     pairs: tuple[CollisionPair, ...] = key((), "[geom, geom] or [geom, geom, d_safe (m)]: MJCF capsule or sphere "
                                                "geoms kept apart", parse=_pairs)
+    geoms: tuple = key((), "capsules {name, body, from, to, radius} or spheres {name, body, centre, radius} "
+                           "(body frame) for a model without collision geoms; pairs may name them, validation "
+                           "checks them", "m", parse=_geoms, doc_key="collision.geoms")
 
     def check(self, path, prefix):
         given = [(f"{prefix}.d_safe", self.d_safe)] + [(f"{prefix}.pairs[{i}]", p.d_safe)
@@ -387,9 +451,23 @@ class ValidationConfig:
     joint_limit_tolerance: float = key(1e-9, "allowed joint limit violation", "rad", NON_NEGATIVE)
     penetration_tolerance: float = key(1e-4, "deeper contacts fail the collision checks", "m", NON_NEGATIVE)
     max_task_error: float = key(0.05, "99th percentile of the final trajectory's wrist error", "m", POSITIVE)
-    max_tracking_error: float = key(0.15, "joint tracking error of the position actuators in simulation", "rad",
-                                    POSITIVE)
-    force_margin: float = key(1.0, "required joint force / actuator force range", "", POSITIVE)
+    max_tracking_error: float = key(0.05, "joint tracking error of the feed-forward + PD replay in simulation",
+                                    "rad", POSITIVE)
+    force_margin: float = key(1.0, "required joint force / the joint's force limit", "", POSITIVE)
+    collision_groups: tuple = key((), "geom groups holding collision geometry besides geoms with contact bits",
+                                  parse=_ints)
+    exclude: tuple = key((), "[body, body] pairs never checked for collision", parse=_body_pairs)
+    geoms: tuple = key((), "collision capsules/spheres for validation only (as collision.geoms)", "m",
+                       parse=_geoms, doc_key="validation.geoms")
+    controller: str = key("actuators", "replay through the model's affine actuators, or generalised forces", "",
+                          choices=("actuators", "generalized"))
+    pd_bandwidth_hz: float = key(10.0, "PD bandwidth of joints without servo or configured gains", "Hz", POSITIVE)
+    gains: dict = key(None, "joint (or `default`) -> {kp (N m/rad), kd (N m s/rad)} of the replay's PD",
+                      parse=_gains, doc_key="validation.gains.<joint>")
+
+    def __post_init__(self):
+        if self.gains is None:
+            object.__setattr__(self, "gains", {})
 
 
 @dataclass(frozen=True)

@@ -260,6 +260,12 @@ def _check_mjcf_names(cfg: RobotConfig, model_file: Path, path: Path) -> None:
         return
     geoms = _mjcf_names(model_file, "geom")
     if geoms is not None:
+        geoms |= {g["name"] for g in cfg.collision.geoms}  # [[collision.geoms]] the config adds
+        bodies = _mjcf_names(model_file, "body") or set()
+        for g in cfg.collision.geoms + cfg.validation.geoms:
+            if g["body"] not in bodies:
+                raise MotioncError(f"geom '{g['name']}': body '{g['body']}' is not in the model {model_file.name}",
+                                   path)
         for i, p in enumerate(cfg.collision.pairs):
             for g in (p.a, p.b):
                 if g not in geoms:

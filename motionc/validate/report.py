@@ -1,15 +1,17 @@
 """Validation by playback in MuJoCo: kinematic and dynamic replay, pass/fail checks, a report folder.
 
-`validate(path, out_dir)` loads the robot's MJCF (the same file the kinematics came from) and:
-- kinematic replay: joint positions set, `mj_kinematics`; wrist and elbow poses against the file's
-  targets, for the IK solution (`/ik/q`) and for the final trajectory (`/q` at each frame's time);
-  self-collision and environment collision over every sample of `/q` (MuJoCo's own contact filter:
-  parent-child pairs excluded, plus the model's `<exclude>` pairs);
-- dynamic replay: the model's position actuators track `/q` (`mj_step` at the model's timestep, base
-  fixed): joint tracking error, task error, actuator saturation; `mj_inverse` gives the joint forces
-  the trajectory needs, checked against the actuators' force ranges.
-Thresholds come from `[validation]` of the robot config. Writes `summary.json`, PNG plots, an MP4 and a
-contact sheet (`video.py`).
+`validate(path, out_dir)` loads the robot's MJCF (the same file the kinematics came from) into the
+models of `validate.model` (joints the file does not drive welded where the file holds them) and:
+- kinematic replay: wrist and elbow poses against the file's targets, for the IK solution (`/ik/q`)
+  and for the final trajectory (`/q` at each frame's time); self-collision and environment
+  collision over every sample of `/q` on the robot's collision geometry, whatever its contact bits
+  (an arm without collision geometry makes the check fail as vacuous, never pass);
+- dynamics: the joint forces the trajectory needs (`mj_inverse`, contacts off) against the force
+  limits the model and config state (`robot.effort`; a joint without any limit fails the check);
+  a replay through the model's actuators under inverse-dynamics feed-forward plus PD
+  (`validate.dynamics`): joint tracking error, task error, saturation.
+Thresholds come from `[validation]` of the robot config (docs/validation.md). Writes `summary.json`,
+PNG plots, an MP4 and a contact sheet (`video.py`).
 """
 
 from __future__ import annotations
@@ -28,11 +30,13 @@ from motionc.errors import MotioncError
 from motionc.export.trajectory import check_trajectory, read_trajectory
 from motionc.robot import SIDES, load_robot
 from motionc.robot.config import ValidationConfig
+from motionc.robot.effort import effort_limits
 from motionc.robot.scene import load_scene
+from motionc.validate.dynamics import drive, inverse_dynamics, replay
+from motionc.validate.model import arm_bodies, build_models
 
 if not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
     os.environ.setdefault("MUJOCO_GL", "egl")  # before mujoco is imported: offscreen rendering
-
 
 
 @dataclass
@@ -49,7 +53,8 @@ def _body_pose(d, bid):
 
 
 class Playback:
-    """A robot's MuJoCo model with the file's joint order and locked joints."""
+    """A robot's MuJoCo models (`validate.model`) with the file's joint order: `m` (dynamics, video)
+    and `mc` (collision checking)."""
 
     def __init__(self, traj, scene: str | Path | None = None):
         """`scene`: a scene file whose obstacles are added to the world (environment) for the checks;
@@ -61,23 +66,21 @@ class Playback:
         robot = load_robot(a["robot_config"]) if Path(str(a.get("robot_config", ""))).is_file() else None
         model_file = Path(a["model_file"])
         if model_file.suffix.lower() != ".xml":
-            raise MotioncError("validation needs an MJCF model (this robot's model is URDF)", model_file)
+            raise MotioncError("validation needs an MJCF model (this robot's model is URDF; convert it to "
+                               "MJCF, e.g. by loading it in MuJoCo and saving with mj_saveLastXML)", model_file)
         if not model_file.is_file():
             raise MotioncError("robot model file not found", model_file)
         scene = scene or (a.get("scene") or None)
         self.scene = load_scene(scene) if scene else None
-        self.m = mujoco.MjModel.from_xml_path(str(model_file))
-        self.q_base = self.m.qpos0.copy()
-        for jn, val in (a.get("locked_joints") or {}).items():
-            j = mujoco.mj_name2id(self.m, mujoco.mjtObj.mjOBJ_JOINT, jn)
-            if j >= 0 and self.m.jnt_type[j] in (mujoco.mjtJoint.mjJNT_HINGE, mujoco.mjtJoint.mjJNT_SLIDE):
-                self.q_base[self.m.jnt_qposadr[j]] = val
-        if self.scene is not None:  # world geoms only: the joints and q_base stay as they are
-            self.m = self._with_scene(model_file, a["root_frame"])
-        self.d = mujoco.MjData(self.m)
         self.robot = robot
+        self.model_file = model_file
         self.cfg = asdict(robot.config.validation if robot else ValidationConfig())  # [validation], typed
         names = [str(n) for n in traj["joint_names"]]
+        self.names = names
+        self.models = build_models(model_file, names, robot, a, self.scene)
+        self.m, self.mc = self.models.sim, self.models.col
+        self.d, self.dc = mujoco.MjData(self.m), mujoco.MjData(self.mc)
+        self.q_base = self.m.qpos0.copy()
         jid = [mujoco.mj_name2id(self.m, mujoco.mjtObj.mjOBJ_JOINT, n) for n in names]
         if min(jid) < 0:
             raise MotioncError("the model lacks joints named in the file", model_file)
@@ -86,46 +89,19 @@ class Playback:
         self.lower = np.array([self.m.jnt_range[j][0] for j in jid])
         self.upper = np.array([self.m.jnt_range[j][1] for j in jid])
         self.body = {k: mujoco.mj_name2id(self.m, mujoco.mjtObj.mjOBJ_BODY, a[k]) for k in
-                     [f"{s}_{f}_frame" for s in SIDES for f in ("wrist", "elbow")]}
+                     [f"{s}_{f}_frame" for s in SIDES for f in ("wrist", "elbow", "shoulder")] if k in a}
         self.body["root"] = mujoco.mj_name2id(self.m, mujoco.mjtObj.mjOBJ_BODY, a["root_frame"])
         if min(self.body.values()) < 0:
             raise MotioncError("frames of the file are not bodies of the MJCF model", model_file)
-        env = set(self.cfg["environment_bodies"])
-        self.env_body = np.array([mujoco.mj_id2name(self.m, mujoco.mjtObj.mjOBJ_BODY, b) in env or b == 0
-                                  for b in range(self.m.nbody)])
+        self.env_body = self.models.env_body
+        # the video shows the robot whatever geom groups its model uses
+        self.vopt = mujoco.MjvOption()
+        self.vopt.geomgroup[:] = 1
 
-    def _with_scene(self, model_file: Path, root_frame: str) -> object:
-        """The model with the scene's obstacles as world geoms (environment: they collide with the
-        robot's geoms as the floor does), placed by the root frame's pose in the locked configuration."""
-        mj = self.mj
-        d = mj.MjData(self.m)
+    def set(self, q, d=None):
+        d = self.d if d is None else d
         d.qpos[:] = self.q_base
-        mj.mj_kinematics(self.m, d)
-        root = mj.mj_name2id(self.m, mj.mjtObj.mjOBJ_BODY, root_frame)
-        p0, R0 = _body_pose(d, root)
-        spec = mj.MjSpec.from_file(str(model_file))
-        env = [g for g in range(self.m.ngeom) if self.m.geom_bodyid[g] == 0]
-        contype = int(self.m.geom_contype[env[0]]) if env else 1
-        conaffinity = int(self.m.geom_conaffinity[env[0]]) if env else 1
-        for o in self.scene.obstacles:
-            a, b = p0 + R0 @ o.a, p0 + R0 @ o.b
-            g = spec.worldbody.add_geom()
-            g.name = f"scene:{o.name}"
-            g.contype, g.conaffinity = contype, conaffinity
-            g.rgba = [0.85, 0.45, 0.2, 0.6]
-            if np.allclose(a, b):
-                g.type = mj.mjtGeom.mjGEOM_SPHERE
-                g.size = [o.radius, 0, 0]
-                g.pos = a
-            else:
-                g.type = mj.mjtGeom.mjGEOM_CAPSULE
-                g.size = [o.radius, 0, 0]
-                g.fromto = np.concatenate([a, b])
-        return spec.compile()
-
-    def set(self, q):
-        self.d.qpos[:] = self.q_base
-        self.d.qpos[self.qadr] = q
+        d.qpos[self.qadr] = q
 
     def poses(self, Q) -> dict:
         """Root-frame wrist/elbow poses for each row of Q (kinematics only)."""
@@ -146,24 +122,40 @@ class Playback:
             out[f"{s}_wrist_rot"].append(Rr.T @ Rw)
             out[f"{s}_elbow_pos"].append(Rr.T @ (pe - pr))
 
+    def uncovered_arms(self) -> list[str]:
+        """Sides whose arm (the shoulder body's subtree) carries no collision geometry."""
+        out = []
+        for s in SIDES:
+            b = self.body.get(f"{s}_shoulder_frame", self.body[f"{s}_elbow_frame"])
+            inside = arm_bodies(self.mc, b)
+            if not (self.models.collision_geoms & inside[self.mc.geom_bodyid]).any():
+                out.append(s)
+        return out
+
     def contacts(self, Q, tol):
         """Deepest penetration per geom pair over the samples; self and environment pairs apart."""
-        mj, m, d = self.mj, self.m, self.d
+        mj, m, d = self.mj, self.mc, self.dc
         pairs: dict = {}
         for i, q in enumerate(Q):
-            self.set(q)
-            mj.mj_forward(m, d)
+            self.set(q, d)
+            mj.mj_kinematics(m, d)
+            mj.mj_collision(m, d)
             for c in d.contact[: d.ncon]:
                 if c.dist >= -tol:
                     continue
                 g1, g2 = int(c.geom1), int(c.geom2)
                 b1, b2 = int(m.geom_bodyid[g1]), int(m.geom_bodyid[g2])
                 kind = "environment" if (self.env_body[b1] or self.env_body[b2]) else "self"
-                key = (kind, mj.mj_id2name(m, mj.mjtObj.mjOBJ_GEOM, g1), mj.mj_id2name(m, mj.mjtObj.mjOBJ_GEOM, g2))
+                key = (kind, _geom_name(mj, m, g1), _geom_name(mj, m, g2))
                 e = pairs.setdefault(key, {"frames": 0, "first_sample": i, "deepest_m": 0.0})
                 e["frames"] += 1
                 e["deepest_m"] = max(e["deepest_m"], -float(c.dist))
         return pairs
+
+
+def _geom_name(mj, m, g: int) -> str:
+    return mj.mj_id2name(m, mj.mjtObj.mjOBJ_GEOM, g) or \
+        f"{mj.mj_id2name(m, mj.mjtObj.mjOBJ_BODY, int(m.geom_bodyid[g]))}#{g}"
 
 
 def _errors(ach: dict, tgt: dict, idx=None) -> dict:
@@ -183,6 +175,48 @@ def _stats(e: dict) -> dict:
     return out
 
 
+def _collision_checks(pb: Playback, Q, cfg) -> tuple[list[Check], dict, list[str]]:
+    pairs = pb.contacts(Q, cfg["penetration_tolerance"])
+    uncovered = pb.uncovered_arms()
+    warnings = []
+    checks = []
+    for kind in ("self", "environment"):
+        ps = {f"{g1}/{g2}": v for (k, g1, g2), v in pairs.items() if k == kind}
+        deep = max((v["deepest_m"] for v in ps.values()), default=0.0)
+        detail = ", ".join(f"{p} ({v['frames']} samples, {v['deepest_m'] * 1e3:.1f} mm)" for p, v in
+                           sorted(ps.items(), key=lambda x: -x[1]["deepest_m"])[:4]) or "none"
+        passed = not ps
+        if kind == "self" and uncovered:
+            w = (f"vacuous: no collision geometry on the {' and '.join(uncovered)} arm(s) (add capsules with "
+                 "[[validation.geoms]] in the robot config)")
+            warnings.append(w)
+            passed, detail = False, f"{w}; contacts: {detail}"
+        checks.append(Check(f"{kind}_collision", passed, deep, cfg["penetration_tolerance"], detail))
+    return checks, pairs, warnings
+
+
+def _force_check(pb: Playback, need, cfg, names) -> tuple[Check, dict, tuple]:
+    lim = effort_limits(pb.model_file, names, pb.robot.config if pb.robot else None)
+    bound = np.where(need >= 0, lim.upper, -lim.lower)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ratio = np.where(np.isfinite(bound), np.abs(need) / np.maximum(bound, 1e-12), 0.0)
+    rmax = float(ratio.max()) if ratio.size else 0.0
+    kj = int(np.argmax(ratio.max(axis=0))) if ratio.size else 0
+    unlimited = [names[i] for i in np.flatnonzero(~lim.limited)]
+    info = {"limits_upper": lim.upper.tolist(), "limits_lower": lim.lower.tolist(),
+            "sources": {n: s for n, s in zip(names, lim.sources, strict=True)},
+            "peak_ratio_per_joint": dict(zip(names, ratio.max(axis=0).tolist(), strict=True)) if ratio.size else {}}
+    if unlimited:
+        detail = (f"cannot be checked: no force limit for {', '.join(unlimited)} (none of actuator forcerange, "
+                  "joint actuatorfrcrange, URDF effort, [limits] effort)")
+        return Check("force_limits", False, float("inf"), cfg["force_margin"], detail), info, (lim.lower, lim.upper)
+    src = sorted({s for ss in lim.sources for s in ss})
+    detail = (f"peak required force / limit {rmax:.2f} (joint {names[kj]}, {np.abs(need[:, kj]).max():.1f} "
+              f"of {max(abs(lim.lower[kj]), abs(lim.upper[kj])):.1f}); limits from {', '.join(src)}")
+    return Check("force_limits", rmax <= cfg["force_margin"], rmax, cfg["force_margin"], detail), info, \
+        (lim.lower, lim.upper)
+
+
 # a folder holding only these is a report: the next report may replace it
 _is_report = fsio.only_files("summary.json", "joints.png", "tasks.png", "video.mp4", "contact_sheet.png")
 
@@ -197,7 +231,7 @@ def validate(path: str | Path, out_dir: str | Path | None = None, video: bool = 
     path = Path(path)
     check_range(fps, "--fps", 0.0, MAX_VIDEO_FPS, " fps")
     traj = read_trajectory(path)
-    for w in (warnings := check_trajectory(traj, path, allow_model_change)):
+    for w in (file_warnings := check_trajectory(traj, path, allow_model_change)):
         (on_warning or (lambda m: print(f"motionc: warning: {m}", file=sys.stderr)))(w)
     a = traj.attrs
     inputs = [p for p in (path, a.get("model_file"), a.get("robot_config"), scene or a.get("scene")) if p]
@@ -207,6 +241,7 @@ def validate(path: str | Path, out_dir: str | Path | None = None, video: bool = 
         fsio.check_replaceable(out_dir, _is_report, inputs, "report folder", " (with files that are not a report)")
     pb = Playback(traj, scene)
     mj, m, d, cfg = pb.mj, pb.m, pb.d, pb.cfg
+    names = pb.names
     Q = traj["q"]
     T = traj["time"]
     tgt = {k: v for k, v in traj.datasets.items() if k.startswith("targets/")}
@@ -223,89 +258,59 @@ def validate(path: str | Path, out_dir: str | Path | None = None, video: bool = 
     viol = float(max(0.0, (pb.lower - Q).max(), (Q - pb.upper).max()))
     worst = int(np.argmax(np.maximum(pb.lower - Q, Q - pb.upper).max(axis=0)))
     checks.append(Check("joint_limits", viol <= cfg["joint_limit_tolerance"], viol, cfg["joint_limit_tolerance"],
-                        f"largest excursion {viol:.3g} rad (joint {traj['joint_names'][worst]})"))
-    pairs = pb.contacts(Q, cfg["penetration_tolerance"])
-    for kind in ("self", "environment"):
-        ps = {f"{g1}/{g2}": v for (k, g1, g2), v in pairs.items() if k == kind}
-        deep = max((v["deepest_m"] for v in ps.values()), default=0.0)
-        detail = ", ".join(f"{p} ({v['frames']} samples, {v['deepest_m'] * 1e3:.1f} mm)" for p, v in
-                           sorted(ps.items(), key=lambda x: -x[1]["deepest_m"])[:4]) or "none"
-        checks.append(Check(f"{kind}_collision", not ps, deep, cfg["penetration_tolerance"], detail))
+                        f"largest excursion {viol:.3g} rad (joint {names[worst]})"))
+    col_checks, pairs, warnings = _collision_checks(pb, Q, cfg)
+    checks += col_checks
     w_tr = np.percentile(np.concatenate([err_tr[f"{s}_wrist_pos"] for s in SIDES]), 99)
     w_ik = np.percentile(np.concatenate([err_ik[f"{s}_wrist_pos"] for s in SIDES]), 99)
     checks.append(Check("task_error", float(w_tr) <= cfg["max_task_error"], float(w_tr), cfg["max_task_error"],
                         f"wrist position error of the final trajectory, 99th percentile {w_tr * 1e3:.1f} mm "
                         f"(IK solution: {w_ik * 1e3:.2f} mm)"))
-    # -- dynamics: required forces (mj_inverse) against the actuators' force ranges
+    # -- dynamics: required forces (mj_inverse, contacts off) against the force limits
     dt_s = 1.0 / rate
     Qd = traj.datasets.get("qd", np.gradient(Q, dt_s, axis=0) if len(Q) > 1 else np.zeros_like(Q))
     Qdd = traj.datasets.get("qdd", np.gradient(Qd, dt_s, axis=0) if len(Q) > 1 else np.zeros_like(Q))
-    act_joint = {int(m.actuator_trnid[i][0]): i for i in range(m.nu)}
-    jids = [int(np.flatnonzero(m.jnt_qposadr == a)[0]) for a in pb.qadr]
-    frange = np.array([m.actuator_forcerange[act_joint[j]] if j in act_joint else [-np.inf, np.inf] for j in jids])
-    limited = np.array([bool(m.actuator_forcelimited[act_joint[j]]) if j in act_joint else False for j in jids])
-    frange[~limited] = [-np.inf, np.inf]
-    need = np.zeros_like(Q)
-    for i in range(len(Q)):
-        pb.set(Q[i])
-        d.qvel[:] = 0
-        d.qvel[pb.dadr] = Qd[i]
-        d.qacc[:] = 0
-        d.qacc[pb.dadr] = Qdd[i]
-        mj.mj_inverse(m, d)
-        need[i] = d.qfrc_inverse[pb.dadr]
-    ratio = np.abs(need) / np.maximum(np.abs(np.where(need >= 0, frange[:, 1], frange[:, 0])), 1e-12)
-    rmax = float(ratio.max()) if ratio.size else 0.0
-    kj = int(np.argmax(ratio.max(axis=0))) if ratio.size else 0
-    checks.append(Check("force_limits", rmax <= cfg["force_margin"], rmax, cfg["force_margin"],
-                        f"peak required force / actuator range {rmax:.2f} (joint {traj['joint_names'][kj]})"))
-    # -- dynamic replay with the position actuators
-    ctrl_j = {}
-    for i in range(m.nu):
-        j = int(m.actuator_trnid[i][0])
-        ctrl_j[i] = j
-    col = {j: k for k, j in enumerate(jids)}
+    need = inverse_dynamics(mj, m, d, pb.q_base, pb.qadr, pb.dadr, Q, Qd, Qdd)
+    fcheck, force_info, flim = _force_check(pb, need, cfg, names)
+    checks.append(fcheck)
+    if "tau" in traj.datasets:  # the file's feed-forward (Pinocchio) against MuJoCo's, for the report
+        force_info["file_tau_max_abs_diff"] = float(np.abs(traj["tau"] - need).max())
+    # -- dynamic replay: feed-forward + PD through the model's actuators
+    dr = drive(mj, m, d, pb.q_base, names, pb.qadr, pb.dadr, cfg)
     sim_T = np.arange(0.0, T[-1] + 1e-12, m.opt.timestep)
     Qs = np.array([np.interp(sim_T, T, Q[:, k]) for k in range(Q.shape[1])]).T
-    mj.mj_resetData(m, d)
-    pb.set(Q[0])
-    d.qvel[pb.dadr] = Qd[0]
-    base_ctrl = np.array([pb.q_base[m.jnt_qposadr[ctrl_j[i]]] for i in range(m.nu)])
-    sim_q = np.empty_like(Qs)
-    sat = np.zeros(m.nu, dtype=int)
-    for k, qc in enumerate(Qs):
-        ctrl = base_ctrl.copy()
-        for i, j in ctrl_j.items():
-            if j in col:
-                ctrl[i] = qc[col[j]]
-        d.ctrl[:] = ctrl
-        mj.mj_step(m, d)
-        sim_q[k] = d.qpos[pb.qadr]
-        f = d.actuator_force
-        lim_hi = np.where(m.actuator_forcelimited, m.actuator_forcerange[:, 1], np.inf)
-        lim_lo = np.where(m.actuator_forcelimited, m.actuator_forcerange[:, 0], -np.inf)
-        sat += (f >= lim_hi * 0.999) | (f <= lim_lo * 0.999)
+    Qds = np.array([np.interp(sim_T, T, Qd[:, k]) for k in range(Q.shape[1])]).T
+    Qdds = np.array([np.interp(sim_T, T, Qdd[:, k]) for k in range(Q.shape[1])]).T
+    tau_ff = inverse_dynamics(mj, m, d, pb.q_base, pb.qadr, pb.dadr, Qs, Qds, Qdds)
+    rp = replay(mj, m, d, pb.q_base, pb.qadr, pb.dadr, dr, Qs, Qds, tau_ff, flim)
+    sim_q = rp.q
     track = np.abs(sim_q - Qs)
     tmax = float(track.max())
     kt = int(np.argmax(track.max(axis=0)))
     checks.append(Check("tracking_error", tmax <= cfg["max_tracking_error"], tmax, cfg["max_tracking_error"],
-                        f"largest joint tracking error in simulation {tmax:.3f} rad (joint {traj['joint_names'][kt]}); "
-                        f"actuator saturation in {int(sat.max())} steps"))
+                        f"largest joint tracking error in simulation {tmax:.4f} rad (joint {names[kt]}); "
+                        f"{dr.mode}, inverse-dynamics feed-forward + PD; force or control cut in "
+                        f"{int(rp.saturated_dof.max())} steps"))
     sidx = np.clip(np.round((t_frames - T[0]) / m.opt.timestep).astype(int), 0, len(sim_q) - 1)
     err_dyn = _errors(pb.poses(sim_q[sidx]), tgt)
     summary = {
         "file": str(path), "robot": traj.attrs.get("robot"), "model_file": str(traj.attrs.get("model_file")),
         "scene": str(pb.scene.path) if pb.scene else None,
         "passed": all(c.passed for c in checks), "checks": [asdict(c) for c in checks],
+        "warnings": list(file_warnings) + warnings + pb.models.notes + dr.notes,
+        "model": {"welded_joints": pb.models.welded, "collision_geoms": int(pb.models.collision_geoms.sum()),
+                  "controller": dr.mode, "kp": dict(zip(names, dr.kp.tolist(), strict=True)),
+                  "kd": dict(zip(names, dr.kd.tolist(), strict=True)),
+                  "pd_bandwidth_rad_s": dict(zip(names, dr.w.tolist(), strict=True))},
         "kinematic": {"ik": _stats(err_ik), "trajectory": _stats(err_tr)},
+        "forces": force_info,
         "dynamic": {"task": _stats(err_dyn), "joint_tracking_max_rad": tmax,
                     "joint_tracking_mean_rad": float(track.mean()), "timestep_s": float(m.opt.timestep),
-                    "actuator_saturated_steps": {mj.mj_id2name(m, mj.mjtObj.mjOBJ_ACTUATOR, i): int(sat[i])
-                                                 for i in range(m.nu) if sat[i]}},
+                    "saturated_steps": {names[i]: int(rp.saturated_dof[i]) for i in range(len(names))
+                                        if rp.saturated_dof[i]}},
         "collisions": [{"kind": k, "geoms": [g1, g2], **v} for (k, g1, g2), v in pairs.items()],
         "samples": len(Q), "frames": N, "rate_hz": rate,
     }
-    summary["warnings"] = warnings
     if out_dir is not None:
         with fsio.atomic_folder(out_dir, _is_report, inputs, "report folder") as out:
             _plots(out, traj, pb, ach_tr, tgt, T, t_frames)
@@ -358,3 +363,4 @@ def _save(plt, fig, axs, title: str, path: Path) -> None:
     fig.tight_layout()
     fig.savefig(path, dpi=90)
     plt.close(fig)
+

@@ -53,8 +53,11 @@
               <body name="torso" pos="0 0 0">
                 <inertial pos="0 0 0.22" mass="14.0" diaginertia="0.30 0.22 0.12"/>
                 <joint name="waist_pitch" axis="0 1 0" range="-0.35 0.60"/>
-                <geom name="torso_geom" fromto="0 -0.05 0.22 0 0.05 0.22" size="0.085"/>
-                <geom name="chest_geom" fromto="0 -0.06 0.36 0 0.06 0.36" size="0.075"/>
+                <!-- chest and waist: 6 cm capsules across, 12 / 11.5 cm to each side, narrower than the
+                     shoulders (their drives sit outboard): arms hanging straight clear the chest by
+                     3.8 cm, where the operator's arms pass (docs/collision.md) -->
+                <geom name="torso_geom" fromto="0 -0.03 0.20 0 0.03 0.20" size="0.085"/>
+                <geom name="chest_geom" fromto="0 -0.03 0.34 0 0.03 0.34" size="0.09"/>
                 <geom name="neck_geom" fromto="0 0 0.45 0 0 0.52" size="0.045"/>
                 <geom name="head_geom" type="sphere" pos="0 0 0.61" size="0.11"/>
                 <!-- left arm: shoulder centre 0.20 m left of the torso axis, 0.44 m above the waist.
@@ -71,7 +74,8 @@
                     <body name="left_upper_arm" pos="0 0 0" childclass="arm">
                       <inertial pos="0 0 -0.12" mass="2.0" diaginertia="0.014 0.014 0.002"/>
                       <joint name="left_shoulder_yaw" axis="0 0 1" range="-2.80 2.80"/>
-                      <geom name="left_upper_arm_geom" fromto="0 0 -0.05 0 0 -0.23" size="0.045"/>
+                      <!-- from 8 cm below the shoulder centre: the proximal end turns about it -->
+                      <geom name="left_upper_arm_geom" fromto="0 0 -0.08 0 0 -0.23" size="0.04"/>
                       <body name="left_elbow_link" pos="0 0 -0.28">
                         <inertial pos="0 0 -0.10" mass="1.3" diaginertia="0.007 0.007 0.001"/>
                         <joint name="left_elbow" axis="0 1 0" range="-2.60 0.00"/>
@@ -103,7 +107,8 @@
                     <body name="right_upper_arm" pos="0 0 0" childclass="arm">
                       <inertial pos="0 0 -0.12" mass="2.0" diaginertia="0.014 0.014 0.002"/>
                       <joint name="right_shoulder_yaw" axis="0 0 1" range="-2.80 2.80"/>
-                      <geom name="right_upper_arm_geom" fromto="0 0 -0.05 0 0 -0.23" size="0.045"/>
+                      <!-- from 8 cm below the shoulder centre: the proximal end turns about it -->
+                      <geom name="right_upper_arm_geom" fromto="0 0 -0.08 0 0 -0.23" size="0.04"/>
                       <body name="right_elbow_link" pos="0 0 -0.28">
                         <inertial pos="0 0 -0.10" mass="1.3" diaginertia="0.007 0.007 0.001"/>
                         <joint name="right_elbow" axis="0 1 0" range="-2.60 0.00"/>
