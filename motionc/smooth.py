@@ -489,7 +489,8 @@ def smooth(t_ik: np.ndarray, q_ik: np.ndarray, lim: JointLimits, rate: float, po
     # amplifies to ~1e-3 of a 2000 rad/s^3 limit: a joint still over its jerk limit plans with 0.5% less
     jerk_share = np.ones(len(lim.lower))
     repairs = 0
-    for _round in range(5):
+    best = None  # the round with the lowest force peak among those within every kinematic limit
+    for _round in range(12 if dynamics is not None else 5):
         if scale:
             t, Q = _warp(t_ik, q_k, v, a, sigma_tau, lim, window, h_ik)
         M = int(np.floor(t[-1] * rate + 1e-9)) + 1
@@ -502,6 +503,9 @@ def smooth(t_ik: np.ndarray, q_ik: np.ndarray, lim: JointLimits, rate: float, po
             # joints that overshot: a wider margin (at most a fifth of the range)
             margin = np.minimum(np.where(over > 1e-9, 4 * (margin + over), margin), 0.2 * (lim.upper - lim.lower))
         bad, tratio, tau = _violations(q, qd, qdd, dt, lim, dynamics)
+        pos_ok = float(np.maximum(lim.lower - q, q - lim.upper).max()) <= 1e-9
+        if tratio is not None and pos_ok and not bad.any() and (best is None or tratio.max() < best[0]):
+            best = (float(tratio.max()), q, qd, qdd, planned, tau, t, tratio)
         n_ts = len(ts)
         seg_of = np.clip(np.searchsorted(t, np.arange(len(q)) * dt, side="right") - 1, 0, K - 1)
         fix_t = np.zeros(K, dtype=bool)
@@ -530,6 +534,9 @@ def smooth(t_ik: np.ndarray, q_ik: np.ndarray, lim: JointLimits, rate: float, po
         if not bad.any() and not fix_t.any():
             break
         repairs += 1
+    if best is not None and (bad.any() or tratio.max() > best[0]):  # a later round made it worse
+        _, q, qd, qdd, planned, tau, t, tratio = best
+        bad = np.zeros(len(q), dtype=bool)
     over = float(np.maximum(lim.lower - q, q - lim.upper).max())
     if over > 1e-9:
         raise MotioncError(f"smoothed trajectory leaves the joint position limits by {over:.3g} rad")
