@@ -162,16 +162,14 @@ class Compiler:
             w = ws[side]
             return swivel_project(elbow, w.shoulder, wrist, w.upper_arm, w.forearm)
 
-        def reach(tr):
-            """Frames where a wrist lags: solved globally (motionc.solver.global_ik). With collision
-            avoidance on, the local pass from the tracked (collision-free) configuration: global
-            starts may lie in collision, which the velocity dampers cannot undo."""
-            if options.collision:
-                tr, unreach = passes.reachability(st, tr, clip.frame_time, reach_tol)
-                return tr, unreach, np.zeros(len(unreach), dtype=bool)
-            return global_ik.reachability(st, tr, clip.frame_time, reach_tol, elbow_for)
-
-        eased = np.zeros(len(kp.frames), dtype=bool)
+        N = len(kp.frames)
+        eased, unreachable_mask, solved_globally = (np.zeros(N, dtype=bool) for _ in range(3))
+        if options.collision:
+            # With collision avoidance on: the local pass from the tracked (collision-free) configuration
+            # (global starts may lie in collision, which the velocity dampers cannot undo), and before the
+            # wrist-first pass, which re-tracks with the targets it clamped (after it, re-tracking from
+            # the start through the clamped frames left cmu_max_131_03's left wrist 0.46 m off).
+            tr, unreachable_mask = passes.reachability(st, tr, clip.frame_time, reach_tol)
         if options.solver != "qp" and rcfg.wrist_first:
             params = passes.WristFirstParams(
                 abs_pos=rcfg.wrist_first_abs, abs_rot=rcfg.wrist_first_abs_rot,
@@ -180,8 +178,11 @@ class Compiler:
             if eased.any():
                 notes.append(f"{int(eased.sum())} frame(s): elbow targets eased towards the wrist-only solution, "
                              "where following the elbow cost wrist accuracy (here or a few frames later)")
-        # then reachability, last, so that no later pass re-tracks through the frames it repaired
-        tr, unreachable_mask, solved_globally = reach(tr)
+        if not options.collision:
+            # frames where a wrist lags: solved globally (motionc.solver.global_ik), last, so that no
+            # later pass re-tracks through the frames it repaired
+            tr, unreachable_mask, solved_globally = global_ik.reachability(st, tr, clip.frame_time, reach_tol,
+                                                                           elbow_for)
         n_unreachable = int(unreachable_mask.sum())
         if solved_globally.any():
             notes.append(f"{int(solved_globally.sum())} frame(s) where a wrist lagged its target were solved globally")

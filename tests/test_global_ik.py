@@ -46,7 +46,8 @@ def test_branch_prefers_the_continuous_path():
 
 @pytest.fixture(scope="module")
 def st(ruina):
-    return stepper(ruina, SolverOptions.from_robot(ruina), "compiled")
+    # the global pass runs without collision avoidance (with it, the local pass: compiler.Compiler)
+    return stepper(ruina, SolverOptions.from_robot(ruina, collision=False), "compiled")
 
 
 def test_repair_reaches_reachable_targets(ruina, st):

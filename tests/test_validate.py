@@ -383,10 +383,8 @@ def test_h1_2_fast_copy_and_arm_through_torso_fail(h1_default, tmp_path):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("clip", ["cmu_mb_01_01.bvh", pytest.param("cmu_max_131_03.bvh", marks=pytest.mark.xfail(
-    strict=True, reason="passed until issue 18's global IK (b793964) landed; since, its IK solution puts the left "
-    "hand 31.8 mm into the pelvis and lags the wrists by 63 mm (99th percentile), and the replay fails")),
-    "cmu_iclone_006_15.bvh", "box_lift.bvh", "cross_chest.bvh", "ellipse.bvh"])
+@pytest.mark.parametrize("clip", ["cmu_mb_01_01.bvh", "cmu_max_131_03.bvh", "cmu_iclone_006_15.bvh", "box_lift.bvh",
+                                  "cross_chest.bvh", "ellipse.bvh"])
 def test_ruina_default_compile_passes(clip, tmp_path):
     """Issue 13 on Ruina: `motionc compile CLIP` (no options), then `motionc validate`: PASS."""
     from conftest import SHARED
