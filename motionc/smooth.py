@@ -360,7 +360,18 @@ def _follow(Q: Quintic, ts: np.ndarray, lim: JointLimits, rest_end: bool, margin
         inp.target_position = q[-1].tolist()
         inp.target_velocity, inp.target_acceleration = [0.0] * n, [0.0] * n
         inp.minimum_duration = None
-        otg.calculate(inp, traj)
+        from ruckig import RuckigError
+
+        try:
+            otg.calculate(inp, traj)
+        except (RuntimeError, RuckigError):
+            # Community Ruckig can fail on a near-rest state returning to its own position (a hypothesis
+            # case: v 2e-3 rad/s, a -2.7 rad/s^2); then brake to rest in velocity control (the position
+            # drifts by the braking distance only, checked against the limits like every sample)
+            from ruckig import ControlInterface
+
+            inp.control_interface = ControlInterface.Velocity
+            _plan(otg, inp, traj, K, Result)
         k = 1
         while k * dt < traj.duration + dt:
             extra.append(traj.at_time(min(k * dt, traj.duration)))
@@ -372,9 +383,11 @@ def _follow(Q: Quintic, ts: np.ndarray, lim: JointLimits, rest_end: bool, margin
 
 
 def _plan(otg, inp, traj, k: int, Result) -> None:
+    from ruckig import RuckigError  # not a RuntimeError
+
     try:
         res = otg.calculate(inp, traj)
-    except RuntimeError as exc:
+    except (RuntimeError, RuckigError) as exc:
         raise MotioncError(f"Ruckig failed in segment {k}: {str(exc).strip().splitlines()[0]}") from None
     if res not in (Result.Working, Result.Finished):
         raise MotioncError(f"Ruckig failed ({res}) in segment {k}")

@@ -132,11 +132,15 @@ def test_bundle_builds_with_cmake_and_matches_python(tmp_path, qp, scene):
     q_py = np.loadtxt(out / "expected_q.csv", delimiter=",", skiprows=1)
     assert q_c.shape == q_py.shape == (540, 14)
     assert np.abs(q_c - q_py).max() < 1e-9
-    # and the Python path's interpreted backend agrees too
+    # and CasADi's interpreter, from the bundle's own inputs, agrees too
+    from motionc.solver.backends import InterpretedStepper
+
     robot = load_robot("ruina")
     opts = SolverOptions.from_robot(robot, qpsol=qp, collision=scene or None, scene=str(scene_file) if scene else None)
-    c = compile_clip(clip, robot, opts, backend="interpreted")
-    assert np.abs(c.solution.q - q_c).max() < 1e-9
+    T = np.loadtxt(out / "targets.csv", delimiter=",", skiprows=1)
+    q0 = np.loadtxt(out / "q0.csv", delimiter=",", skiprows=1)
+    q_i = InterpretedStepper(robot, opts).run(q0, T, dt)
+    assert np.abs(q_i - q_c).max() < 1e-9
 
 
 GENERATED_C = ROOT / "tests" / "data" / "generated_c.json"

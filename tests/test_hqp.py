@@ -17,7 +17,7 @@ from motionc.solver.tasks import null_space_basis
 
 @pytest.fixture(scope="module")
 def solvers(ruina):
-    one = dict(iterations=1)
+    one = dict(iterations=1, collision=False)  # the priority properties, without collision rows (test_collision)
     return {
         "qp": HQP(ruina, SolverOptions.from_robot(ruina, solver="qp", **one)),
         "qp-qrqp": HQP(ruina, SolverOptions.from_robot(ruina, solver="qp", qpsol="qrqp", **one)),
@@ -120,7 +120,7 @@ THREE = (("wrist_position",), ("wrist_orientation",), ("elbow_position",))
 @pytest.fixture(scope="module")
 def three_levels(ruina):
     """[wrist position] > [wrist orientation] > [elbow], and the same hierarchy cut after level 2."""
-    one = dict(iterations=1)
+    one = dict(iterations=1, collision=False)  # the priority properties, without collision rows (test_collision)
     out = {"qp": HQP(ruina, SolverOptions.from_robot(ruina, solver="qp", levels=THREE, **one))}
     for name in ("hqp-nullspace", "hqp-original"):
         for n in (2, 3):

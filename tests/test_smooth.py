@@ -187,3 +187,22 @@ def test_joint_forces_within_effort_limits(ruina):
     assert np.allclose(tau, s.tau)
     assert (np.abs(tau) / lim5.upper).max() <= 1.0 and s.peak_torque_ratio <= 1.0
     assert s.time_added > plain.time_added
+
+
+def test_rest_end_from_a_near_rest_state():
+    """A hypothesis case where Community Ruckig failed to plan the rest end (near-rest state back to its
+    own position): smoothing ends at rest within every limit."""
+    import numpy as np
+
+    from motionc.robot import JointLimits
+
+    t = np.arange(8) / 30.0
+    q = np.array([[-0.19179829, -0.18815185], [-0.19761086, -0.18869883], [-0.20072564, -0.1905295],
+                  [-0.20208629, -0.1905295], [-0.20105721, -0.18792321], [-0.20137855, -0.18792321],
+                  [-0.20137855, -0.18704444], [-0.19911987, -0.18680941]])
+    lim = JointLimits(lower=np.array([-1.34653104, -0.68561608]), upper=np.array([0.27375234, 0.22974974]),
+                      velocity=np.array([24.7715667, 27.55715616]), acceleration=np.array([311.18517237, 370.15834927]),
+                      jerk=np.array([12225.0313901, 74155.75271957]))
+    s = smooth(t, q, lim, 250.0, "time-scale", rest_ends=True)
+    assert_within_limits(s, lim)
+    assert np.allclose(s.qd[-1], 0, atol=1e-9) and np.allclose(s.qdd[-1], 0, atol=1e-6)
