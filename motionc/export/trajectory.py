@@ -8,7 +8,6 @@ it to `path` (`motionc.fsio`), so a reader never sees a partial file under the f
 
 from __future__ import annotations
 
-import hashlib
 import json
 import os
 from collections.abc import Iterable
@@ -20,6 +19,7 @@ import numpy as np
 
 from motionc import fsio
 from motionc.errors import MotioncError
+from motionc.native import file_sha256
 
 FORMAT = "motionc.trajectory"
 FORMAT_VERSION = 1
@@ -173,14 +173,6 @@ REQUIRED = {"joint_names": ("n",), "time": ("T",), "q": ("T", "n"), "ik/time": (
 OPTIONAL = {"qd": ("T", "n"), "qdd": ("T", "n"), "ik/time_in_output": ("N",), "limits/velocity": ("n",),
             "limits/acceleration": ("n",), "limits/jerk": ("n",)}
 REQUIRED_ATTRS = ("format", "format_version", "model_file", "model_sha256", "root_frame")
-
-
-def file_sha256(path: Path) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for chunk in iter(lambda: f.read(1 << 20), b""):
-            h.update(chunk)
-    return h.hexdigest()
 
 
 def check_trajectory(t: Trajectory, path: str | Path, allow_model_change: bool = False,
