@@ -30,7 +30,7 @@ import numpy as np
 from motionc import layout
 from motionc.metrics import achieved_poses, tracking_errors
 from motionc.robot import SIDES
-from motionc.solver.passes import Tracked
+from motionc.solver.passes import Tracked, clamp_to_reached
 from motionc.solver.tracking import IKSolution
 
 STARTS = 6  # configurations per lagging frame (tracked, its two neighbours, calibration, 2 random)
@@ -212,18 +212,11 @@ def reachability(st, tr: Tracked, frame_time: float, tol: float,
     ach = achieved_poses(st, rep.q)
     if rep.unreachable.any():
         idx = np.flatnonzero(rep.unreachable)
-        wp = {s: targets.wrist_pos[s].copy() for s in SIDES}
-        wr = {s: targets.wrist_rot[s].copy() for s in SIDES}
-        for s in SIDES:
-            wp[s][idx] = ach[f"{s}_wrist_pos"][idx]
-            wr[s][idx] = ach[f"{s}_wrist_rot"][idx]
-        clamped = targets.clamped.copy()
-        clamped[idx] = True
-        targets = replace(targets, wrist_pos=wp, wrist_rot=wr, clamped=clamped)
+        targets = clamp_to_reached(targets, idx, {k: v[idx] for k, v in ach.items()})
         if elbow_for is not None:
             ep = {s: targets.elbow_pos[s].copy() for s in SIDES}
             for s in SIDES:
-                ep[s][idx] = elbow_for(s, ep[s][idx], wp[s][idx])
+                ep[s][idx] = elbow_for(s, ep[s][idx], targets.wrist_pos[s][idx])
             targets = replace(targets, elbow_pos=ep)
     sol = IKSolution(rep.q, sol.q_start, sol.start_error, sol.failed & ~rep.repaired, sol.slack)
     return Tracked(targets, sol, ach, tracking_errors(ach, targets)), rep.unreachable, rep.repaired

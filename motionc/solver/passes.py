@@ -116,15 +116,22 @@ def reachability(st: InterpretedStepper, tr: Tracked, frame_time: float, tol: fl
     if not np.any(unreachable):
         return tr, unreachable_mask
     idx = bad[unreachable]
+    unreachable_mask[idx] = True
+    reached = {k: v[unreachable] for k, v in ach_s.items()}
+    return track(st, clamp_to_reached(targets, idx, reached), frame_time), unreachable_mask
+
+
+def clamp_to_reached(targets: RobotTargets, idx: np.ndarray, reached: dict) -> RobotTargets:
+    """The targets with the wrist poses of frames `idx` replaced by the poses reached there
+    (`reached`: achieved poses of those frames, in `idx` order) and those frames marked clamped."""
     wp = {s: targets.wrist_pos[s].copy() for s in SIDES}
     wr = {s: targets.wrist_rot[s].copy() for s in SIDES}
     for s in SIDES:
-        wp[s][idx] = ach_s[f"{s}_wrist_pos"][unreachable]
-        wr[s][idx] = ach_s[f"{s}_wrist_rot"][unreachable]
+        wp[s][idx] = reached[f"{s}_wrist_pos"]
+        wr[s][idx] = reached[f"{s}_wrist_rot"]
     clamped = targets.clamped.copy()
     clamped[idx] = True
-    unreachable_mask[idx] = True
-    return track(st, replace(targets, wrist_pos=wp, wrist_rot=wr, clamped=clamped), frame_time), unreachable_mask
+    return replace(targets, wrist_pos=wp, wrist_rot=wr, clamped=clamped)
 
 
 def wrist_first(st: InterpretedStepper, wrist_only: Callable[[], InterpretedStepper], tr: Tracked,
