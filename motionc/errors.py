@@ -22,3 +22,19 @@ class MotioncError(Exception):
         if self.source is not None:
             where = self.source + (f":{self.line}" if self.line is not None else "") + ": "
         return (where + self.message).replace("\n", " ")
+
+
+def read_toml(path: str | Path, what: str) -> dict:
+    """A TOML file's contents; a missing, unreadable or malformed file is one MotioncError naming it
+    (`what`: e.g. "joint map")."""
+    import tomllib
+
+    path = Path(path)
+    try:
+        return tomllib.loads(path.read_text())
+    except FileNotFoundError:
+        raise MotioncError(f"{what} not found", path) from None
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
+        raise MotioncError(f"malformed TOML: {exc}", path) from None
+    except OSError as exc:  # a folder, no permission
+        raise MotioncError(f"cannot read the {what}: {exc.strerror}", path) from None

@@ -17,14 +17,13 @@ its frames are flagged (`OperatorKeypoints.gap`, /ik/status STATUS_MARKER_GAP).
 from __future__ import annotations
 
 import hashlib
-import tomllib
 from dataclasses import dataclass
 from importlib.resources import files
 from pathlib import Path
 
 import numpy as np
 
-from motionc.errors import MotioncError
+from motionc.errors import MotioncError, read_toml
 from motionc.sources.keypoints import SIDES, UNITS, OperatorKeypoints, _frame_from_axes
 
 MARKER_DIR = Path(str(files("motionc.sources").joinpath("markers")))  # package data
@@ -158,13 +157,7 @@ def _parse_marker_map(d: dict, source: str) -> MarkerMap:
 
 def load_marker_map(path: str | Path) -> MarkerMap:
     path = Path(path)
-    try:
-        d = tomllib.loads(path.read_text())
-    except FileNotFoundError:
-        raise MotioncError("marker map not found", path) from None
-    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
-        raise MotioncError(f"malformed TOML: {exc}", path) from None
-    return _parse_marker_map(d, str(path))
+    return _parse_marker_map(read_toml(path, "marker map"), str(path))
 
 
 def builtin_marker_maps() -> list[MarkerMap]:

@@ -20,14 +20,13 @@ Everything is expressed in the pelvis frame: `T_root_e = inv(T_world_pelvis) @ T
 from __future__ import annotations
 
 import difflib
-import tomllib
 from dataclasses import dataclass, field, replace
 from importlib.resources import files
 from pathlib import Path
 
 import numpy as np
 
-from motionc.errors import MotioncError
+from motionc.errors import MotioncError, read_toml
 from motionc.sources.bvh import Clip, forward_kinematics, joint_poses, rest_positions
 
 SKELETON_DIR = Path(str(files("motionc.sources").joinpath("skeletons")))  # package data
@@ -125,15 +124,7 @@ def _parse_map(data: dict, source: str) -> JointMap:
 
 def load_joint_map(path: str | Path) -> JointMap:
     path = Path(path)
-    try:
-        data = tomllib.loads(path.read_text())
-    except FileNotFoundError:
-        raise MotioncError("joint map not found", path) from None
-    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
-        raise MotioncError(f"malformed TOML: {exc}", path) from None
-    except OSError as exc:  # a folder, no permission
-        raise MotioncError(f"cannot read the joint map: {exc.strerror}", path) from None
-    return _parse_map(data, str(path))
+    return _parse_map(read_toml(path, "joint map"), str(path))
 
 
 def builtin_joint_maps() -> list[JointMap]:
