@@ -115,9 +115,11 @@ def compile(paths, robot_spec, output, solver, qpsol, frames, units, joint_map, 
               and not corpus_opts)  # -o NAME.h5 always names one file (an existing folder there is refused)
     if not single:
         from motionc.corpus import compile_corpus
-        from motionc.export.formats import parse_formats
 
-        exports = tuple(f.name for f in parse_formats(exports))  # a bad name fails before any work
+        if exports:
+            from motionc.export.formats import parse_formats
+
+            exports = tuple(f.name for f in parse_formats(exports))  # a bad name fails before any work
         sys.exit(compile_corpus(paths, output, robot_spec, dict(solver=solver, qpsol=qpsol, avoid=avoid,
                                                                 scene=str(scene) if scene else None),
                                 backend, smoothing, units, joint_map, frames, do_validate, force, jobs, shard,

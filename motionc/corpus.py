@@ -363,6 +363,10 @@ def run_corpus(cfg: CorpusConfig, jobs: list[Job], n_jobs: int = 0, force: bool 
     for j in jobs:
         r = None if force else done_row(cfg, j)
         (skipped.append(r) if r is not None else todo.append(j))
+    if todo:  # a robot the model refuses fails once here, not in every worker (a rerun skips loading it)
+        from motionc.robot import load_robot
+
+        load_robot(cfg.robot)
     for j in todo:
         _remove_stale_temps(j)
     if on_plan:
@@ -446,10 +450,9 @@ def compile_corpus(paths, outdir, robot_spec, solver, backend, smoothing, units,
             raise MotioncError(f"unknown unit '{units}' (use {', '.join(UNITS)} or metres per unit)", "--units")
     if joint_map is not None and not Path(joint_map).is_file():
         raise MotioncError("file not found", joint_map)
-    from motionc.robot import load_robot
+    from motionc.robot.registry import robot_name
 
-    robot = load_robot(robot_spec)
-    all_jobs = corpus.discover(list(paths), outdir, robot.name)
+    all_jobs = corpus.discover(list(paths), outdir, robot_name(robot_spec))
     if not all_jobs:
         raise MotioncError(f"no clips found (motionc reads {', '.join(CLIP_SUFFIXES)})", paths[0])
     todo_jobs, stem = all_jobs, "summary"

@@ -6,10 +6,14 @@ when `load_robot` and the model types are first used."""
 from motionc.layout import SIDES
 
 __all__ = ["SIDES", "Arm", "JointLimits", "Robot", "bundled_robots", "load_robot"]
-_MODEL = {"Arm", "JointLimits", "Robot", "bundled_robots", "load_robot"}
+_MODEL = {"Arm", "JointLimits", "Robot", "load_robot"}
 
 
 def __getattr__(name: str):
+    if name == "bundled_robots":
+        from motionc.robot.registry import bundled_robots
+
+        return bundled_robots
     if name in _MODEL:
         from motionc.robot import model
 

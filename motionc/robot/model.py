@@ -9,13 +9,10 @@ from __future__ import annotations
 
 import hashlib
 import os
-import re
 import sys
 import tempfile
-import tomllib
 from contextlib import contextmanager
 from dataclasses import dataclass
-from importlib.resources import files
 from pathlib import Path
 
 import numpy as np
@@ -23,10 +20,9 @@ import pinocchio as pin
 
 from motionc.errors import MotioncError
 from motionc.layout import SIDES
-from motionc.robot.config import RobotConfig, key_line, parse_config
+from motionc.robot.config import RobotConfig
+from motionc.robot.registry import read_config, with_key_line
 
-# bundled robots ship inside the package (package data), found through importlib.resources
-MODELS_DIR = Path(str(files("motionc.robot").joinpath("bundled")))
 LIMIT_TOL = 1e-6  # rad (m): a locked or calibration value further outside the joint's limits is refused
 
 
@@ -87,40 +83,12 @@ class Robot:
         return h.hexdigest()
 
 
-def bundled_robots() -> list[str]:
-    """Names of the robots shipped in `models/`."""
-    if not MODELS_DIR.is_dir():
-        return []
-    return sorted(p.name for p in MODELS_DIR.iterdir() if (p / "robot.toml").is_file())
-
-
 def _is_file(p: Path) -> bool:
     """Path.is_file, False for names the OS refuses (too long, invalid)."""
     try:
         return p.is_file()
     except (OSError, ValueError):
         return False
-
-
-def _resolve_config(spec: str | Path) -> Path:
-    p = Path(spec)
-    try:
-        p.is_dir()
-    except (OSError, ValueError):
-        raise MotioncError("not a usable robot path (name too long or invalid)", str(spec)[:200]) from None
-    if p.suffix == ".toml":
-        if not p.is_file():
-            raise MotioncError("robot config not found", p)
-        return p.resolve()
-    if p.is_dir():
-        cfg = p / "robot.toml"
-        if not cfg.is_file():
-            raise MotioncError("robot folder has no robot.toml", p)
-        return cfg.resolve()
-    if (MODELS_DIR / str(spec) / "robot.toml").is_file():
-        return (MODELS_DIR / str(spec) / "robot.toml").resolve()
-    known = ", ".join(bundled_robots()) or "none"
-    raise MotioncError(f"unknown robot (bundled robots: {known}; or give a folder or a .toml)", spec)
 
 
 @contextmanager
@@ -281,22 +249,11 @@ def _check_mjcf_names(cfg: RobotConfig, model_file: Path, path: Path) -> None:
 
 def load_robot(spec: str | Path = "ruina") -> Robot:
     """Load a robot by bundled name, folder or TOML path. Raises MotioncError on bad input."""
-    cfg_file = _resolve_config(spec)
+    cfg, cfg_file, text = read_config(spec)
     try:
-        text = cfg_file.read_text()
-        data = tomllib.loads(text)
-    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
-        raise MotioncError(f"malformed TOML: {exc}", cfg_file) from None
-    except OSError as exc:
-        raise MotioncError(f"cannot read the robot config: {exc.strerror}", cfg_file) from None
-    try:
-        cfg = parse_config(data, cfg_file)
         return _load(cfg, cfg_file)
-    except MotioncError as exc:  # add the line of the key named, when the file tells it
-        m = re.search(r"'([A-Za-z0-9_.\[\]<>-]+)'", exc.message)
-        if exc.source == str(cfg_file) and exc.line is None and m and (line := key_line(text, m.group(1))):
-            raise MotioncError(exc.message, cfg_file, line) from None
-        raise
+    except MotioncError as exc:
+        raise with_key_line(exc, cfg_file, text) from None
 
 
 def _load(cfg: RobotConfig, cfg_file: Path) -> Robot:
