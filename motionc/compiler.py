@@ -160,7 +160,7 @@ class Compiler:
 
         def elbow_for(side, elbow, wrist):
             w = ws[side]
-            return swivel_project(elbow, w.shoulder, wrist, w.upper_arm, w.forearm)
+            return swivel_project(elbow, w.elbow_centre, wrist, w.upper_arm, w.forearm)
 
         N = len(kp.frames)
         eased, unreachable_mask, solved_globally = (np.zeros(N, dtype=bool) for _ in range(3))
@@ -170,7 +170,10 @@ class Compiler:
             # wrist-first pass, which re-tracks with the targets it clamped (after it, re-tracking from
             # the start through the clamped frames left cmu_max_131_03's left wrist 0.46 m off).
             tr, unreachable_mask = passes.reachability(st, tr, clip.frame_time, reach_tol)
-        if options.solver != "qp" and rcfg.wrist_first:
+        # wrist first "auto": only with avoidance on; without it, the global pass below repairs lagging wrists
+        # and keeps the elbows (issue 18: easing cost the HQP its elbow advantage on every robot)
+        wrist_first = rcfg.wrist_first is True or (rcfg.wrist_first == "auto" and options.collision)
+        if options.solver != "qp" and wrist_first:
             params = passes.WristFirstParams(
                 abs_pos=rcfg.wrist_first_abs, abs_rot=rcfg.wrist_first_abs_rot,
                 tol_pos=rcfg.wrist_first_tol, tol_rot=rcfg.wrist_first_rot_tol, lead=rcfg.wrist_first_lead)

@@ -65,7 +65,7 @@ class ArmWorkspace:
     elbow_max: np.ndarray
     reach_min: float  # shoulder-to-wrist distance, sampled min
     reach_max: float
-    upper_arm: float  # shoulder-to-elbow distance (mean over samples)
+    upper_arm: float  # distance of the sampled elbows from `elbow_centre` (mean; the swivel circle's upper arm)
     forearm: float  # elbow-to-wrist distance (mean over samples)
     shoulder: np.ndarray  # (3,) shoulder frame position at calibration
     wrist_cal: np.ndarray  # (3,) wrist position in the calibration pose (U_s of the wrist)
@@ -73,6 +73,8 @@ class ArmWorkspace:
     wrist_rot_cal: np.ndarray  # (3, 3) wrist rotation in the calibration pose (R_U_cal of eq. 4)
     wrist_samples: np.ndarray  # (S, 3) sampled wrist positions: the reachable volume (`reachable`)
     volume: np.ndarray  # (C,) int64 sorted cell keys of the reachable volume (`volume_cells`)
+    elbow_centre: np.ndarray  # (3,) the point the upper arm swings about: the sphere fitted to the sampled
+    # elbows (`sphere_fit`); the shoulder frame's origin where the shoulder axes meet there, else beside it
 
 
 @dataclass(frozen=True)
@@ -123,7 +125,7 @@ def robot_workspace(robot: Robot, samples: int | None = None, seed: int | None =
     samples = int(samples if samples is not None else ws.samples)
     seed = int(seed if seed is not None else ws.seed)
     shrink = ws.shrink
-    key = hashlib.sha256(f"{robot.fingerprint()}|{samples}|{seed}|{shrink}|v7".encode()).hexdigest()[:24]
+    key = hashlib.sha256(f"{robot.fingerprint()}|{samples}|{seed}|{shrink}|v8".encode()).hexdigest()[:24]
     path = cache_dir("workspace") / f"{robot.name}-{key}.npz"
     if path.is_file():
         try:
@@ -150,11 +152,11 @@ def robot_workspace(robot: Robot, samples: int | None = None, seed: int | None =
         wmin, wmax = box(wr)
         emin, emax = box(el)
         reach = np.linalg.norm(wr - sh, axis=1)
-        result[s] = ArmWorkspace(wmin, wmax, emin, emax, float(reach.min()), float(reach.max()),
-                                 float(np.linalg.norm(el - sh, axis=1).mean()),
+        centre, radius = sphere_fit(el, sh[0])
+        result[s] = ArmWorkspace(wmin, wmax, emin, emax, float(reach.min()), float(reach.max()), radius,
                                  float(np.linalg.norm(wr - el, axis=1).mean()), cal[4 * i].ravel(),
                                  cal[4 * i + 2].ravel(), cal[4 * i + 1].ravel(), cal[4 * i + 3],
-                                 out_all[4 * i + 2].T.copy(), volume_cells(out_all[4 * i + 2].T))
+                                 out_all[4 * i + 2].T.copy(), volume_cells(out_all[4 * i + 2].T), centre)
     buf = io.BytesIO()
     np.savez(buf, **{f"{s}_{k}": np.asarray(getattr(result[s], k)) for s in SIDES
                      for k in ArmWorkspace.__dataclass_fields__})
@@ -272,6 +274,59 @@ def swivel_project(elbow: np.ndarray, shoulder: np.ndarray, wrist: np.ndarray, u
     ok = nv[:, 0] > 1e-6
     out = elbow.copy()
     out[ok] = (c + r * v / np.maximum(nv, 1e-12))[ok]
+    return out
+
+
+def sphere_fit(P: np.ndarray, fallback: np.ndarray) -> tuple[np.ndarray, float]:
+    """Centre (3,) and mean radius (m) of the sphere fitted to points P (S, 3) by linear least squares
+    (|p|^2 = 2 p.c + r^2 - |c|^2). The sampled elbows of a shoulder whose axes do not meet in one point
+    (H1-2: 62 mm apart) lie near such a sphere, not on one about the shoulder frame. Kept only where it
+    fits better than the sphere about `fallback` (3,) (e.g. when the shoulder's ranges sample too small
+    a cap to tell a centre), else the sphere about `fallback`."""
+    A = np.c_[2.0 * P, np.ones(len(P))]
+    x = np.linalg.lstsq(A, np.sum(P * P, axis=1), rcond=None)[0]
+    c = x[:3]
+    d, d0 = np.linalg.norm(P - c, axis=1), np.linalg.norm(P - fallback, axis=1)
+    if not (np.all(np.isfinite(c)) and d.std() < d0.std() and np.linalg.norm(c - fallback) < d0.mean()):
+        return np.asarray(fallback, dtype=float), float(d0.mean())
+    return c, float(d.mean())
+
+
+SWIVEL_STRAIGHT = 0.2  # fraction of the upper arm: an operator's elbow closer to the shoulder-wrist line
+# than this has a swivel angle that noise decides; towards the line, the nearest point takes over
+
+
+def swivel_keep(elbow_h: np.ndarray, shoulder_h: np.ndarray, wrist_h: np.ndarray, upper_h: float,
+                elbow: np.ndarray, centre: np.ndarray, wrist: np.ndarray, upper_arm: float, forearm: float
+                ) -> np.ndarray:
+    """Robot elbow targets (N, 3) at the operator's swivel angle: on the robot's swivel circle about
+    centre -> wrist (the elbows an arm with these link lengths (m) can have with its wrist at `wrist`
+    (N, 3)), in the direction of the operator's elbow (elbow_h; shoulder_h, wrist_h (N, 3), all in the
+    operator's pelvis frame, upper arm `upper_h` m) off its shoulder-wrist line, carried over by the
+    smallest rotation taking the operator's shoulder-wrist direction onto the robot's. The angle needs
+    no reference direction, and the HQP can reach these exactly whenever it reaches the wrist (limits
+    permitting). Where the operator's arm is nearly straight (elbow within SWIVEL_STRAIGHT upper arms
+    of the line), the direction blends into that of the nearest circle point to `elbow` (N, 3)."""
+    def unit(v):
+        return v / np.maximum(np.linalg.norm(v, axis=1, keepdims=True), 1e-12)
+
+    u_h, u = unit(wrist_h - shoulder_h), unit(wrist - centre)
+    v = elbow_h - shoulder_h
+    v = v - np.sum(v * u_h, axis=1, keepdims=True) * u_h
+    off = np.linalg.norm(v, axis=1, keepdims=True)
+    k, c = np.cross(u_h, u), np.sum(u_h * u, axis=1, keepdims=True)  # Rodrigues, u_h -> u
+    v = v * c + np.cross(k, v) + k * np.sum(k * v, axis=1, keepdims=True) / np.maximum(1.0 + c, 1e-9)
+    near = swivel_project(elbow, centre, wrist, upper_arm, forearm)
+    n = near - centre
+    n = n - np.sum(n * u, axis=1, keepdims=True) * u
+    w = np.clip(off / (SWIVEL_STRAIGHT * upper_h), 0.0, 1.0)
+    dirn = w * unit(v) + (1.0 - w) * unit(n)
+    ok = np.linalg.norm(dirn, axis=1) > 1e-6
+    d = np.maximum(np.linalg.norm(wrist - centre, axis=1, keepdims=True), 1e-9)
+    a = np.clip((upper_arm**2 - forearm**2 + d**2) / (2 * d), -upper_arm, upper_arm)
+    r = np.sqrt(np.maximum(upper_arm**2 - a**2, 0.0))
+    out = near.copy()
+    out[ok] = (centre + a * u + r * unit(dirn))[ok]
     return out
 
 
@@ -405,7 +460,11 @@ def retarget(kp: OperatorKeypoints, robot: Robot, workspace: dict[str, ArmWorksp
         clamped |= np.linalg.norm(Uc - U["wrist"], axis=1) > 1e-9
         wrist_pos[s] = Uc
         Ue = np.clip(U["elbow"], ws.elbow_min, ws.elbow_max)
-        elbow_pos[s] = swivel_project(Ue, ws.shoulder, wrist_pos[s], ws.upper_arm, ws.forearm)
+        if rcfg.elbow == "swivel":
+            elbow_pos[s] = swivel_keep(kp.elbow_pos[s], kp.shoulder_pos[s], kp.wrist_pos[s], kp.upper_arm[s], Ue,
+                                       ws.elbow_centre, wrist_pos[s], ws.upper_arm, ws.forearm)
+        else:
+            elbow_pos[s] = swivel_project(Ue, ws.elbow_centre, wrist_pos[s], ws.upper_arm, ws.forearm)
         R_HU = R_HAND_HANGING.T @ ws.wrist_rot_cal
         R_h, bent = limit_bend(kp.wrist_rot[s], kp.wrist_pos[s] - kp.elbow_pos[s], max_bend)
         wrist_rot[s], changed = rate_limit_rotations(R_h @ R_HU, max_w * dt)

@@ -160,6 +160,8 @@ CASES = [
     ("limits-not-arm-joint", (None, "limits", None), "limits.hip_pitch", "no arm joint"),
     ("limit-zero", ("limits.default", "velocity", "0.0"), "limits.default.velocity", "> 0"),
     ("limit-missing", ("limits.default", "jerk", None), "limits.default.jerk", "missing"),
+    ("wrist-first-word", ("retarget", "wrist_first", '"sometimes"'), "retarget.wrist_first", '"auto"'),
+    ("elbow-mode-unknown", ("retarget", "elbow", '"mapped"'), "retarget.elbow", "swivel, nearest"),
 ]
 
 

@@ -154,3 +154,19 @@ def test_compiler_session_builds_once_and_matches_compile_clip(shared, ruina):
             np.testing.assert_array_equal(c.targets.tracked_elbow[s], ref.targets.tracked_elbow[s])
     # cmu_iclone_006_15 needs wrist first: the wrist-only stepper was built, once
     assert session._wrist_only is not None and session.wrist_only() is session._wrist_only
+
+
+@pytest.mark.slow
+def test_wrist_first_auto_eases_only_with_collision_avoidance(shared, ruina):
+    """`[retarget] wrist_first = "auto"` (the default): without avoidance the global IK pass repairs
+    lagging wrists and no elbow target is eased; `true` eases them there as before (cmu_iclone_006_15)."""
+    import dataclasses
+
+    clip = shared / "mocap" / "cmu_iclone_006_15.bvh"
+    opts = SolverOptions.from_robot(ruina, collision=False)
+    assert ruina.config.retarget.wrist_first == "auto"
+    c = compile_clip(clip, ruina, opts)
+    assert c.summary["frames_elbow_eased"] == 0
+    cfg = dataclasses.replace(ruina.config, retarget=dataclasses.replace(ruina.config.retarget, wrist_first=True))
+    c = compile_clip(clip, dataclasses.replace(ruina, config=cfg), opts)
+    assert c.summary["frames_elbow_eased"] > 0

@@ -286,6 +286,12 @@ class WorkspaceConfig:
                         Range(0.0, 0.5, hi_open=True))
 
 
+def _auto_bool(v, path, k) -> bool | str:
+    if isinstance(v, bool) or v == "auto":
+        return v
+    raise fail(path, k, f'must be true, false or "auto" (got {_type_name(v)} {_show(v)})')
+
+
 def _levels(v, path, k) -> tuple[tuple[str, ...], ...]:
     try:
         return parse_levels(v)
@@ -325,7 +331,12 @@ class RetargetConfig:
     reachable_volume: bool = key(True, "map into the sampled reachable volume (false: clamp to the shrunk box)")
     max_outside: float = key(0.02, "eq. 3's scales shrink until at most this fraction of mapped wrists lies "
                              "outside the reachable volume", "", Range(0.0, 1.0))
-    wrist_first: bool = key(True, "ease elbow targets where following the elbow costs wrist accuracy later")
+    elbow: str = key("nearest", "elbow targets on the robot arm's swivel circle: at the operator's swivel angle "
+                     "(swivel) or nearest to the mapped elbow of eq. 2 (nearest)", "", choices=("swivel", "nearest"))
+    wrist_first: bool | str = key("auto", "ease elbow targets where following the elbow costs wrist accuracy "
+                                  "later; auto: only with collision avoidance on (otherwise the global IK pass "
+                                  "repairs lagging wrists, keeping the elbows)", "", choices=("true", "false", "auto"),
+                                  parse=_auto_bool)
     wrist_first_tol: float = key(1e-4, "wrist-first: worse than the wrist-only QP by this", "m", POSITIVE)
     wrist_first_rot_tol: float = key(1e-3, "wrist-first: worse than the wrist-only QP by this", "rad", POSITIVE)
     wrist_first_lead: float = key(0.2, "wrist-first: easing starts this long before a stretch", "s", POSITIVE)
@@ -608,7 +619,8 @@ def schema_rows(cls=RobotConfig, prefix: str = "") -> list[tuple[str, str, str, 
             default = f"{f.default:g}"
         allowed = (str(m["range"]) if m.get("range") else ", ".join(m["choices"]) if m.get("choices") else "")
         kind = {"locked.<joint>": "number or list", "calibration.<joint>": "number",
-                "collision.pairs": "list of lists", "solver.levels": "list of lists"}.get(k, _type_doc(hint))
+                "collision.pairs": "list of lists", "solver.levels": "list of lists",
+                "retarget.wrist_first": "bool or string"}.get(k, _type_doc(hint))
         if k in ("locked.<joint>", "calibration.<joint>"):
             allowed = "finite, inside the joint's limits"
         doc = m.get("doc", "") + (f" ({m['unit']})" if m.get("unit") else "")
