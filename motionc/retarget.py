@@ -16,13 +16,17 @@ below H_s stays inside U_min. Where we differ from the paper, and why:
   the shoulder, which keeps the operator's arm directions).
 Targets are then made reachable: eq. (3)'s scales are first reduced (per axis and side) until at
 most `max_outside` of the mapped wrists fall outside the sampled reachable volume (not its bounding
-box); the mapped targets of eq. (2) are kept (`RobotTargets.*_mapped`); then wrist targets still
-outside go to the nearest sampled wrist position (`reachable_volume = false`: clamped to the shrunk
-box instead, the paper's way), and all to the shell of wrist-shoulder distances the robot can reach
-(`reach_margin` short of full extension, away from the elbow singularity); elbows are put on the
-swivel circle of the robot's arm. Frames whose wrist targets moved are counted (`clamped`).
-The reachable volume (`volume_cells`, `inside`, `fit_scales`, `reachable`) lives here too, which
-takes the module just over 400 lines: eq. (3)'s scales are fitted to it, so the two read together.
+box; `fit_scales`, with either clamp below); the mapped targets of eq. (2) are kept
+(`RobotTargets.*_mapped`); then wrist targets still outside go to the nearest sampled wrist
+position (`reachable_volume = false`: clamped to the shrunk box instead, the paper's way), and all
+to the shell of wrist-shoulder distances the robot can reach (`reach_margin` short of full
+extension, away from the elbow singularity); elbows are put on the swivel circle of the robot's arm
+about the point its upper arm swings about (`sphere_fit`), nearest to the mapped elbow or, with
+`elbow = "swivel"`, at the operator's swivel angle (`swivel_keep`). Frames whose wrist targets
+moved are counted (`clamped`). The reachable volume (`volume_cells`, `inside`, `fit_scales`,
+`reachable`) and the swivel geometry live here too, which takes the module to about 470 lines:
+eq. (3)'s scales are fitted to the one and the elbow targets are placed by the other, so they read
+together with the mapping.
 Orientation (eq. 4): R_U(t) = R_H(t) @ R_HU with R_HU = inv(R_H_cal) @ R_U_cal, where the
 calibration pose is arms hanging, palms facing the thighs (operator: the anatomical hand frame in
 that pose; robot: its `[calibration]` pose). Hand orientations of real clips carry glitches (a 177
@@ -446,7 +450,7 @@ def retarget(kp: OperatorKeypoints, robot: Robot, workspace: dict[str, ArmWorksp
             Hmax = np.maximum(H.max(axis=0), Hs)
             U[name] = map_axis(H, Hs, Hmin, Hmax, Us, Umin, Umax, cap)
         shell = (ws.reach_min / reach_margin, ws.reach_max * reach_margin)
-        if volume:  # eq. (3)'s scales from the reachable volume: shrink about U_s until few fall outside
+        if rcfg.fit_scales:  # eq. (3)'s scales from the reachable volume: shrink about U_s until few fall outside
             A = fit_scales(U["wrist"], ws.wrist_cal, ws, max_outside)
             for name, Us in (("wrist", ws.wrist_cal), ("elbow", ws.elbow_cal)):
                 d = U[name] - Us

@@ -138,3 +138,32 @@ def test_the_swivel_circle_holds_for_a_real_arm_with_offset_shoulder_axes(shared
     frame = np.linalg.norm(swivel_project(E, ws.shoulder, W, r0, ws.forearm) - E, axis=1)
     assert np.linalg.norm(ws.elbow_centre - ws.shoulder) > 0.03
     assert fitted.mean() < 0.01 and fitted.mean() < 0.3 * frame.mean(), (fitted.mean(), frame.mean())
+
+
+def test_scales_fitted_to_the_reachable_volume_with_the_box_clamp_too(shared, ruina):
+    """`fit_scales` (default) with `reachable_volume = false` (Ruina's box clamp): eq. 3's scales
+    shrink until at most `max_outside` of the mapped wrists lie outside the sampled reachable volume;
+    without it, cmu_iclone_006_15 maps far more of them outside (which the box then clamps)."""
+    import dataclasses
+
+    from motionc.retarget import FIT_TOL, inside, retarget, robot_workspace
+    from motionc.sources import load_keypoints
+
+    kp = load_keypoints(shared / "mocap" / "cmu_iclone_006_15.bvh").keypoints
+    ws = robot_workspace(ruina)
+    rc = ruina.config.retarget
+    assert rc.fit_scales and not rc.reachable_volume
+
+    def outside(fit):
+        cfg = dataclasses.replace(ruina.config, retarget=dataclasses.replace(rc, fit_scales=fit))
+        t = retarget(kp, dataclasses.replace(ruina, config=cfg), ws)
+        out = {}
+        for s in ("left", "right"):
+            P, w = t.wrist_pos_mapped[s], ws[s]
+            r = np.linalg.norm(P - w.shoulder, axis=1)
+            out[s] = float(np.mean(~inside(P, w.volume) | (r < w.reach_min - FIT_TOL) | (r > w.reach_max + FIT_TOL)))
+        return out
+
+    fitted, plain = outside(True), outside(False)
+    assert all(v <= rc.max_outside for v in fitted.values()), fitted
+    assert max(plain.values()) > 2 * rc.max_outside, plain

@@ -329,14 +329,15 @@ class RetargetConfig:
     reach_tol: float = key(1e-3, "frames tracked worse than this are solved globally (reachability pass)", "m",
                            POSITIVE)
     reachable_volume: bool = key(True, "map into the sampled reachable volume (false: clamp to the shrunk box)")
+    fit_scales: bool = key(True, "fit eq. 3's scales to the sampled reachable volume (max_outside), also with "
+                           "reachable_volume = false (then the wrists are clamped to the shrunk box)")
     max_outside: float = key(0.02, "eq. 3's scales shrink until at most this fraction of mapped wrists lies "
                              "outside the reachable volume", "", Range(0.0, 1.0))
     elbow: str = key("nearest", "elbow targets on the robot arm's swivel circle: at the operator's swivel angle "
                      "(swivel) or nearest to the mapped elbow of eq. 2 (nearest)", "", choices=("swivel", "nearest"))
     wrist_first: bool | str = key("auto", "ease elbow targets where following the elbow costs wrist accuracy "
-                                  "later; auto: only with collision avoidance on (otherwise the global IK pass "
-                                  "repairs lagging wrists, keeping the elbows)", "", choices=("true", "false", "auto"),
-                                  parse=_auto_bool)
+                                  'later: true, false or "auto", only with collision avoidance on (without it the '
+                                  "global IK pass repairs lagging wrists, keeping the elbows)", parse=_auto_bool)
     wrist_first_tol: float = key(1e-4, "wrist-first: worse than the wrist-only QP by this", "m", POSITIVE)
     wrist_first_rot_tol: float = key(1e-3, "wrist-first: worse than the wrist-only QP by this", "rad", POSITIVE)
     wrist_first_lead: float = key(0.2, "wrist-first: easing starts this long before a stretch", "s", POSITIVE)
