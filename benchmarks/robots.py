@@ -26,8 +26,8 @@ import time
 from pathlib import Path
 
 ROOT = Path(os.environ.get("MOTIONC_BENCH_TREE", Path(__file__).resolve().parent.parent)).resolve()
-sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))  # tests.recompute from this checkout
+sys.path.insert(0, str(ROOT))  # first: motionc from the measured checkout
 
 import numpy as np  # noqa: E402
 
@@ -82,16 +82,21 @@ def measure(robot, clip: Path, work: Path) -> dict:
     # the paper's comparison on the final targets, same start, raw frame loops
     T = c.targets.packed()
     res = {}
-    for solver in ("hqp-nullspace", "qp"):
-        st = stepper(robot, SolverOptions.from_robot(robot, solver=solver))
+    # the wrist-only QP is the paper's baseline: one QP on the whole wrist pose (position and orientation,
+    # `SolverOptions.wrist_only`), whatever the levels (with [wrist position] > [wrist orientation] > ...,
+    # solver "qp" alone would solve level 1, the position, and leave the orientation free)
+    for name, o in (("hqp", SolverOptions.from_robot(robot, solver="hqp-nullspace")), ("qp", opts.wrist_only())):
+        st = stepper(robot, o)
         Q = st.run(c.solution.q_start, T, c.clip.frame_time)
         e = tracking_errors(achieved_poses(st, Q), c.targets)
-        res[solver] = {k: float(np.concatenate([e[f"{s}_{k}"] for s in SIDES]).mean())
-                       for k in ("wrist_pos", "elbow_pos")}
-    row.update({"hqp_elbow_mm": 1e3 * res["hqp-nullspace"]["elbow_pos"], "qp_elbow_mm": 1e3 * res["qp"]["elbow_pos"],
-                "hqp_wrist_mm": 1e3 * res["hqp-nullspace"]["wrist_pos"], "qp_wrist_mm": 1e3 * res["qp"]["wrist_pos"]})
+        res[name] = {k: float(np.concatenate([e[f"{s}_{k}"] for s in SIDES]).mean())
+                     for k in ("wrist_pos", "elbow_pos", "wrist_rot")}
+    row.update({"hqp_elbow_mm": 1e3 * res["hqp"]["elbow_pos"], "qp_elbow_mm": 1e3 * res["qp"]["elbow_pos"],
+                "hqp_wrist_mm": 1e3 * res["hqp"]["wrist_pos"], "qp_wrist_mm": 1e3 * res["qp"]["wrist_pos"],
+                "hqp_rot_deg": np.degrees(res["hqp"]["wrist_rot"]), "qp_rot_deg": np.degrees(res["qp"]["wrist_rot"]),
+                "frames_elbow_eased": c.summary["frames_elbow_eased"]})
     # and whole compiles (every pass, global IK included): wrist-only QP against the HQP above
-    cq = compile_clip(clip, robot, SolverOptions.from_robot(robot, solver="qp"))
+    cq = compile_clip(clip, robot, opts.wrist_only())
     row.update({"full_hqp_elbow_mm": 1e3 * c.summary["elbow_pos_err_mean"],
                 "full_qp_elbow_mm": 1e3 * cq.summary["elbow_pos_err_mean"],
                 "full_hqp_wrist_mm": 1e3 * c.summary["wrist_pos_err_mean"],
@@ -103,16 +108,17 @@ def measure(robot, clip: Path, work: Path) -> dict:
 
 def markdown(rows: list[dict]) -> str:
     L = ["| robot | clip | frames | wrist mean / p99 / max mm | >50 mm from mapped | limit viol. rad | clamped | "
-         "unreachable | ms/frame | loops: HQP/QP elbow mm | loops: HQP/QP wrist mm | compiles: HQP/QP elbow mm | "
-         "compiles: HQP/QP wrist to mapped mm |",
-         "| --- | --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |"]
+         "unreachable | ms/frame | loops: HQP/QP elbow mm | loops: HQP/QP wrist mm | loops: HQP/QP wrist deg | "
+         "eased | compiles: HQP/QP elbow mm | compiles: HQP/QP wrist to mapped mm |",
+         "| --- | --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |"]
     for r in rows:
         far = f"{r['far_from_mapped_pct']:.1f} %" if "far_from_mapped_pct" in r else "n/a"
         L.append(f"| {r['robot']} | {r['clip']} | {r['frames']} | {r['wrist_mean_mm']:.3f} / {r['wrist_p99_mm']:.2f} / "
                  f"{r['wrist_max_mm']:.2f} | {far} | {r['limit_violation_rad']:.1e} | {r['frames_clamped']} | "
                  f"{r['frames_unreachable']} | {r['compile_ms_per_frame']:.2f} | {r['hqp_elbow_mm']:.1f} / "
                  f"{r['qp_elbow_mm']:.1f} ({r['hqp_elbow_mm'] / max(r['qp_elbow_mm'], 1e-9):.2f}) | "
-                 f"{r['hqp_wrist_mm']:.2f} / {r['qp_wrist_mm']:.2f} | {r['full_hqp_elbow_mm']:.1f} / "
+                 f"{r['hqp_wrist_mm']:.2f} / {r['qp_wrist_mm']:.2f} | {r['hqp_rot_deg']:.2f} / {r['qp_rot_deg']:.2f} | "
+                 f"{r['frames_elbow_eased']} | {r['full_hqp_elbow_mm']:.1f} / "
                  f"{r['full_qp_elbow_mm']:.1f} ({r['full_hqp_elbow_mm'] / max(r['full_qp_elbow_mm'], 1e-9):.2f}) | "
                  f"{r['full_hqp_wrist_mapped_mm']:.2f} / {r['full_qp_wrist_mapped_mm']:.2f} |")
     return "\n".join(L)
