@@ -239,3 +239,27 @@ def test_three_levels_with_collision_rows_compiled_equals_interpreted(ruina, sol
     a = InterpretedStepper(ruina, opts).run(q0, T, dt)
     b = CompiledStepper(ruina, opts).run(q0, T, dt)
     assert np.abs(a - b).max() < 1e-9
+
+
+
+@pytest.mark.slow
+def test_a_qp_ending_without_success_fails_the_frame_in_both_backends(ruina):
+    """A QP that stops without success (here: daqp's iteration limit at 8, on cross_chest's frames
+    where the arms come within influence, 3-level hqp-original with collision rows) fails its step in
+    both backends: the frame holds its configuration and is flagged. The interpreter used to go on with
+    the QP's last iterate (0.66 rad from the generated step, which held 111 of the 120 frames)."""
+    levels = (("wrist_position",), ("wrist_orientation",), ("elbow_position",))
+    base = SolverOptions.from_robot(ruina, solver="hqp-original", collision=True, levels=levels)
+    c = compile_clip(ROOT / "mocap" / "cross_chest.bvh", ruina, base, frames="100:220", backend="compiled")
+    T, q0, dt = c.targets.packed(), c.solution.q_start, c.clip.frame_time
+    opts = SolverOptions.from_robot(ruina, solver="hqp-original", collision=True, levels=levels,
+                                    qpsol_options={"daqp": {"iter_limit": 8}})
+    ia, cb = InterpretedStepper(ruina, opts), CompiledStepper(ruina, opts)
+    a, b = ia.run(q0, T, dt), cb.run(q0, T, dt)
+    assert 0 < cb.last_failed.sum() < len(T)  # some QPs stopped short, not all
+    np.testing.assert_array_equal(ia.last_failed, cb.last_failed)
+    np.testing.assert_array_equal(ia.last_slack == 0, cb.last_slack == 0)
+    assert np.abs(a - b).max() < 1e-9
+    held = np.flatnonzero(cb.last_failed)
+    held = held[held > 0]
+    np.testing.assert_array_equal(b[held], b[held - 1])  # a failed frame keeps the configuration

@@ -29,7 +29,8 @@ class InterpretedStepper:
         self.robot, self.opts = robot, opts
         self.n = robot.nq
         if hqp is not None or self.backend == "interpreted":
-            self.hqp = hqp or HQP(robot, opts)
+            # a QP ending without success raises, so the frame fails as in the generated C (motionc.solver.hqp)
+            self.hqp = hqp or HQP(robot, opts, error_on_fail=True)
             self.step, self.fk = self.hqp.step, self.hqp.tasks.fk
         self._maps: dict[int, ca.Function] = {}
 
@@ -63,9 +64,12 @@ class InterpretedStepper:
             return Q
         for i in range(0, N, self.CHUNK):
             m = min(self.CHUNK, N - i)
-            qo, so = self._accum(m)(q, targets[i:i + m].T, dt, vscale)
-            Q[i:i + m] = np.asarray(qo).T
-            slack[i:i + m] = np.asarray(so).ravel()
+            try:
+                qo, so = self._accum(m)(q, targets[i:i + m].T, dt, vscale)
+                Q[i:i + m] = np.asarray(qo).T
+                slack[i:i + m] = np.asarray(so).ravel()
+            except RuntimeError:  # a QP ended without success in this chunk: frame by frame, holding those
+                Q[i:i + m], slack[i:i + m], failed[i:i + m] = self._frames(q, targets[i:i + m], dt, vscale)
             bad = ~np.all(np.isfinite(Q[i:i + m]), axis=1)
             if bad.any():  # hold the configuration from the first failed frame on, then go on from there
                 k = i + int(np.argmax(bad))
@@ -82,11 +86,33 @@ class InterpretedStepper:
         self.last_failed, self.last_slack = failed, slack
         return Q
 
+    def _frames(self, q: np.ndarray, targets: np.ndarray, dt: float, vscale: float):
+        """The step frame by frame over (M, 30) targets: (Q (M, n), slack (M,), failed (M,)); a frame whose
+        step raises (a QP without success) or is not finite holds the configuration, as motionc_run_clip."""
+        M = targets.shape[0]
+        Q, slack, failed = np.empty((M, self.n)), np.zeros(M), np.zeros(M, dtype=bool)
+        for j in range(M):
+            try:
+                qn, sl = self.step(q, targets[j], dt, vscale)
+                qn = np.asarray(qn).ravel()
+                ok = bool(np.all(np.isfinite(qn)))
+            except RuntimeError:
+                ok = False
+            if ok:
+                Q[j], slack[j] = qn, float(sl)
+            else:
+                Q[j], failed[j] = q, True
+            q = Q[j]
+        return Q, slack, failed
+
     def run_last(self, Q0: np.ndarray, targets: np.ndarray, dt: float, vscale: float) -> np.ndarray:
         """Batch (B, n) starts, each run over its own (M, 30) targets (B, M, 30): last configurations."""
         B, M = targets.shape[0], targets.shape[1]
         f = self._accum(M).map(B)
-        out = np.asarray(f(Q0.T, targets.transpose(2, 0, 1).reshape(N_TARGET, B * M), dt, vscale)[0])
+        try:
+            out = np.asarray(f(Q0.T, targets.transpose(2, 0, 1).reshape(N_TARGET, B * M), dt, vscale)[0])
+        except RuntimeError:  # a QP ended without success somewhere: each start on its own
+            return np.stack([self.run(Q0[b], targets[b], dt, vscale)[-1] for b in range(B)])
         return out.reshape(self.n, B, M)[:, :, -1].T
 
 

@@ -11,6 +11,14 @@ only where redundancy is left. Hard at every level: joint position limits as bou
 step, and joint velocity limits |q_next - q_frame_start| <= v_max * dt; collision rows
 (`collision_rows`) when on.
 
+A QP that ends without success (an iteration limit, a degenerate or infeasible active set) fails
+the whole step, in both backends: the frame keeps its configuration and is flagged (`failed`, status
+8). The generated C does so because CasADi's generated QP wrappers return an error whatever
+`error_on_fail` says; the interpreter's steppers build their step with `error_on_fail = True`
+(`HQP(..., error_on_fail=True)`) and hold the frame where it raises (`backends`). The guards after
+each lower level (`formulations`, `feasible_step`) still catch answers that report success but break
+a higher level's optimum or the bounds to the solver's tolerance.
+
 The formulation (qp, wqp, hqp-original, hqp-nullspace) is an object (`formulations`): what level 1
 minimises and what follows it. Every level adds Tikhonov damping `damping * |dq - r|^2` towards a
 posture step r = posture_gain * (q_calibration - q). It keeps each QP strictly convex, and near
@@ -31,10 +39,10 @@ from motionc.solver.options import SolverOptions
 from motionc.solver.tasks import TaskModel, level_rows
 
 
-def _qp(name: str, opts: SolverOptions, nx: int, na: int) -> ca.Function:
+def _qp(name: str, opts: SolverOptions, nx: int, na: int, error_on_fail: bool = False) -> ca.Function:
     h = ca.Sparsity.dense(nx, nx)
     a = ca.Sparsity.dense(na, nx)
-    o = {"error_on_fail": False}
+    o = {"error_on_fail": error_on_fail}
     if opts.qpsol == "qrqp":
         o.update({"print_iter": False, "print_header": False, "print_info": False})
     o.update(opts.qpsol_options)
@@ -94,9 +102,11 @@ class HQP:
 
     feasible_step = staticmethod(feasible_step)
 
-    def __init__(self, robot: Robot, opts: SolverOptions, tasks: TaskModel | None = None):
+    def __init__(self, robot: Robot, opts: SolverOptions, tasks: TaskModel | None = None,
+                 error_on_fail: bool = False):
         self.form: Formulation = formulation(opts.solver, opts.elbow_weight)
         self.robot, self.opts = robot, opts
+        self.error_on_fail = error_on_fail
         self.tasks = tasks or TaskModel(robot)
         n = robot.nq
         self.n = n
@@ -126,7 +136,10 @@ class HQP:
         """The QP solver Function of this size (one per name and size, shared by every iteration)."""
         key = (name, nx, na)
         if key not in self._qps:
-            self._qps[key] = _qp(f"{name}_{nx}_{na}", self.opts, nx, na)
+            # the raising variant under its own name: with one name for both, a library generated in a
+            # process that had evaluated the raising variant lacked the QP status checks (casadi 3.8.2)
+            suffix = "_raise" if self.error_on_fail else ""
+            self._qps[key] = _qp(f"{name}_{nx}_{na}{suffix}", self.opts, nx, na, self.error_on_fail)
         return self._qps[key]
 
     def _box_qp(self, name, H, g, lb, ub):
