@@ -24,7 +24,7 @@ extension, away from the elbow singularity); elbows are put on the swivel circle
 about the point its upper arm swings about (`sphere_fit`), nearest to the mapped elbow or, with
 `elbow = "swivel"`, at the operator's swivel angle (`swivel_keep`). Frames whose wrist targets
 moved are counted (`clamped`). The reachable volume (`volume_cells`, `inside`, `fit_scales`,
-`reachable`) and the swivel geometry live here too, which takes the module to about 470 lines:
+`reachable`) and the swivel geometry live here too, which takes the module past 400 lines:
 eq. (3)'s scales are fitted to the one and the elbow targets are placed by the other, so they read
 together with the mapping.
 Orientation (eq. 4): R_U(t) = R_H(t) @ R_HU with R_HU = inv(R_H_cal) @ R_U_cal, where the
