@@ -120,26 +120,25 @@ def _basis(s: np.ndarray, orders) -> np.ndarray:
     return out
 
 
-def savgol(q: np.ndarray, dt: float, window: float, rest_ends: bool
-           ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Position, velocity and acceleration at each (uniformly spaced) knot from a local cubic
-    least-squares fit over `window` seconds (an odd number of frames, at least 5; the ends are padded
-    by odd reflection and keep their IK positions)."""
-    from numpy.lib.stride_tricks import sliding_window_view
-
-    N = q.shape[0]
-    w = max(5, int(round(window / dt)) | 1)
-    h = w // 2
-    if N < 3:
-        v, a = knot_derivatives(np.arange(N) * dt, q, rest_ends)
+def spline_knots(t: np.ndarray, q: np.ndarray, window: float, rest_ends: bool
+                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Position, velocity and acceleration at each knot t (N,) of q (N, n) from one cubic smoothing
+    spline (scipy `make_smoothing_spline`, penalty lam * integral of q''^2) whose half-power cutoff is
+    1 / `window` Hz: lam = (window / 2 pi)^4 / h for frame spacing h. One curve for all knots, so the
+    knot states are consistent: the quintic through them is that cubic spline, and its jerk is the
+    motion's, not the interpolation's (local fits per knot, e.g. Savitzky-Golay, disagree between
+    neighbours by ~1e-4 rad, which a quintic over 1/120 s turns into ~70x a 2e4 rad/s^3 jerk limit).
+    With `rest_ends`, the end knots get zero velocity and acceleration."""
+    N = len(t)
+    if N < 5:  # the spline needs 5 points: finite differences of the frames themselves
+        v, a = knot_derivatives(t, q, rest_ends)
         return q.copy(), v, a
-    h = min(h, N - 1)
-    x = np.arange(-h, h + 1) * dt
-    P = np.linalg.pinv(np.vander(x, 4, increasing=True))
-    qp = np.concatenate([2 * q[0] - q[h:0:-1], q, 2 * q[-1] - q[-2:-h - 2:-1]])
-    W = sliding_window_view(qp, 2 * h + 1, axis=0)  # (N, n, w)
-    p, v, a = W @ P[0], W @ P[1], W @ (2 * P[2])
-    p[0], p[-1] = q[0], q[-1]  # the ends stay where the IK put them
+    from scipy.interpolate import make_smoothing_spline
+
+    h = float(np.median(np.diff(t)))
+    lam = (window / (2 * np.pi)) ** 4 / h
+    sp = make_smoothing_spline(t, q, lam=lam)
+    p, v, a = sp(t), sp(t, 1), sp(t, 2)
     if rest_ends:
         v[0] = v[-1] = a[0] = a[-1] = 0.0
     return p, v, a
@@ -399,57 +398,78 @@ def _outside(traj, lim: JointLimits) -> np.ndarray:
                      for e, lo, hi in zip(traj.position_extrema, lim.lower, lim.upper, strict=True)])
 
 
-def _spread(sigma: np.ndarray, width: int) -> np.ndarray:
-    """A slow-down profile that changes gradually: running maximum over +-width intervals, then a
-    running mean over the same width (never below the input)."""
-    n = len(sigma)
-    pad = np.pad(sigma, width, mode="edge")
+def _knot_profile(need: np.ndarray, width: int) -> np.ndarray:
+    """A slow-down factor at each knot (K+1,) from each segment's required factor `need` (K,): at
+    least the need of both segments a knot bounds, dilated over +-width knots, then smoothed with a
+    Hann window of the same half-width (every value under the window is >= the need at its centre,
+    so the result never falls below it; a step becomes a C2 ramp over 2 width + 1 knots)."""
     from numpy.lib.stride_tricks import sliding_window_view
 
-    mx = sliding_window_view(pad, 2 * width + 1).max(axis=1)
-    pad = np.pad(mx, width, mode="edge")
-    mean = sliding_window_view(pad, 2 * width + 1).mean(axis=1)
-    return np.maximum(sigma, mean[:n])
+    knot = np.maximum(np.concatenate([need[:1], need]), np.concatenate([need, need[-1:]]))
+    mx = sliding_window_view(np.pad(knot, width, mode="edge"), 2 * width + 1).max(axis=1)
+    w = np.hanning(2 * width + 3)[1:-1]
+    return np.maximum(knot, sliding_window_view(np.pad(mx, width, mode="edge"), 2 * width + 1) @ (w / w.sum()))
 
 
 def _torque_sigma(Q: Quintic, dyn: Dynamics, samples: int = 4) -> tuple[np.ndarray, int]:
-    """Per segment, the slow-down factor that brings the joint forces within TORQUE_SHARE of the
-    effort limits. A local time scaling by sigma divides velocities by sigma and accelerations by
-    sigma^2, so tau = g(q) + tau_dyn / sigma^2 (tau_dyn = tau - g; viscous terms scale by 1/sigma and
-    are covered by the verification of the output). Where gravity alone exceeds a limit, no timing
-    helps: those samples are counted and left at 1."""
+    """Per segment, the smallest slow-down factor that brings the joint forces within TORQUE_SHARE of
+    the effort limits. A local time scaling by sigma divides velocities by sigma and accelerations
+    by sigma^2, so with x = 1 / sigma: tau(x) = g(q) + b x + c x^2, b = the part odd in qd (viscous
+    damping) and c = the rest (inertia, Coriolis); the largest x in (0, 1] keeping tau(x) within
+    the limits is the first positive root of tau(x) = limit (exact per sample, no iteration). Where
+    gravity alone exceeds a limit, no timing helps: those samples are counted and left at 1."""
     K = len(Q.t) - 1
     s = np.linspace(0.0, 1.0, samples)
     T = Q.t[1:] - Q.t[:-1]
     tq = np.minimum((Q.t[:-1, None] + T[:, None] * s[None, :]).ravel(), np.repeat(Q.t[1:], samples) - 1e-12)
-    q, qd, qdd = Q.evaluate(tq, 0), Q.evaluate(tq, 1), Q.evaluate(tq, 2)
-    g = dyn.gravity(q)
-    td = dyn.inverse(q, qd, qdd) - g
+    q, qd, qdd = Q.evaluate_orders(tq, (0, 1, 2))
+    z = np.zeros_like(q)
+    g = dyn.inverse(q, z, z)
+    b = (dyn.inverse(q, qd, z) - dyn.inverse(q, -qd, z)) / 2  # odd in qd: viscous
+    c = dyn.inverse(q, qd, qdd) - g - b
     lim = dyn.limits
-    hi, lo = TORQUE_SHARE * lim.upper - g, TORQUE_SHARE * lim.lower - g  # room left by gravity
-    with np.errstate(divide="ignore", invalid="ignore"):
-        need = np.where(td > 0, td / hi, np.where(td < 0, td / lo, 0.0))  # sigma^2
-    static = (hi <= 0) | (lo >= 0)
-    need = np.where(static | ~np.isfinite(need), 0.0, need)
-    return np.sqrt(np.maximum(need.reshape(K, samples, -1).max(axis=(1, 2)), 1.0)), int(static.any(axis=1).sum())
+    x = np.ones_like(q)
+    for L in (TORQUE_SHARE * lim.upper, TORQUE_SHARE * lim.lower):  # first x in (0, 1] with tau(x) = L
+        d = g - L
+        with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+            disc = b * b - 4 * c * d
+            h = -(b + np.where(b >= 0, 1.0, -1.0) * np.sqrt(np.maximum(disc, 0.0))) / 2  # stable roots
+            roots = np.stack([h / c, d / h])  # c = 0: d / h = -d / b, the linear case
+        roots = np.where((disc >= 0) & np.isfinite(roots) & (roots > 0), roots, np.inf)
+        x = np.minimum(x, roots.min(axis=0))
+    static = (g > TORQUE_SHARE * lim.upper) | (g < TORQUE_SHARE * lim.lower)
+    x = np.where(static, 1.0, x)
+    return (1.0 / x.reshape(K, samples, -1).min(axis=(1, 2))), int(static.any(axis=1).sum())
 
 
-def _warp(t_ik, q_k, v, a, sigma_min, lim, window, h_ik) -> tuple[np.ndarray, Quintic]:
-    """Knot times and reference after slowing each interval down by what brings its velocity,
-    acceleration and jerk within the limits (and at least `sigma_min`), spread smoothly."""
-    t = t_ik - t_ik[0]
-    Q = quintic(t, q_k, v, a)
-    sigma = np.ones(len(t) - 1)
+def _warp(t_ik, q_k, v, a, sigma_min, lim, window, h_ik, dyn: Dynamics | None = None
+          ) -> tuple[np.ndarray, Quintic, np.ndarray]:
+    """Knot times, reference and each interval's slow-down need, after slowing the clip down locally
+    by what brings each interval's velocity, acceleration and jerk (and with `dyn`, joint forces:
+    `_torque_sigma` of the warped reference) within the limits, and at least `sigma_min`. The
+    warp t' = integral of sigma(t) dt has a smooth factor sigma at the knots (`_knot_profile`), and
+    the knot states follow the chain rule (v' = v / sigma, a' = a / sigma^2 - v sigma_t / sigma^3,
+    sigma_t = d sigma / dt), so the reference stays consistent: a warped spline, not new noise."""
+    t0 = t_ik - t_ik[0]
+    need = np.maximum(np.asarray(sigma_min, dtype=float), 1.0)
     width = max(1, int(round(0.25 * window / h_ik)))
-    for _ in range(6):
-        r = np.maximum(_segment_ratio(Q, lim), sigma_min / sigma)
+
+    def warped(need):
+        sk = _knot_profile(need, width)
+        dsk = np.gradient(sk, t0) if len(t0) > 2 else np.zeros_like(sk)
+        t = np.concatenate([[0.0], np.cumsum(np.diff(t0) * (sk[:-1] + sk[1:]) / 2)])
+        return quintic(t, q_k, v / sk[:, None], a / sk[:, None] ** 2 - v * (dsk / sk**3)[:, None])
+
+    Q = warped(need) if np.any(need > 1.0) else quintic(t0, q_k, v, a)
+    for _ in range(8):
+        r = _segment_ratio(Q, lim)
+        if dyn is not None:
+            r = np.maximum(r, _torque_sigma(Q, dyn)[0])
         if np.all(r <= 1.0):
             break
-        sigma = _spread(sigma * np.maximum(1.0, r * 1.02), width)
-        sk = np.concatenate([[sigma[0]], np.maximum(sigma[:-1], sigma[1:]), [sigma[-1]]])  # at knots
-        t = np.concatenate([[0.0], np.cumsum(np.diff(t_ik) * sigma)])
-        Q = quintic(t, q_k, v / sk[:, None], a / sk[:, None] ** 2)
-    return t, Q
+        need = np.where(r > 1.0, need * r * 1.01, need)  # each segment's need, from its own ratio
+        Q = warped(need)
+    return Q.t, Q, need
 
 
 def _violations(q, qd, qdd, dt, lim: JointLimits, dyn: Dynamics | None):
@@ -486,7 +506,7 @@ def smooth(t_ik: np.ndarray, q_ik: np.ndarray, lim: JointLimits, rate: float, po
     q_k = np.clip(q_ik, lim.lower, lim.upper)
     t = t_ik - t_ik[0]
     h_ik = float(np.median(np.diff(t)))
-    q_k, v, a = savgol(q_k, h_ik, window, rest_ends)
+    q_k, v, a = spline_knots(t, q_k, window, rest_ends)
     q_k = np.clip(q_k, lim.lower, lim.upper)
     Q = quintic(t, q_k, v, a)
     duration0 = t[-1]
@@ -494,7 +514,8 @@ def smooth(t_ik: np.ndarray, q_ik: np.ndarray, lim: JointLimits, rate: float, po
     sigma_tau = np.ones(K)
     static = 0
     scale = policy == "time-scale"
-    if scale and dynamics is not None and dynamics.limits.limited.any():
+    tdyn = dynamics if scale and dynamics is not None and dynamics.limits.limited.any() else None
+    if tdyn is not None:
         sigma_tau, static = _torque_sigma(Q, dynamics)
     force = np.zeros(K, dtype=bool)
     margin = np.full(len(lim.lower), 0.002)
@@ -505,7 +526,7 @@ def smooth(t_ik: np.ndarray, q_ik: np.ndarray, lim: JointLimits, rate: float, po
     best = None  # the round with the lowest force peak among those within every kinematic limit
     for _round in range(12 if dynamics is not None else 5):
         if scale:
-            t, Q = _warp(t_ik, q_k, v, a, sigma_tau, lim, window, h_ik)
+            t, Q, sigma_tau = _warp(t_ik, q_k, v, a, sigma_tau, lim, window, h_ik, tdyn)
         M = int(np.floor(t[-1] * rate + 1e-9)) + 1
         ts = np.arange(M) * dt
         for _ in range(4):
@@ -529,8 +550,7 @@ def smooth(t_ik: np.ndarray, q_ik: np.ndarray, lim: JointLimits, rate: float, po
                 k = seg_of[hot]
                 grow = np.ones(K)
                 np.maximum.at(grow, k, np.sqrt(tratio[hot] / TORQUE_SHARE) * 1.02)
-                grow = np.maximum(grow, np.maximum(np.roll(grow, 1), np.roll(grow, -1)))  # and neighbours
-                sigma_tau = np.maximum(sigma_tau, _current_sigma(t, t_ik) * grow) if grow.max() > 1 else sigma_tau
+                sigma_tau = sigma_tau * grow  # the hot intervals' needs (the warp spreads them)
                 fix_t[k] = True
         if bad.any():
             jv = fd_derivatives(q, dt)[2]
@@ -568,8 +588,3 @@ def smooth(t_ik: np.ndarray, q_ik: np.ndarray, lim: JointLimits, rate: float, po
     return Smoothed(time=time, q=q, qd=qd, qdd=qdd, rate=rate, policy=policy, knot_time=t,
                     time_added=float(time[-1] - duration0), max_deviation=dev, ruckig_fraction=planned,
                     tau=tau, peak_torque_ratio=peak_t, static_overload=static, repairs=repairs)
-
-
-def _current_sigma(t: np.ndarray, t_ik: np.ndarray) -> np.ndarray:
-    """The slow-down factor of each interval of the warped knot times t."""
-    return np.diff(t) / np.maximum(np.diff(t_ik), 1e-12)
