@@ -136,8 +136,7 @@ def spline_knots(t: np.ndarray, q: np.ndarray, window: float, rest_ends: bool
     from scipy.interpolate import make_smoothing_spline
 
     h = float(np.median(np.diff(t)))
-    lam = (window / (2 * np.pi)) ** 4 / h
-    sp = make_smoothing_spline(t, q, lam=lam)
+    sp = make_smoothing_spline(t, q, lam=(window / (2 * np.pi)) ** 4 / h)
     p, v, a = sp(t), sp(t, 1), sp(t, 2)
     if rest_ends:
         v[0] = v[-1] = a[0] = a[-1] = 0.0
@@ -245,9 +244,11 @@ def peak_ratios(q: np.ndarray, dt: float, lim: JointLimits) -> tuple[float, floa
     return peaks[0], peaks[1], peaks[2]
 
 
-def _ruckig_limits(lim: JointLimits, jerk_share: np.ndarray) -> JointLimits:
-    """The limits Ruckig plans with: RUCKIG_SHARE of each, jerk times `jerk_share` (per joint)."""
-    return JointLimits(lim.lower, lim.upper, lim.velocity * RUCKIG_SHARE, lim.acceleration * RUCKIG_SHARE,
+def _ruckig_limits(lim: JointLimits, jerk_share: np.ndarray, acc_share: np.ndarray | float = 1.0) -> JointLimits:
+    """The limits Ruckig plans with: RUCKIG_SHARE of each, jerk times `jerk_share` and acceleration
+    times `acc_share` (per joint: a joint whose forces a Ruckig segment pushed over its effort limit)."""
+    return JointLimits(lim.lower, lim.upper, lim.velocity * RUCKIG_SHARE,
+                       lim.acceleration * np.minimum(acc_share, RUCKIG_SHARE),
                        lim.jerk * np.minimum(jerk_share, RUCKIG_SHARE))
 
 
@@ -272,7 +273,8 @@ def _feasible_target(p, v, acc, lim: JointLimits):
 
 
 def _follow(Q: Quintic, ts: np.ndarray, lim: JointLimits, rest_end: bool, margin: np.ndarray,
-            force: np.ndarray | None = None, jerk_share: np.ndarray | float = 1.0):
+            force: np.ndarray | None = None, jerk_share: np.ndarray | float = 1.0,
+            acc_share: np.ndarray | float = 1.0):
     """Samples of the reference Q at times ts, within the limits: a segment whose continuous velocity,
     acceleration and jerk are within the limits, that stays `margin` inside the position limits up
     to and including its end knot, and that is entered on the reference, is copied; any other (and
@@ -297,7 +299,7 @@ def _follow(Q: Quintic, ts: np.ndarray, lim: JointLimits, rest_end: bool, margin
     otg = Ruckig(n)
     inp = InputParameter(n)
     traj = Trajectory(n)
-    rl = _ruckig_limits(lim, np.broadcast_to(jerk_share, lim.jerk.shape))
+    rl = _ruckig_limits(lim, np.broadcast_to(jerk_share, lim.jerk.shape), acc_share)
     inp.max_velocity, inp.max_acceleration, inp.max_jerk = (x.tolist() for x in
                                                             (rl.velocity, rl.acceleration, rl.jerk))
     tgt_v, tgt_a, tgt_changed = _feasible_target(knot_p, knot_v, knot_a, rl)  # every knot as a Ruckig target
@@ -306,7 +308,7 @@ def _follow(Q: Quintic, ts: np.ndarray, lim: JointLimits, rest_end: bool, margin
     state = (knot_p[0], v0, a0)
     t_state = Q.t[0]
     on_ref = not changed
-    planned = 0
+    planned = np.zeros(K, dtype=bool)  # segments Ruckig planned
     lo_m, hi_m = lim.lower + margin, lim.upper - margin
     inside = np.concatenate([np.all((P[i:i + CHUNK] >= lo_m) & (P[i:i + CHUNK] <= hi_m), axis=1)
                              for i in range(0, len(P), CHUNK)] or [np.zeros(0, bool)])
@@ -336,7 +338,7 @@ def _follow(Q: Quintic, ts: np.ndarray, lim: JointLimits, rest_end: bool, margin
             tv, ta, changed = np.where(out, 0.0, tv), np.where(out, 0.0, ta), True
             inp.target_velocity, inp.target_acceleration = tv.tolist(), ta.tolist()
             _plan(otg, inp, traj, k, Result)
-        planned += 1
+        planned[k] = True
         for i in range(lo, hi):
             q[i], qd[i], qdd[i] = traj.at_time(ts[i] - t_state)
         t_end = Q.t[k + 1]
@@ -378,7 +380,7 @@ def _follow(Q: Quintic, ts: np.ndarray, lim: JointLimits, rest_end: bool, margin
     if extra:
         e = np.array(extra)
         q, qd, qdd = np.vstack([q, e[:, 0]]), np.vstack([qd, e[:, 1]]), np.vstack([qdd, e[:, 2]])
-    return q, qd, qdd, planned / max(K, 1)
+    return q, qd, qdd, planned
 
 
 def _plan(otg, inp, traj, k: int, Result) -> None:
@@ -398,17 +400,30 @@ def _outside(traj, lim: JointLimits) -> np.ndarray:
                      for e, lo, hi in zip(traj.position_extrema, lim.lower, lim.upper, strict=True)])
 
 
-def _knot_profile(need: np.ndarray, width: int) -> np.ndarray:
-    """A slow-down factor at each knot (K+1,) from each segment's required factor `need` (K,): at
-    least the need of both segments a knot bounds, dilated over +-width knots, then smoothed with a
-    Hann window of the same half-width (every value under the window is >= the need at its centre,
-    so the result never falls below it; a step becomes a C2 ramp over 2 width + 1 knots)."""
+RAMP_SHARE = 0.25  # of each acceleration limit, for the path acceleration of a change of slow-down
+
+
+def _knot_profile(need: np.ndarray, t: np.ndarray, v: np.ndarray, acc_limit: np.ndarray, width: int
+                  ) -> np.ndarray:
+    """A slow-down factor at each knot (K+1,) from each interval's required factor `need` (K,): the
+    smallest profile >= the needs of both intervals a knot bounds whose slope d sigma / dt stays
+    where the acceleration it adds, |v| sigma_t / sigma^3, is at most RAMP_SHARE of the limit (v the
+    knot velocities (K+1, n) of the unwarped reference, t their times); a forward and a backward
+    pass of sigma_k = max(need_k, sigma_(k-1) - slope_k dt), each a cumulative maximum (O(K), no
+    loop). Then smoothed with a Hann window of +-width knots (C2 ramps; the caller re-checks)."""
     from numpy.lib.stride_tricks import sliding_window_view
 
     knot = np.maximum(np.concatenate([need[:1], need]), np.concatenate([need, need[-1:]]))
-    mx = sliding_window_view(np.pad(knot, width, mode="edge"), 2 * width + 1).max(axis=1)
+    with np.errstate(divide="ignore"):
+        rate = RAMP_SHARE * np.min(acc_limit / np.maximum(np.abs(v), 1e-9), axis=1) * knot**3  # 1/s
+    drop = np.concatenate([[0.0], np.minimum(rate[1:], rate[:-1]) * np.diff(t)])  # allowed fall per interval
+    u = np.cumsum(drop)
+    fwd = np.maximum.accumulate(knot + u) - u
+    ub = np.cumsum(np.concatenate([[0.0], drop[:0:-1]]))  # the same backwards in time
+    bwd = (np.maximum.accumulate(knot[::-1] + ub) - ub)[::-1]
+    prof = np.maximum(fwd, bwd)
     w = np.hanning(2 * width + 3)[1:-1]
-    return np.maximum(knot, sliding_window_view(np.pad(mx, width, mode="edge"), 2 * width + 1) @ (w / w.sum()))
+    return np.maximum(1.0, sliding_window_view(np.pad(prof, width, mode="edge"), 2 * width + 1) @ (w / w.sum()))
 
 
 def _torque_sigma(Q: Quintic, dyn: Dynamics, samples: int = 4) -> tuple[np.ndarray, int]:
@@ -455,7 +470,7 @@ def _warp(t_ik, q_k, v, a, sigma_min, lim, window, h_ik, dyn: Dynamics | None = 
     width = max(1, int(round(0.25 * window / h_ik)))
 
     def warped(need):
-        sk = _knot_profile(need, width)
+        sk = _knot_profile(need, t0, v, lim.acceleration, width)
         dsk = np.gradient(sk, t0) if len(t0) > 2 else np.zeros_like(sk)
         t = np.concatenate([[0.0], np.cumsum(np.diff(t0) * (sk[:-1] + sk[1:]) / 2)])
         return quintic(t, q_k, v / sk[:, None], a / sk[:, None] ** 2 - v * (dsk / sk**3)[:, None])
@@ -522,6 +537,7 @@ def smooth(t_ik: np.ndarray, q_ik: np.ndarray, lim: JointLimits, rate: float, po
     # Ruckig's states at a target are exact to ~1e-8 rad, which the third finite difference at 2 ms
     # amplifies to ~1e-3 of a 2000 rad/s^3 limit: a joint still over its jerk limit plans with 0.5% less
     jerk_share = np.ones(len(lim.lower))
+    acc_share = np.ones(len(lim.lower))  # lowered for joints whose forces stay hot (Ruckig's segments)
     repairs = 0
     best = None  # the round with the lowest force peak among those within every kinematic limit
     for _round in range(12 if dynamics is not None else 5):
@@ -530,7 +546,7 @@ def smooth(t_ik: np.ndarray, q_ik: np.ndarray, lim: JointLimits, rate: float, po
         M = int(np.floor(t[-1] * rate + 1e-9)) + 1
         ts = np.arange(M) * dt
         for _ in range(4):
-            q, qd, qdd, planned = _follow(Q, ts, lim, rest_ends, margin, force, jerk_share)
+            q, qd, qdd, planned = _follow(Q, ts, lim, rest_ends, margin, force, jerk_share, acc_share)
             over = np.maximum(lim.lower - q, q - lim.upper).max(axis=0)
             if np.all(over <= 1e-9):
                 break
@@ -550,7 +566,12 @@ def smooth(t_ik: np.ndarray, q_ik: np.ndarray, lim: JointLimits, rate: float, po
                 k = seg_of[hot]
                 grow = np.ones(K)
                 np.maximum.at(grow, k, np.sqrt(tratio[hot] / TORQUE_SHARE) * 1.02)
+                grow = np.maximum(grow, np.maximum(np.roll(grow, 1), np.roll(grow, -1)))  # and neighbours
                 sigma_tau = sigma_tau * grow  # the hot intervals' needs (the warp spreads them)
+                # Ruckig's segments use the kinematic limits whatever the timing: hot joints plan gentler
+                b = np.where(tau[hot] >= 0, dynamics.limits.upper, -dynamics.limits.lower)
+                hot_j = np.any(np.abs(tau[hot]) > (1.0 + TORQUE_SHARE) / 2 * b, axis=0)
+                acc_share = np.where(hot_j & planned[k].any(), acc_share * 0.8, acc_share)
                 fix_t[k] = True
         if bad.any():
             jv = fd_derivatives(q, dt)[2]
@@ -586,5 +607,6 @@ def smooth(t_ik: np.ndarray, q_ik: np.ndarray, lim: JointLimits, rate: float, po
     dev = float(np.abs(qk - q_ik[inside]).max())
     peak_t = float(tratio.max()) if tratio is not None and dynamics.limits.limited.any() else float("nan")
     return Smoothed(time=time, q=q, qd=qd, qdd=qdd, rate=rate, policy=policy, knot_time=t,
-                    time_added=float(time[-1] - duration0), max_deviation=dev, ruckig_fraction=planned,
+                    time_added=float(time[-1] - duration0), max_deviation=dev,
+                    ruckig_fraction=float(planned.mean()) if len(planned) else 0.0,
                     tau=tau, peak_torque_ratio=peak_t, static_overload=static, repairs=repairs)

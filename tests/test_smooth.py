@@ -206,3 +206,57 @@ def test_rest_end_from_a_near_rest_state():
     s = smooth(t, q, lim, 250.0, "time-scale", rest_ends=True)
     assert_within_limits(s, lim)
     assert np.allclose(s.qd[-1], 0, atol=1e-9) and np.allclose(s.qdd[-1], 0, atol=1e-6)
+
+
+@st.composite
+def mocap_like(draw):
+    """A random mocap-like clip over Ruina's 14 driven joints (three sines per joint, 0.2-3 Hz, up to
+    1.2x the joint's half range: pushed past the position limits, plus 2 mrad noise), random
+    robot-like kinematic limits and random effort limits from 1.05x the clip's largest gravity force
+    (timing can meet those) up to 20 N m more. Returns the seed and the generated arrays."""
+    return draw(st.integers(0, 2**31 - 1)), draw(st.sampled_from([60.0, 120.0])), draw(st.integers(20, 150))
+
+
+@pytest.fixture(scope="module")
+def ruina_dynamics(ruina):
+    from motionc.robot.effort import robot_dynamics
+
+    return robot_dynamics(ruina)
+
+
+def _mocap_case(ruina, dyn0, seed, fps, N):
+    from dataclasses import replace
+
+    rng = np.random.default_rng(seed)
+    n = 14
+    lo, hi = ruina.limits.lower, ruina.limits.upper
+    lim = JointLimits(lo, hi, rng.uniform(2.0, 30.0, n), rng.uniform(20.0, 500.0, n), 10.0 ** rng.uniform(3.0, 5.0, n))
+    t = np.arange(N) / fps
+    f, ph, amp = rng.uniform(0.2, 3.0, (3, n)), rng.uniform(0, 2 * np.pi, (3, n)), rng.uniform(0, 1, (3, n))
+    x = (amp * np.sin(2 * np.pi * f * t[:, None, None] + ph)).sum(1) / np.maximum(amp.sum(0), 1e-9)
+    q = (lo + hi) / 2 + x * (hi - lo) / 2 * rng.uniform(0.3, 1.2) + rng.normal(0, 0.002, (N, n))
+    e = np.abs(dyn0.gravity(np.clip(q, lo, hi))).max(axis=0) / 0.9 * 1.05 + rng.uniform(0.5, 20.0, n)
+    return t, q, lim, replace(dyn0, limits=replace(dyn0.limits, lower=-e, upper=e)), e
+
+
+@settings(max_examples=15, deadline=None, suppress_health_check=[HealthCheck.too_slow,
+                                                                  HealthCheck.function_scoped_fixture])
+@given(case=mocap_like(), rest=st.booleans())
+def test_limits_hold_with_dynamics_on_random_clips(ruina, ruina_dynamics, case, rest):
+    """time-scale with Ruina's dynamics (Pinocchio RNEA, armature, damping) and random limits: every
+    velocity, acceleration, jerk and position limit holds at every sample (finite differences of the
+    samples), or smoothing refuses in one line; the forces it reports are the inverse dynamics of the
+    samples, recomputed here, and their peak over the effort limits is the one it reports (a peak over
+    1 is then a note of the compile: the effort limit is not a guarantee, docs/smoothing.md)."""
+    from motionc.errors import MotioncError
+
+    t, q, lim, dyn, e = _mocap_case(ruina, ruina_dynamics, *case)
+    try:
+        s = smooth(t, q, lim, 500.0, "time-scale", rest_ends=rest, dynamics=dyn)
+    except MotioncError as exc:
+        assert "\n" not in str(exc) and ("limits" in str(exc) or "Ruckig" in str(exc))
+        return
+    assert_within_limits(s, lim)
+    tau = ruina_dynamics.inverse(s.q, s.qd, s.qdd)
+    assert np.allclose(tau, s.tau)
+    assert s.peak_torque_ratio == pytest.approx((np.abs(tau) / e).max(), rel=1e-9)
