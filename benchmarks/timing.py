@@ -38,22 +38,33 @@ RATE = 500.0
 GRID = int(os.environ.get("MOTIONC_TOPPRA_GRID", 2))  # toppra gridpoints per frame interval
 
 
-def measure(q, qd, qdd, lim: JointLimits, dyn, duration0: float) -> dict:
-    """Peaks over the limits of the samples (M, n) at RATE."""
+def measure(q, qd, qdd, lim: JointLimits, dyn, duration0: float, tk=None, q_ik=None) -> dict:
+    """Peaks over the limits of the samples (M, n) at RATE; with the times tk at which the output
+    passes each IK frame, the largest |q - q_ik| there (rad)."""
     v, a, j = fd_derivatives(q, 1.0 / RATE)
     tau = dyn.inverse(q, qd, qdd)
     b = np.where(tau >= 0, dyn.limits.upper, -dyn.limits.lower)
     tr = np.where(np.isfinite(b), np.abs(tau) / np.maximum(b, 1e-12), 0.0)
     return {"added": (len(q) - 1) / RATE - duration0, "v": float((np.abs(v) / lim.velocity).max()),
             "a": float((np.abs(a) / lim.acceleration).max()), "j": float((np.abs(j) / lim.jerk).max()),
-            "tau": float(tr.max()), "pos": float(max(0.0, np.maximum(lim.lower - q, q - lim.upper).max()))}
+            "tau": float(tr.max()), "pos": float(max(0.0, np.maximum(lim.lower - q, q - lim.upper).max())),
+            "dev": deviation(q, tk, q_ik)}
+
+
+def deviation(q, tk, q_ik) -> float:
+    if tk is None:
+        return float("nan")
+    ts = np.arange(len(q)) / RATE
+    inside = tk <= ts[-1]
+    qk = np.array([np.interp(tk[inside], ts, q[:, j]) for j in range(q.shape[1])]).T
+    return float(np.abs(qk - q_ik[inside]).max())
 
 
 def ours(t_ik, q_ik, lim, dyn) -> dict:
     t0 = time.perf_counter()
     s = smooth(t_ik, q_ik, lim, RATE, "time-scale", dynamics=dyn)
     el = time.perf_counter() - t0
-    return {**measure(s.q, s.qd, s.qdd, lim, dyn, t_ik[-1] - t_ik[0]), "s": el}
+    return {**measure(s.q, s.qd, s.qdd, lim, dyn, t_ik[-1] - t_ik[0], s.knot_time, q_ik), "s": el}
 
 
 def toppra_retime(t_ik, q_ik, lim, dyn):
@@ -97,16 +108,16 @@ def run_toppra(t_ik, q_ik, lim, dyn) -> tuple[dict, dict]:
     t0 = time.perf_counter()
     ts, Q, Qd, Qdd, n = toppra_retime(t_ik, q_ik, lim, dyn)
     el = time.perf_counter() - t0
-    plain = {**measure(Q[:, :n], Qd[:, :n], Qdd[:, :n], lim, dyn, t_ik[-1] - t_ik[0]), "s": el}
     # toppra's timing, Ruckig for jerk: knots at the times toppra reaches each frame (s = t_k)
     t = t_ik - t_ik[0]
     tk = np.interp(t, Q[:, n], ts)
+    plain = {**measure(Q[:, :n], Qd[:, :n], Qdd[:, :n], lim, dyn, t[-1], tk, q_ik), "s": el}
     keep = np.concatenate([[True], np.diff(tk) > 1e-9])
     pk, vk, ak = (np.array([np.interp(tk[keep], ts, X[:, j]) for j in range(n)]).T for X in (Q, Qd, Qdd))
     ref = quintic(tk[keep], pk, vk, ak)
     q, qd, qdd, _ = _follow(ref, ts, lim, False, np.full(n, 0.002))
     el2 = time.perf_counter() - t0
-    return plain, {**measure(q, qd, qdd, lim, dyn, t_ik[-1] - t_ik[0]), "s": el2}
+    return plain, {**measure(q, qd, qdd, lim, dyn, t[-1], tk, q_ik), "s": el2}
 
 
 def main() -> None:
@@ -114,8 +125,8 @@ def main() -> None:
     clips = sorted((shared / "mocap").glob("*.bvh")) + sorted((ROOT / "mocap").glob("*.bvh"))
     robots = ["ruina"] + ([str(ROOT / "tests" / "robots" / "unitree_h1_2_mjcf.toml")]
                          if (shared / "robots").is_dir() else [])
-    print("| robot | clip | method | added s | v | a | j | tau | pos over rad | compute s |")
-    print("|---|---|---|---|---|---|---|---|---|---|")
+    print("| robot | clip | method | added s | v | a | j | tau | pos over rad | dev from IK rad | compute s |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|")
     for spec in robots:
         robot = load_robot(spec)
         dyn = robot_dynamics(robot)
@@ -129,7 +140,7 @@ def main() -> None:
                 print(f"| {robot.name} | {clip.stem} | toppra | failed: {str(exc).splitlines()[0]} |")
             for m, r in rows.items():
                 print(f"| {robot.name} | {clip.stem} | {m} | {r['added']:.2f} | {r['v']:.2f} | {r['a']:.2f} | "
-                      f"{r['j']:.2f} | {r['tau']:.2f} | {r['pos']:.1e} | {r['s']:.2f} |", flush=True)
+                      f"{r['j']:.2f} | {r['tau']:.2f} | {r['pos']:.1e} | {r['dev']:.3f} | {r['s']:.2f} |", flush=True)
 
 
 if __name__ == "__main__":

@@ -426,17 +426,23 @@ def _knot_profile(need: np.ndarray, t: np.ndarray, v: np.ndarray, acc_limit: np.
     return np.maximum(1.0, sliding_window_view(np.pad(prof, width, mode="edge"), 2 * width + 1) @ (w / w.sum()))
 
 
-def _torque_sigma(Q: Quintic, dyn: Dynamics, samples: int = 4) -> tuple[np.ndarray, int]:
+def _torque_sigma(Q: Quintic, dyn: Dynamics, samples: int = 4, segs: np.ndarray | None = None
+                  ) -> tuple[np.ndarray, int]:
     """Per segment, the smallest slow-down factor that brings the joint forces within TORQUE_SHARE of
     the effort limits. A local time scaling by sigma divides velocities by sigma and accelerations
     by sigma^2, so with x = 1 / sigma: tau(x) = g(q) + b x + c x^2, b = the part odd in qd (viscous
     damping) and c = the rest (inertia, Coriolis); the largest x in (0, 1] keeping tau(x) within
     the limits is the first positive root of tau(x) = limit (exact per sample, no iteration). Where
-    gravity alone exceeds a limit, no timing helps: those samples are counted and left at 1."""
+    gravity alone exceeds a limit, no timing helps: those samples are counted and left at 1.
+    `segs`: only these segments (the factor of the others is returned as 1)."""
     K = len(Q.t) - 1
+    idx = np.arange(K) if segs is None else np.asarray(segs, dtype=int)
+    out = np.ones(K)
+    if idx.size == 0:
+        return out, 0
     s = np.linspace(0.0, 1.0, samples)
-    T = Q.t[1:] - Q.t[:-1]
-    tq = np.minimum((Q.t[:-1, None] + T[:, None] * s[None, :]).ravel(), np.repeat(Q.t[1:], samples) - 1e-12)
+    t_a, t_b = Q.t[idx], Q.t[idx + 1]
+    tq = np.minimum((t_a[:, None] + (t_b - t_a)[:, None] * s[None, :]).ravel(), np.repeat(t_b, samples) - 1e-12)
     q, qd, qdd = Q.evaluate_orders(tq, (0, 1, 2))
     z = np.zeros_like(q)
     g = dyn.inverse(q, z, z)
@@ -454,7 +460,8 @@ def _torque_sigma(Q: Quintic, dyn: Dynamics, samples: int = 4) -> tuple[np.ndarr
         x = np.minimum(x, roots.min(axis=0))
     static = (g > TORQUE_SHARE * lim.upper) | (g < TORQUE_SHARE * lim.lower)
     x = np.where(static, 1.0, x)
-    return (1.0 / x.reshape(K, samples, -1).min(axis=(1, 2))), int(static.any(axis=1).sum())
+    out[idx] = 1.0 / x.reshape(len(idx), samples, -1).min(axis=(1, 2))
+    return out, int(static.any(axis=1).sum())
 
 
 def _warp(t_ik, q_k, v, a, sigma_min, lim, window, h_ik, dyn: Dynamics | None = None
@@ -469,21 +476,32 @@ def _warp(t_ik, q_k, v, a, sigma_min, lim, window, h_ik, dyn: Dynamics | None = 
     need = np.maximum(np.asarray(sigma_min, dtype=float), 1.0)
     width = max(1, int(round(0.25 * window / h_ik)))
 
+    state = {"sk": np.ones(len(t0)), "dsk": np.zeros(len(t0))}
+
     def warped(need):
         sk = _knot_profile(need, t0, v, lim.acceleration, width)
         dsk = np.gradient(sk, t0) if len(t0) > 2 else np.zeros_like(sk)
+        moved = (sk != state["sk"]) | (dsk != state["dsk"])  # knots whose state changed
+        state.update(sk=sk, dsk=dsk, segs=np.flatnonzero(moved[:-1] | moved[1:]))
         t = np.concatenate([[0.0], np.cumsum(np.diff(t0) * (sk[:-1] + sk[1:]) / 2)])
         return quintic(t, q_k, v / sk[:, None], a / sk[:, None] ** 2 - v * (dsk / sk**3)[:, None])
 
-    Q = warped(need) if np.any(need > 1.0) else quintic(t0, q_k, v, a)
+    Q = quintic(t0, q_k, v, a)
+    r_tau = _torque_sigma(Q, dyn)[0] if dyn is not None else None  # of the unwarped reference
+    if np.any(need > 1.0):
+        Q = warped(need)
+        if dyn is not None:  # a segment's factor relative to its own (warped) timing; unwarped ones keep theirs
+            r_tau[state["segs"]] = _torque_sigma(Q, dyn, segs=state["segs"])[0][state["segs"]]
     for _ in range(8):
         r = _segment_ratio(Q, lim)
         if dyn is not None:
-            r = np.maximum(r, _torque_sigma(Q, dyn)[0])
+            r = np.maximum(r, r_tau)
         if np.all(r <= 1.0):
             break
         need = np.where(r > 1.0, need * r * 1.01, need)  # each segment's need, from its own ratio
         Q = warped(need)
+        if dyn is not None:  # forces re-evaluated where the reference changed only
+            r_tau[state["segs"]] = _torque_sigma(Q, dyn, segs=state["segs"])[0][state["segs"]]
     return Q.t, Q, need
 
 
