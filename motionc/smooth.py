@@ -332,17 +332,21 @@ def _follow(Q: Quintic, ts: np.ndarray, lim: JointLimits, rest_end: bool, margin
         inp.target_position, inp.target_velocity, inp.target_acceleration = (knot_p[k + 1].tolist(), tv.tolist(),
                                                                              ta.tolist())
         inp.minimum_duration = float(Q.t[k + 1] - t_state)
-        _plan(otg, inp, traj, k, Result)
+        how = _plan(otg, inp, traj, k, Result)
+        if how:  # had to aim for rest at the target
+            tv, ta, changed = np.zeros(n), np.zeros(n), True
         out = _outside(traj, lim)
         if out.any():  # Community Ruckig ignores position limits: those joints re-planned to rest at the target
             tv, ta, changed = np.where(out, 0.0, tv), np.where(out, 0.0, ta), True
             inp.target_velocity, inp.target_acceleration = tv.tolist(), ta.tolist()
-            _plan(otg, inp, traj, k, Result)
+            how = _plan(otg, inp, traj, k, Result)
+            if how:
+                tv, ta = np.zeros(n), np.zeros(n)
         planned[k] = True
         for i in range(lo, hi):
             q[i], qd[i], qdd[i] = traj.at_time(ts[i] - t_state)
         t_end = Q.t[k + 1]
-        arrived = traj.duration <= (t_end - t_state) + 1e-9
+        arrived = traj.duration <= (t_end - t_state) + 1e-9 and how < 2  # (velocity control: not on the knot)
         if arrived:
             state = (knot_p[k + 1], tv, ta)
             on_ref = not changed
@@ -383,15 +387,33 @@ def _follow(Q: Quintic, ts: np.ndarray, lim: JointLimits, rest_end: bool, margin
     return q, qd, qdd, planned
 
 
-def _plan(otg, inp, traj, k: int, Result) -> None:
-    from ruckig import RuckigError  # not a RuntimeError
+def _plan(otg, inp, traj, k: int, Result) -> int:
+    """Ruckig's trajectory for `inp`. Community Ruckig's step 1 can fail on a joint that starts and
+    ends at the same position with near-zero velocity and acceleration (a random clip clipped at a
+    position limit: v -3e-5 rad/s, a -3e-3 rad/s^2 to v -3e-4, a -1e-2 in 1/30 s); then the same
+    target at rest, and last a brake to rest in velocity control (the position moves by the braking
+    distance only, and every sample is checked against the limits). Returns 0 (as asked), 1 (the
+    target at rest) or 2 (braked to rest in velocity control: the end position is the plan's)."""
+    from ruckig import ControlInterface, RuckigError  # not a RuntimeError
 
-    try:
-        res = otg.calculate(inp, traj)
-    except (RuntimeError, RuckigError) as exc:
-        raise MotioncError(f"Ruckig failed in segment {k}: {str(exc).strip().splitlines()[0]}") from None
-    if res not in (Result.Working, Result.Finished):
-        raise MotioncError(f"Ruckig failed ({res}) in segment {k}")
+    err = ""
+    for attempt in range(3):
+        if attempt:
+            inp.target_velocity = [0.0] * len(inp.target_velocity)
+            inp.target_acceleration = [0.0] * len(inp.target_acceleration)
+        if attempt == 2:
+            inp.control_interface = ControlInterface.Velocity
+        try:
+            res = otg.calculate(inp, traj)
+        except (RuntimeError, RuckigError) as exc:
+            err = str(exc).strip().splitlines()[0]
+            continue
+        finally:
+            inp.control_interface = ControlInterface.Position
+        if res in (Result.Working, Result.Finished):
+            return attempt
+        err = str(res)
+    raise MotioncError(f"Ruckig failed in segment {k}: {err}")
 
 
 def _outside(traj, lim: JointLimits) -> np.ndarray:
