@@ -1,11 +1,12 @@
 """Smoothing and time parametrisation at the robot's control rate (METHOD.md's last step).
 
 1. Quintic reference: one quintic polynomial per mocap frame interval, matching position, velocity
-   and acceleration at both knots (C2 at the knots). Knot positions, velocities and accelerations
-   come from a cubic Savitzky-Golay fit of the IK solution over `window` seconds (0.1 s): second
-   differences of raw mocap-rate data are mostly noise, and a quintic forced through noisy knots
-   turns that noise into accelerations no joint can make. The knots therefore approximate the IK
-   solution (by the fit's residual, reported as `max_deviation` together with any lag).
+   and acceleration at both knots (C2 at the knots). The knot states come from one cubic smoothing
+   spline of the IK solution (`spline_knots`, cutoff 1 / `window` = 10 Hz): consistent between
+   neighbours, so the quintics are that spline and their jerk is the motion's (per-knot local fits
+   disagree by ~1e-4 rad, which a quintic over 1/120 s turned into 74x Ruina's jerk limit). The
+   knots therefore approximate the IK solution (by the fit's residual, reported as `max_deviation`
+   together with any lag).
 2. Limits with Ruckig (Community: state-to-state only, no intermediate waypoints). The output follows
    the reference sample by sample; wherever following it exactly would break a velocity,
    acceleration or jerk limit (finite differences of the samples, the check a controller sees), a
@@ -13,17 +14,17 @@
    is back on it. Ruckig runs only where a limit is active; elsewhere the output is the reference.
    Policies:
    - `track`: real time, bounded lag; reports the largest deviation from the reference;
-   - `time-scale`: first slows the clip down where the reference exceeds the velocity or
-     acceleration limits: a time warp whose local slow-down factor is what brings each interval
-     within them, spread smoothly over neighbouring intervals (knot derivatives are divided by the
-     local factor, so the reference stays C2); jerk, dominated by noise, is left to Ruckig. Then
-     tracks; reports the time added.
+   - `time-scale`: first slows the clip down where the reference exceeds a velocity, acceleration,
+     jerk or (with `dynamics`) effort limit: a time warp t' = integral of sigma dt whose factor is
+     each interval's own need (`_knot_profile`: ramps whose path acceleration is bounded, smoothed;
+     knot states by the chain rule, so the reference stays consistent). Then tracks; reports the
+     time added.
 3. `rest_ends`: the reference starts and ends at rest (zero knot velocity and acceleration), and
    Ruckig brings the robot to rest at the last position.
 Position limits: the reference is kept inside the joint limits (clipped knots, and a check of the
 samples); Ruckig's targets let each joint brake before its limits and plans whose extrema leave them
-are re-planned. With `dynamics`, time-scale also keeps the joint forces within the effort limits, and
-the output is verified sample by sample (docs/smoothing.md).
+are re-planned. With `dynamics`, time-scale also slows down for the joint forces, and the output is
+verified sample by sample (docs/smoothing.md).
 
 Over 400 lines: the reference, the follower and the verification rounds share the segment and knot
 bookkeeping (segment of each sample, knot states, forced segments, slow-down factors); split apart,
