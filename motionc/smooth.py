@@ -449,7 +449,7 @@ def _knot_profile(need: np.ndarray, t: np.ndarray, v: np.ndarray, acc_limit: np.
     return np.maximum(1.0, sliding_window_view(np.pad(prof, width, mode="edge"), 2 * width + 1) @ (w / w.sum()))
 
 
-def _torque_sigma(Q: Quintic, dyn: Dynamics, samples: int = 4, segs: np.ndarray | None = None
+def _torque_sigma(Q: Quintic, dyn: Dynamics, samples: int = 3, segs: np.ndarray | None = None
                   ) -> tuple[np.ndarray, int]:
     """Per segment, the smallest slow-down factor that brings the joint forces within TORQUE_SHARE of
     the effort limits. A local time scaling by sigma divides velocities by sigma and accelerations
@@ -457,20 +457,23 @@ def _torque_sigma(Q: Quintic, dyn: Dynamics, samples: int = 4, segs: np.ndarray 
     damping) and c = the rest (inertia, Coriolis); the largest x in (0, 1] keeping tau(x) within
     the limits is the first positive root of tau(x) = limit (exact per sample, no iteration). Where
     gravity alone exceeds a limit, no timing helps: those samples are counted and left at 1.
+    Each segment is sampled at `samples` points from its start (its end is the next one's start).
     `segs`: only these segments (the factor of the others is returned as 1)."""
     K = len(Q.t) - 1
     idx = np.arange(K) if segs is None else np.asarray(segs, dtype=int)
     out = np.ones(K)
     if idx.size == 0:
         return out, 0
-    s = np.linspace(0.0, 1.0, samples)
+    s = np.arange(samples) / samples  # from the segment's start, not its end (the next segment's start)
     t_a, t_b = Q.t[idx], Q.t[idx + 1]
     tq = np.minimum((t_a[:, None] + (t_b - t_a)[:, None] * s[None, :]).ravel(), np.repeat(t_b, samples) - 1e-12)
     q, qd, qdd = Q.evaluate_orders(tq, (0, 1, 2))
     z = np.zeros_like(q)
     g = dyn.inverse(q, z, z)
-    b = (dyn.inverse(q, qd, z) - dyn.inverse(q, -qd, z)) / 2  # odd in qd: viscous
-    c = dyn.inverse(q, qd, qdd) - g - b
+    t1 = dyn.inverse(q, qd, qdd) - g  # b + c: at the current timing (x = 1)
+    th = dyn.inverse(q, qd / 2, qdd / 4) - g  # b / 2 + c / 4: twice as slow (x = 1/2)
+    c = 2 * (t1 - 2 * th)  # inertia and Coriolis (quadratic in x)
+    b = t1 - c  # viscous (linear in x)
     lim = dyn.limits
     x = np.ones_like(q)
     for L in (TORQUE_SHARE * lim.upper, TORQUE_SHARE * lim.lower):  # first x in (0, 1] with tau(x) = L
@@ -487,11 +490,12 @@ def _torque_sigma(Q: Quintic, dyn: Dynamics, samples: int = 4, segs: np.ndarray 
     return out, int(static.any(axis=1).sum())
 
 
-def _warp(t_ik, q_k, v, a, sigma_min, lim, window, h_ik, dyn: Dynamics | None = None
-          ) -> tuple[np.ndarray, Quintic, np.ndarray]:
+def _warp(t_ik, q_k, v, a, sigma_min, lim, window, h_ik, dyn: Dynamics | None = None,
+          tau0: np.ndarray | None = None) -> tuple[np.ndarray, Quintic, np.ndarray]:
     """Knot times, reference and each interval's slow-down need, after slowing the clip down locally
     by what brings each interval's velocity, acceleration and jerk (and with `dyn`, joint forces:
-    `_torque_sigma` of the warped reference) within the limits, and at least `sigma_min`. The
+    `_torque_sigma` of the warped reference; `tau0`: that of the unwarped one, if known) within the
+    limits, and at least `sigma_min`. The
     warp t' = integral of sigma(t) dt has a smooth factor sigma at the knots (`_knot_profile`), and
     the knot states follow the chain rule (v' = v / sigma, a' = a / sigma^2 - v sigma_t / sigma^3,
     sigma_t = d sigma / dt), so the reference stays consistent: a warped spline, not new noise."""
@@ -510,7 +514,9 @@ def _warp(t_ik, q_k, v, a, sigma_min, lim, window, h_ik, dyn: Dynamics | None = 
         return quintic(t, q_k, v / sk[:, None], a / sk[:, None] ** 2 - v * (dsk / sk**3)[:, None])
 
     Q = quintic(t0, q_k, v, a)
-    r_tau = _torque_sigma(Q, dyn)[0] if dyn is not None else None  # of the unwarped reference
+    r_tau = None
+    if dyn is not None:  # of the unwarped reference
+        r_tau = np.array(tau0, dtype=float) if tau0 is not None else _torque_sigma(Q, dyn)[0]
     if np.any(need > 1.0):
         Q = warped(need)
         if dyn is not None:  # a segment's factor relative to its own (warped) timing; unwarped ones keep theirs
@@ -573,6 +579,7 @@ def smooth(t_ik: np.ndarray, q_ik: np.ndarray, lim: JointLimits, rate: float, po
     tdyn = dynamics if scale and dynamics is not None and dynamics.limits.limited.any() else None
     if tdyn is not None:
         sigma_tau, static = _torque_sigma(Q, dynamics)
+    tau0 = sigma_tau.copy()  # the unwarped reference's force factors (the same every round)
     force = np.zeros(K, dtype=bool)
     margin = np.full(len(lim.lower), 0.002)
     # Ruckig's states at a target are exact to ~1e-8 rad, which the third finite difference at 2 ms
@@ -583,7 +590,7 @@ def smooth(t_ik: np.ndarray, q_ik: np.ndarray, lim: JointLimits, rate: float, po
     best = None  # the round with the lowest force peak among those within every kinematic limit
     for _round in range(12 if dynamics is not None else 5):
         if scale:
-            t, Q, sigma_tau = _warp(t_ik, q_k, v, a, sigma_tau, lim, window, h_ik, tdyn)
+            t, Q, sigma_tau = _warp(t_ik, q_k, v, a, sigma_tau, lim, window, h_ik, tdyn, tau0)
         M = int(np.floor(t[-1] * rate + 1e-9)) + 1
         ts = np.arange(M) * dt
         for _ in range(4):
