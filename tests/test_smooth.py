@@ -45,8 +45,8 @@ def test_shared_clips_within_limits(ruina, ik_solutions, name, policy):
     assert_within_limits(s, ruina.limits)
     if policy == "track":
         assert s.time_added == pytest.approx(0.0, abs=2e-3)
-    else:
-        assert s.time_added >= 0.0
+    else:  # never faster than the clip (the last sample is on the control grid: up to 1/rate short)
+        assert s.time_added >= -1.0 / 500.0
 
 
 def test_no_active_limit_stays_on_the_ik_solution(ruina):
