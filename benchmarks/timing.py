@@ -14,6 +14,12 @@ Reported: added duration (s), peaks of |v|, |a|, |j| (finite differences of the 
 (inverse dynamics of the samples) over their limits, position-limit overshoot (rad), compute time.
 
     MOTIONC_SHARED=../shared nice .venv/bin/python benchmarks/timing.py   # prints the Markdown table
+    nice .venv/bin/python benchmarks/timing.py --random 40   # effort limits over random cases
+
+`--random N`: N seeded random cases on Ruina's dynamics with random kinematic and effort limits, two
+kinds: mocap-like sines (effort 1.05x the clip's gravity plus 0.5-20 N m) and random walks slammed
+into the position limits (1.5x gravity plus 2-20 N m); counts the cases that end over an effort
+limit, over a kinematic or position limit, or refused.
 """
 
 from __future__ import annotations
@@ -120,7 +126,52 @@ def run_toppra(t_ik, q_ik, lim, dyn) -> tuple[dict, dict]:
     return plain, {**measure(q, qd, qdd, lim, dyn, t[-1], tk, q_ik), "s": el2}
 
 
+def random_efforts(n_cases: int) -> None:
+    from dataclasses import replace
+
+    from motionc.errors import MotioncError
+
+    robot = load_robot("ruina")
+    dyn0 = robot_dynamics(robot)
+    lo, hi = robot.limits.lower, robot.limits.upper
+    for kind in ("sines", "walks"):
+        over, broken, refused, peak = 0, 0, 0, 0.0
+        for seed in range(n_cases):
+            rng = np.random.default_rng(seed)
+            n = len(lo)
+            lim = JointLimits(lo, hi, rng.uniform(2.0, 30.0, n), rng.uniform(20.0, 500.0, n),
+                              10.0 ** rng.uniform(3.0, 5.0, n))
+            if kind == "sines":
+                N, fps = int(rng.integers(30, 240)), (60.0, 120.0)[seed % 2]
+                t = np.arange(N) / fps
+                f, ph, amp = rng.uniform(0.2, 3.0, (3, n)), rng.uniform(0, 2 * np.pi, (3, n)), rng.uniform(0, 1, (3, n))
+                x = (amp * np.sin(2 * np.pi * f * t[:, None, None] + ph)).sum(1) / np.maximum(amp.sum(0), 1e-9)
+                q = (lo + hi) / 2 + x * (hi - lo) / 2 * rng.uniform(0.3, 1.2) + rng.normal(0, 0.002, (N, n))
+                head, extra = 1.05, 0.5
+            else:
+                N, fps = int(rng.integers(10, 90)), (60.0, 120.0)[seed % 2]
+                t = np.arange(N) / fps
+                q = np.cumsum(rng.normal(0.0, rng.uniform(0.005, 0.08), (N, n)), axis=0) * rng.uniform(0.3, 3.0)
+                q = np.clip(q + rng.uniform(lo, hi), lo - 0.3, hi + 0.3)
+                head, extra = 1.5, 2.0
+            e = np.abs(dyn0.gravity(np.clip(q, lo, hi))).max(axis=0) / TORQUE_SHARE * head + rng.uniform(extra, 20.0, n)
+            dyn = replace(dyn0, limits=replace(dyn0.limits, lower=-e, upper=e))
+            try:
+                s = smooth(t, q, lim, RATE, "time-scale", rest_ends=seed % 3 == 0, dynamics=dyn)
+            except MotioncError:
+                refused += 1
+                continue
+            m = measure(s.q, s.qd, s.qdd, lim, dyn, t[-1])
+            over += m["tau"] > 1 + 1e-6
+            broken += max(m["v"], m["a"], m["j"]) > 1 + 1e-6 or m["pos"] > 0
+            peak = max(peak, m["tau"])
+        print(f"{kind}: {n_cases} cases, {over} over an effort limit (peak {peak:.2f}x), "
+              f"{broken} over a kinematic or position limit, {refused} refused", flush=True)
+
+
 def main() -> None:
+    if sys.argv[1:2] == ["--random"]:
+        return random_efforts(int(sys.argv[2]))
     shared = Path(os.environ.get("MOTIONC_SHARED", ROOT.parent / "shared"))
     clips = sorted((shared / "mocap").glob("*.bvh")) + sorted((ROOT / "mocap").glob("*.bvh"))
     robots = ["ruina"] + ([str(ROOT / "tests" / "robots" / "unitree_h1_2_mjcf.toml")]
