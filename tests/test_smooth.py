@@ -260,3 +260,34 @@ def test_limits_hold_with_dynamics_on_random_clips(ruina, ruina_dynamics, case, 
     tau = ruina_dynamics.inverse(s.q, s.qd, s.qdd)
     assert np.allclose(tau, s.tau)
     assert s.peak_torque_ratio == pytest.approx((np.abs(tau) / e).max(), rel=1e-9)
+
+
+def test_time_scale_slows_locally_and_minimally(ruina):
+    """One fast burst (0.25 s at twice the velocity limit) in an otherwise slow clip: time-scale adds
+    about what the burst needs (its duration once more), and the rest keeps the clip's own timing
+    (issue 13: the whole clip was stretched, cmu_mb_01_01 by 41 s of 23)."""
+    lim = ruina.limits
+    t = np.arange(0, 6, 1 / 120)
+    mid = (lim.lower + lim.upper) / 2
+    v = np.where((t > 3.0) & (t < 3.25), 2.0 * lim.velocity[3], 0.2)  # elbow speed profile, rad/s
+    q = np.tile(mid, (len(t), 1))
+    q[:, 3] = mid[3] - 1.0 + np.concatenate([[0.0], np.cumsum(v[:-1] / 120)])
+    s = smooth(t, q, lim, 500.0)
+    assert_within_limits(s, lim)
+    assert 0.2 < s.time_added < 0.6  # minimal: 0.25 s
+    d = np.diff(s.knot_time)
+    far = (t[:-1] < 2.5) | (t[:-1] > 3.75)
+    assert np.allclose(d[far], 1 / 120)  # untouched away from the burst
+
+
+def test_mocap_noise_is_not_slowed_for(ruina):
+    """A slow motion with 1 mrad of frame noise (mocap-like) at 120 fps, well within the limits: the
+    reference's jerk is the motion's, so nothing is slowed (per-frame local fits turned such noise
+    into jerk far over the limits, and the clip was stretched for it)."""
+    t = np.arange(0, 5, 1 / 120)
+    mid = (ruina.limits.lower + ruina.limits.upper) / 2
+    q = mid + 0.4 * np.sin(2 * np.pi * 0.7 * t)[:, None] * np.linspace(0.3, 1, 14)[None]
+    q += np.random.default_rng(0).normal(0.0, 1e-3, q.shape)
+    s = smooth(t, q, ruina.limits, 500.0)
+    assert_within_limits(s, ruina.limits)
+    assert abs(s.time_added) <= 2e-3 and s.ruckig_fraction == 0.0
