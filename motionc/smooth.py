@@ -44,6 +44,7 @@ from motionc.robot.effort import Dynamics
 POLICIES = ("time-scale", "track")
 RUCKIG_SHARE = 0.999999  # of each limit, given to Ruckig (less would let a reference at the limit run away)
 TORQUE_SHARE = 0.9  # of each effort limit, planned for: the rest is the controller's feedback and friction
+ROUNDS_TAU, STALL_ROUNDS = 30, 6  # verification rounds with dynamics; stop after this many without a lower peak
 
 
 @dataclass(frozen=True)
@@ -588,7 +589,12 @@ def smooth(t_ik: np.ndarray, q_ik: np.ndarray, lim: JointLimits, rate: float, po
     acc_share = np.ones(len(lim.lower))  # lowered for joints whose forces stay hot (Ruckig's segments)
     repairs = 0
     best = None  # the round with the lowest force peak among those within every kinematic limit
-    for _round in range(12 if dynamics is not None else 5):
+    best_round = 0
+    # with dynamics, up to ROUNDS_TAU rounds while the force peak still improves (cmu clips: <= 4;
+    # random clips whose forces Ruckig's segments raise: up to ~20; 12 rounds left 5 of 40 over a limit)
+    for _round in range(ROUNDS_TAU if dynamics is not None else 5):
+        if dynamics is not None and _round - best_round > STALL_ROUNDS:
+            break
         if scale:
             t, Q, sigma_tau = _warp(t_ik, q_k, v, a, sigma_tau, lim, window, h_ik, tdyn, tau0)
         M = int(np.floor(t[-1] * rate + 1e-9)) + 1
@@ -604,6 +610,7 @@ def smooth(t_ik: np.ndarray, q_ik: np.ndarray, lim: JointLimits, rate: float, po
         pos_ok = float(np.maximum(lim.lower - q, q - lim.upper).max()) <= 1e-9
         if tratio is not None and pos_ok and not bad.any() and (best is None or tratio.max() < best[0]):
             best = (float(tratio.max()), q, qd, qdd, planned, tau, t, tratio)
+            best_round = _round
         n_ts = len(ts)
         seg_of = np.clip(np.searchsorted(t, np.arange(len(q)) * dt, side="right") - 1, 0, K - 1)
         fix_t = np.zeros(K, dtype=bool)
