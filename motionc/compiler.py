@@ -106,6 +106,7 @@ class Compiler:
         self._stepper: InterpretedStepper | None = None
         self._wrist_only: InterpretedStepper | None = None
         self._dynamics: Dynamics | None = None
+        self._clearance = None
 
     @property
     def workspace(self) -> dict:
@@ -125,6 +126,18 @@ class Compiler:
         if self._dynamics is None:
             self._dynamics = robot_dynamics(self.robot)
         return self._dynamics
+
+    @property
+    def clearance(self):
+        """`robot.collision.clearance_function` of the pairs the stepper keeps apart, or None."""
+        o = self.options
+        if self._clearance is None and (o.collision or o.scene):
+            from motionc.robot.collision import clearance_function, load_collision
+            from motionc.robot.scene import load_scene
+
+            cc = load_collision(self.robot, load_scene(o.scene) if o.scene else None, self_pairs=o.collision)
+            self._clearance = False if cc is None else clearance_function(self.robot, cc)
+        return self._clearance or None
 
     def wrist_only(self) -> InterpretedStepper:
         """The wrist-only QP stepper (`SolverOptions.wrist_only`), built on first use."""
@@ -163,13 +176,7 @@ class Compiler:
             return swivel_project(elbow, w.elbow_centre, wrist, w.upper_arm, w.forearm)
 
         N = len(kp.frames)
-        eased, unreachable_mask, solved_globally = (np.zeros(N, dtype=bool) for _ in range(3))
-        if options.collision:
-            # With collision avoidance on: the local pass from the tracked (collision-free) configuration
-            # (global starts may lie in collision, which the velocity dampers cannot undo), and before the
-            # wrist-first pass, which re-tracks with the targets it clamped (after it, re-tracking from
-            # the start through the clamped frames left cmu_max_131_03's left wrist 0.46 m off).
-            tr, unreachable_mask = passes.reachability(st, tr, clip.frame_time, reach_tol)
+        eased = np.zeros(N, dtype=bool)
         # wrist first "auto": only with avoidance on; without it, the global pass below repairs lagging wrists
         # and keeps the elbows (issue 18: easing cost the HQP its elbow advantage on every robot)
         wrist_first = rcfg.wrist_first is True or (rcfg.wrist_first == "auto" and options.collision)
@@ -181,20 +188,21 @@ class Compiler:
             if eased.any():
                 notes.append(f"{int(eased.sum())} frame(s): elbow targets eased towards the wrist-only solution, "
                              "where following the elbow cost wrist accuracy (here or a few frames later)")
-        if not options.collision:
-            # frames where a wrist lags: solved globally (motionc.solver.global_ik), last, so that no
-            # later pass re-tracks through the frames it repaired
-            tr, unreachable_mask, solved_globally = global_ik.reachability(st, tr, clip.frame_time, reach_tol,
-                                                                           elbow_for)
+        # frames where a wrist lags: solved globally (motionc.solver.global_ik), last, so that no later
+        # pass re-tracks through the frames it repaired; with collision avoidance (or a scene) only
+        # through configurations the HQP's collision pairs allow
+        tr, rep = global_ik.reachability(st, tr, clip.frame_time, reach_tol, elbow_for, self.clearance)
+        unreachable_mask, solved_globally = rep.unreachable, rep.repaired
+        n_blocked = 0 if rep.blocked is None else int(rep.blocked.sum())
         n_unreachable = int(unreachable_mask.sum())
         if solved_globally.any():
             notes.append(f"{int(solved_globally.sum())} frame(s) where a wrist lagged its target were solved globally")
         if n_unreachable:
-            notes.append(f"{n_unreachable} frame(s) had wrist targets "
-                         + ("the robot could not reach from its tracked configuration without touching itself "
-                            "(collision avoidance is on)" if options.collision else
-                            "that no configuration found inside the joint limits reaches (global multi-start IK)")
-                         + "; clamped to the nearest pose reached")
+            notes.append(f"{n_unreachable} frame(s) had wrist targets that no configuration found inside the joint "
+                         "limits reaches (global multi-start IK)"
+                         + (f", {n_blocked} of them only because of the collision pairs" if n_blocked else "")
+                         + "; clamped to the nearest pose reached"
+                         + (" without collision" if self.clearance else ""))
         targets, sol, ach, err = tr.targets, tr.solution, tr.achieved, tr.errors
         t_solve = time.perf_counter()
         if not np.all(np.isfinite(sol.q)):  # cannot happen: failed steps hold the configuration
@@ -214,7 +222,8 @@ class Compiler:
             "frames": n, "frames_clamped": int(targets.clamped.sum()),
             "frames_rate_limited": int(targets.rate_limited.sum()),
             "frames_bend_limited": int(targets.bend_limited.sum()),
-            "frames_unreachable": n_unreachable, "frames_solved_globally": int(solved_globally.sum()),
+            "frames_unreachable": n_unreachable, "frames_unreachable_collision": n_blocked,
+            "frames_solved_globally": int(solved_globally.sum()),
             "frames_step_failed": int(sol.failed.sum()),
             "frames_elbow_eased": int(eased.sum()),
             **({} if kp.gap is None else {"frames_marker_gap": int(kp.gap.sum()),

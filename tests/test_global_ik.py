@@ -14,7 +14,7 @@ from motionc.compiler import compile_clip, to_trajectory
 from motionc.export.trajectory import read_trajectory, write_trajectory
 from motionc.metrics import FAR_FROM_MAPPED, achieved_poses
 from motionc.solver.backends import stepper
-from motionc.solver.global_ik import branch, repair, stretches, wrist_errors
+from motionc.solver.global_ik import branch, feasible_mask, repair, spread_jumps, stretches, wrist_errors
 from motionc.solver.options import SolverOptions
 from tests.recompute import recompute
 
@@ -28,8 +28,10 @@ def test_stretches():
 
 
 def test_branch_prefers_the_continuous_path():
-    """Two branches per frame (q near +1 and near -1); frame 2's -1 branch reaches slightly better,
-    but within tol: the path stays on the branch it starts next to; outside tol it must switch."""
+    """Two branches per frame (q near +1 and near -1, 4x the velocity limit per frame apart); frame
+    2's -1 branch reaches slightly better, but within tol: the path stays on the branch it starts
+    next to. A 1 cm miss at one frame is not worth two jumps of 4x the velocity limit (each to be
+    ramped over 4 frames, `spread_jumps`); a 1 m miss is."""
     M = 4
     C = np.stack([np.stack([np.full(2, 1.0 + 0.01 * m), np.full(2, -1.0)]) for m in range(M)])  # (M, 2, 2)
     E = np.zeros((M, 2))
@@ -37,11 +39,49 @@ def test_branch_prefers_the_continuous_path():
     step = np.full(2, 0.5)
     idx = branch(C, E, np.array([1.0, 1.0]), None, step, tol=1e-3)
     assert idx.tolist() == [0, 0, 0, 0]
-    E[2, 0] = 0.01  # the +1 branch misses frame 2's target by 1 cm: not eligible there
+    E[2, 0] = 0.01  # the +1 branch misses frame 2's target by 1 cm: not worth jumping there and back
+    idx = branch(C, E, np.array([1.0, 1.0]), None, step, tol=1e-3)
+    assert idx.tolist() == [0, 0, 0, 0]
+    E[2, 0] = 1.0  # by 1 m: it is
     idx = branch(C, E, np.array([1.0, 1.0]), None, step, tol=1e-3)
     assert idx[2] == 1
     idx = branch(C, np.zeros((M, 2)), np.array([-1.0, -1.0]), np.array([1.0, 1.0]), step, tol=1e-3)
     assert idx[0] == 1 and np.count_nonzero(np.diff(idx)) <= 1  # from the -1 side towards +1, one switch
+    # branches within the velocity limit of each other: a 1 cm miss is enough to switch
+    C2 = C.copy()
+    C2[:, 1] = np.full(2, 0.8)
+    E[2, 0] = 0.01
+    assert branch(C2, E, np.array([1.0, 1.0]), None, step, tol=1e-3)[2] == 1
+
+
+def test_branch_only_through_feasible_candidates():
+    """`feasible` (the collision check): a candidate closer than d_safe is never chosen, even when
+    it is the only one that reaches the target; a frame with no feasible candidate keeps its clearest."""
+    M = 3
+    C = np.stack([np.stack([np.full(2, 0.0), np.full(2, 0.1)]) for _ in range(M)])
+    E = np.zeros((M, 2))
+    E[:, 1] = 0.05  # the second candidate misses by 5 cm
+    feas = np.ones((M, 2), dtype=bool)
+    feas[1, 0] = False  # ... but the first one collides at frame 1
+    idx = branch(C, E, np.zeros(2), None, np.full(2, 1.0), tol=1e-3, feasible=feas)
+    assert idx[1] == 1
+    assert feasible_mask(np.array([[-0.01, -0.002]])).tolist() == [[False, True]]
+    assert feasible_mask(np.array([[-0.0005, 0.02]])).tolist() == [[True, True]]
+
+
+def test_spread_jumps_keeps_the_velocity_limits():
+    """A jump of 5x the velocity limit becomes a linear ramp over the frames around it: every step
+    within the limit, the frames away from it untouched, the ramped ones marked."""
+    N = 20
+    Q = np.zeros((N, 2))
+    Q[10:] = [5.0, -2.0]
+    step = np.array([1.0, 1.0])
+    Q2, ramped = spread_jumps(Q, step)
+    assert np.all(np.abs(np.diff(Q2, axis=0)) <= step + 1e-9)
+    assert ramped.sum() == 4 and ramped[8:12].all()
+    assert np.array_equal(Q2[~ramped], Q[~ramped])
+    Q3, r3 = spread_jumps(Q2, step)  # nothing left to spread
+    assert not r3.any() and np.array_equal(Q3, Q2)
 
 
 @pytest.fixture(scope="module")

@@ -245,3 +245,26 @@ def distance_rows(kin: SymbolicKinematics, cc: CollisionConfig) -> tuple[ca.SX, 
         reach = sum(0.5 * float(np.linalg.norm(x.b - x.a)) + x.radius for x in (ca_, cb))
         bound.append(ca.sqrt(ca.dot(c, c)) - reach)
     return ca.vertcat(*d), ca.vertcat(*rows), ca.vertcat(*bound)
+
+
+CLEARANCE_CHUNK = 256  # configurations per call of the mapped clearance Function
+
+
+def clearance_function(robot: Robot, cc: CollisionConfig):
+    """`clearance(Q (M, n)) -> (M,)` in m: per configuration, the smallest margin d - d_safe over the
+    pairs of `cc` (negative: closer than a pair's minimum distance). Numeric, for checking
+    candidate configurations (the global IK) with the same capsules the HQP's rows keep apart."""
+    kin = SymbolicKinematics(robot.model)
+    d, _, _ = distance_rows(kin, cc)
+    ds = ca.DM([p[2] for p in cc.pairs])
+    f = ca.Function("clearance", [kin.q], [ca.mmin(d - ds)]).map(CLEARANCE_CHUNK)
+
+    def clearance(Q: np.ndarray) -> np.ndarray:
+        Q = np.atleast_2d(np.asarray(Q, dtype=float))
+        M = Q.shape[0]
+        pad = -M % CLEARANCE_CHUNK  # fixed-size chunks: one mapped Function, however many configurations
+        X = np.concatenate([Q, np.repeat(Q[-1:], pad, axis=0)]) if M else Q
+        out = [np.asarray(f(X[i:i + CLEARANCE_CHUNK].T)).reshape(-1) for i in range(0, len(X), CLEARANCE_CHUNK)]
+        return np.concatenate(out)[:M] if out else np.zeros(0)
+
+    return clearance

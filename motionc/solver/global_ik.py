@@ -11,14 +11,21 @@ one frame; this pass sees the clip):
    candidates of its first (last) frame, static IK frame after frame forwards (backwards),
    warm-started from the previous result (`sweeps`);
 4. a branch: dynamic programming over each stretch of lagging frames, between the tracked
-   configurations before and after it, over the candidates that reach the target best (within
-   `tol` of the frame's best), minimising joint travel in units of the velocity limit per frame
-   and the elbow's error (in units of `ELBOW_SCALE`);
-   a step beyond the velocity limits costs `VELOCITY_PENALTY` per unit over;
+   configurations before and after it, minimising joint travel in units of the velocity limit per
+   frame, the wrist's miss beyond the frame's best candidate (`MISS_WEIGHT` per `tol`) and the
+   elbow's error (in units of `ELBOW_SCALE`); a step beyond the velocity limits costs
+   `VELOCITY_PENALTY` per unit over, so the branch misses a target rather than jump far to reach it;
+   a jump it keeps is spread over the frames around it (joint-space interpolation within the
+   velocity limits, `spread_jumps`): those frames miss their targets, and are reported unreachable;
 5. the tracker runs again from the branch's last frame up to the next stretch; kept where it lags
    no more than the previous solution there and tracks the elbows no worse.
+With collision avoidance (`clearance`: the same capsules and minimum distances the HQP's rows keep),
+a candidate closer than a pair's d_safe (by more than `CLEARANCE_TOL`) is no candidate: the branch
+runs through collision-free configurations only (a frame with none keeps its clearest one).
 Frames whose best candidate still misses the target are ones no configuration inside the limits we
-found reaches: `unreachable` (compile_clip clamps those targets to the pose reached).
+found reaches: `unreachable` (compile_clip clamps those targets to the pose reached: the nearest
+collision-free pose found); of those, `blocked` ones have a candidate that reaches the target but
+touches the robot itself (unreachable because of collision, not because of the limits).
 """
 
 from __future__ import annotations
@@ -39,7 +46,11 @@ SWEEP_SEEDS = 3  # sweeps start from this many of the best candidates of a stret
 SWEEP_ITERATIONS = 6  # static-IK iterations per frame of a sweep (warm-started from the previous frame)
 ROUNDS = 4  # repair passes (tracking again can lag somewhere new; the last pass does not track again)
 ELBOW_SCALE = 0.05  # m: in the DP, an elbow this far off its target costs as much as a full-speed step
-VELOCITY_PENALTY = 100.0  # DP cost per unit of |dq| / (v_max dt) above 1
+VELOCITY_PENALTY = 100.0  # DP cost per unit of |dq| / (v_max dt) above 1: about what spreading that
+# jump over one more frame costs (`spread_jumps`: a frame MISS_WEIGHT x 100 tol off its target)
+MISS_WEIGHT = 1.0  # DP cost per reach_tol by which a candidate misses its frame's target beyond the best one
+CLEARANCE_TOL = 1e-3  # m: a candidate this far inside a pair's d_safe still counts as clear (the
+# HQP's dampers approach d_safe asymptotically; validation checks contact, d_safe below the surface)
 
 
 @dataclass(frozen=True)
@@ -48,6 +59,7 @@ class GlobalRepair:
     repaired: np.ndarray  # (N,) bool, frames solved globally
     unreachable: np.ndarray  # (N,) bool, repaired frames whose best candidate still misses the wrist target
     rounds: int
+    blocked: np.ndarray | None = None  # (N,) bool, unreachable frames a colliding candidate reaches
 
 
 def wrist_errors(stepper, Q: np.ndarray, T: np.ndarray) -> np.ndarray:
@@ -86,22 +98,36 @@ def candidates(stepper, T: np.ndarray, seeds: np.ndarray,
     return Q.reshape(M, K, n), e.reshape(M, K)
 
 
+def travel_cost(r: np.ndarray) -> np.ndarray:
+    """(..., n) joint steps in units of the velocity limit per frame (|dq| / (v_max dt)) -> (...):
+    r^2 per joint up to 1, linear above (a jump's cost grows with the frames it takes, not their
+    square), plus `VELOCITY_PENALTY` per unit of the largest r above 1 (a jump costs about the
+    frames `spread_jumps` ramps it over, each missing its target)."""
+    travel = np.where(r <= 1.0, r**2, 2.0 * r - 1.0)
+    return np.sum(travel, axis=-1) + VELOCITY_PENALTY * np.maximum(r.max(axis=-1) - 1.0, 0.0)
+
+
 def branch(C: np.ndarray, E: np.ndarray, q_before: np.ndarray | None, q_after: np.ndarray | None,
-           step_max: np.ndarray, tol: float, node_cost: np.ndarray | None = None) -> np.ndarray:
-    """Dynamic programming over candidates C (M, K, n) with wrist errors E (M, K): per frame, among
-    the candidates within `tol` of its best, the path of least joint travel (|dq| / step_max, the
-    velocity limit times the frame time, squared, plus the penalty above 1) from q_before to
-    q_after (either may be None), plus `node_cost` (M, K) per candidate if given (the elbow's
-    error: the lower level still counts among wrist solutions). Returns indices (M,)."""
+           step_max: np.ndarray, tol: float, node_cost: np.ndarray | None = None,
+           feasible: np.ndarray | None = None) -> np.ndarray:
+    """Dynamic programming over candidates C (M, K, n) with wrist errors E (M, K): the path from
+    q_before to q_after (either may be None) of least joint travel (`travel_cost`) plus, per
+    frame, `MISS_WEIGHT` per `tol` by which a candidate misses the target by more than the frame's
+    best does (plus `tol`), plus `node_cost`
+    (M, K) per candidate if given (the elbow's error: the lower level still counts among wrist
+    solutions); `feasible` (M, K) bool, if given, restricts the choice to those candidates (each
+    frame needs one). Returns indices (M,)."""
     M, K, _ = C.shape
-    ok = E <= E.min(axis=1, keepdims=True) + tol
+    ok = np.ones((M, K), dtype=bool) if feasible is None else feasible
+    E = np.where(ok, E, np.inf)
+    miss = MISS_WEIGHT * np.maximum(E - E.min(axis=1, keepdims=True) - tol, 0.0) / tol
+    miss = np.where(ok, miss, 0.0)
     big = 1e12
 
     def cost(a: np.ndarray, b: np.ndarray) -> np.ndarray:  # (..., n) x (..., n) -> (...)
-        r = np.abs(a - b) / step_max
-        return np.sum(r**2, axis=-1) + VELOCITY_PENALTY * np.sum(np.maximum(r - 1.0, 0.0), axis=-1)
+        return travel_cost(np.abs(a - b) / step_max)
 
-    nc = np.zeros((M, K)) if node_cost is None else node_cost
+    nc = miss + (0.0 if node_cost is None else node_cost)
     J = np.where(ok[0], nc[0] + (0.0 if q_before is None else cost(C[0], q_before)), big)
     back = np.zeros((M, K), dtype=int)
     for m in range(1, M):
@@ -140,11 +166,52 @@ def sweeps(stepper, T: np.ndarray, C: np.ndarray, E: np.ndarray, q_before: np.nd
     return np.concatenate([C, out], axis=1), np.concatenate([E, e], axis=1)
 
 
+def spread_jumps(Q: np.ndarray, step_max: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Steps of Q (N, n) beyond the velocity limits (|dq| > step_max, rad per frame) replaced by a
+    linear joint-space ramp over as many frames around the step as keep every step within the
+    limits (the window grows on alternate sides; clipped at the clip's ends). Returns the new
+    solution and the (N,) mask of frames on a ramp."""
+    Q = Q.copy()
+    N = len(Q)
+    ramped = np.zeros(N, dtype=bool)
+
+    def over(a: int, b: int) -> bool:  # does a ramp from Q[a] to Q[b] (b - a steps) exceed the limits?
+        return bool(np.any(np.abs(Q[b] - Q[a]) > (b - a) * step_max * (1 + 1e-9)))
+
+    k = 1
+    while k < N:
+        if not over(k - 1, k):
+            k += 1
+            continue
+        a, b, left = k - 1, k, True
+        while over(a, b) and (a > 0 or b < N - 1):
+            if (left and a > 0) or b == N - 1:
+                a -= 1
+            else:
+                b += 1
+            left = not left
+        w = np.linspace(0.0, 1.0, b - a + 1)[1:-1, None]
+        Q[a + 1:b] = (1 - w) * Q[a] + w * Q[b]
+        ramped[a + 1:b] = True
+        k = b + 1
+    return Q, ramped
+
+
+def feasible_mask(clr: np.ndarray) -> np.ndarray:
+    """(M, K) clearances (m) -> the candidates that count: clear within CLEARANCE_TOL, or, in a frame
+    with none, its clearest."""
+    ok = clr >= -CLEARANCE_TOL
+    return ok | (~ok.any(axis=1, keepdims=True) & (clr >= clr.max(axis=1, keepdims=True)))
+
+
 def repair(stepper, T: np.ndarray, Q: np.ndarray, q_start: np.ndarray, frame_time: float, tol: float,
-           starts: int = STARTS, rounds: int = ROUNDS, seed: int = 0, sweep_seeds: int = SWEEP_SEEDS) -> GlobalRepair:
+           starts: int = STARTS, rounds: int = ROUNDS, seed: int = 0, sweep_seeds: int = SWEEP_SEEDS,
+           clearance=None) -> GlobalRepair:
     """Steps 1-5 of the module docstring on a tracked clip: targets T (N, 30), solution Q (N, n)
     from q_start. Up to `rounds` passes (re-tracking can lag somewhere new). `repaired` marks every
-    frame solved globally (its tracked configuration kept where no candidate did better)."""
+    frame solved globally (its tracked configuration kept where no candidate did better).
+    `clearance(Q (M, n)) -> (M,)` m (`robot.collision.clearance_function`): with it, only
+    collision-free candidates are chosen."""
     r = stepper.robot
     lo, hi = r.limits.lower, r.limits.upper
     step_max = r.limits.velocity * frame_time
@@ -153,6 +220,7 @@ def repair(stepper, T: np.ndarray, Q: np.ndarray, q_start: np.ndarray, frame_tim
     Q = Q.copy()
     repaired = np.zeros(N, dtype=bool)
     unreachable = np.zeros(N, dtype=bool)
+    blocked = np.zeros(N, dtype=bool)
     done = 0
     for done in range(1, rounds + 1):  # noqa: B007 (reported)
         err = wrist_errors(stepper, Q, T)
@@ -179,9 +247,12 @@ def repair(stepper, T: np.ndarray, Q: np.ndarray, q_start: np.ndarray, frame_tim
             Cs, Es = np.concatenate([Q[a:b, None], Cs], axis=1), np.concatenate([err[a:b, None], Es], axis=1)
             Ks = Cs.shape[1]
             el = elbow_errors(stepper, Cs.reshape(-1, n), np.repeat(T[a:b], Ks, axis=0)).reshape(b - a, Ks)
-            pick = branch(Cs, Es, q_before, q_after, step_max, tol, (el / ELBOW_SCALE) ** 2)
+            feas = None if clearance is None else feasible_mask(clearance(Cs.reshape(-1, n)).reshape(b - a, Ks))
+            pick = branch(Cs, Es, q_before, q_after, step_max, tol, (el / ELBOW_SCALE) ** 2, feas)
             Q[a:b] = Cs[np.arange(b - a), pick]
             unreachable[a:b] = Es[np.arange(b - a), pick] > tol
+            if feas is not None:
+                blocked[a:b] = unreachable[a:b] & (np.where(feas, np.inf, Es).min(axis=1) <= tol)
             repaired[a:b] = True
             # track again from the branch's end up to the next lagging stretch (or the clip's end); not
             # in the last round, whose re-tracking could lag where no round is left to repair it
@@ -194,21 +265,25 @@ def repair(stepper, T: np.ndarray, Q: np.ndarray, q_start: np.ndarray, frame_tim
                 if lags_new <= lags_old and \
                         elbow_errors(stepper, Qn, T[b:c]).mean() <= elbow_errors(stepper, Q[b:c], T[b:c]).mean():
                     Q[b:c] = Qn
-    return GlobalRepair(np.clip(Q, lo, hi), repaired, unreachable, done)
+    Q, ramped = spread_jumps(np.clip(Q, lo, hi), step_max)
+    if ramped.any():  # ramp frames miss their targets
+        repaired |= ramped
+        unreachable |= ramped & (wrist_errors(stepper, Q, T) > tol)
+    return GlobalRepair(Q, repaired, unreachable, done, blocked & unreachable)
 
 
 def reachability(st, tr: Tracked, frame_time: float, tol: float,
-                 elbow_for=None) -> tuple[Tracked, np.ndarray, np.ndarray]:
+                 elbow_for=None, clearance=None) -> tuple[Tracked, GlobalRepair]:
     """The reachability pass of a compile: `repair` where a wrist lags by more than `tol` (m); where
     even that cannot reach the wrist targets, no configuration inside the limits we found does, and
     those targets are replaced by the nearest pose reached (clamped), and, given `elbow_for(side,
     elbow (M, 3), wrist (M, 3)) -> elbow (M, 3)` (retargeting's swivel projection), their elbow
-    targets are put where the robot's elbow can be with the wrist there. Returns the clip, the (N,)
-    mask of frames found unreachable and the (N,) mask of frames solved globally."""
+    targets are put where the robot's elbow can be with the wrist there. `clearance`: see `repair`.
+    Returns the clip and the repair (its masks: unreachable, solved globally, blocked by collision)."""
     targets, sol = tr.targets, tr.solution
-    rep = repair(st, targets.packed(), sol.q, sol.q_start, frame_time, tol)
+    rep = repair(st, targets.packed(), sol.q, sol.q_start, frame_time, tol, clearance=clearance)
     if not rep.repaired.any():
-        return tr, rep.unreachable, rep.repaired
+        return tr, rep
     ach = achieved_poses(st, rep.q)
     if rep.unreachable.any():
         idx = np.flatnonzero(rep.unreachable)
@@ -219,4 +294,4 @@ def reachability(st, tr: Tracked, frame_time: float, tol: float,
                 ep[s][idx] = elbow_for(s, ep[s][idx], targets.wrist_pos[s][idx])
             targets = replace(targets, elbow_pos=ep)
     sol = IKSolution(rep.q, sol.q_start, sol.start_error, sol.failed & ~rep.repaired, sol.slack)
-    return Tracked(targets, sol, ach, tracking_errors(ach, targets)), rep.unreachable, rep.repaired
+    return Tracked(targets, sol, ach, tracking_errors(ach, targets)), rep
