@@ -90,6 +90,7 @@ class Onboarding:
     levels: list[list[str]] | None = None  # [solver] levels, None: the paper's default
     levels_reason: str = ""
     notes: list[str] = field(default_factory=list)
+    collision: object = None  # robot.collision_pairs.PairChoice (MJCF), None: no self-collision pairs
 
 
 # ---------------------------------------------------------------------------------- model facts
@@ -400,7 +401,41 @@ def render_toml(ob: Onboarding, folder: Path) -> str:
     for j, lim in ob.limits.items():
         L += ["", f"[limits.{json.dumps(j)}]   # {ob.limit_sources[j]}"]
         L += [f"{k} = {_fmt(v)}" + ("   # N m (or N)" if k == "effort" else "") for k, v in lim.items()]
+    if ob.collision is not None:
+        pc = ob.collision
+        L += ["", "[collision]   # the model's capsules and spheres below the elbows against the fixed ones and "
+              "each other (docs/robots.md)", "enabled = true",
+              "pairs = [" + ", ".join(f"[{json.dumps(a)}, {json.dumps(b)}]" for a, b in pc.pairs) + "]"]
+        for g in pc.geoms:
+            L += ["", "[[collision.geoms]]", f"name = {json.dumps(g.name)}", f"body = {json.dumps(g.body)}"]
+            if np.allclose(g.a, g.b):
+                L.append("centre = [" + ", ".join(map(_fmt, g.a)) + "]")
+            else:
+                L += ["from = [" + ", ".join(map(_fmt, g.a)) + "]", "to = [" + ", ".join(map(_fmt, g.b)) + "]"]
+            L.append(f"radius = {_fmt(g.radius)}")
     return "\n".join(L) + "\n"
+
+
+def choose_collision(ob: Onboarding) -> None:
+    """`ob.collision`: self-collision pairs from the model's capsules and spheres
+    (`robot.collision_pairs`), or a note saying why there are none."""
+    if ob.model_file.suffix.lower() != ".xml":
+        ob.notes.append("self-collision avoidance needs MJCF capsules or spheres: none written for a URDF "
+                        "(convert the model to MJCF, or add [[collision.geoms]] and [collision] pairs)")
+        return
+    from motionc.robot.collision_pairs import choose_pairs
+
+    q = {**{j: v[0] for j, v in ob.locked.items() if len(v) == 1}, **ob.calibration}
+    pc = choose_pairs(ob.model_file, {s: (a.joints, a.elbow_index) for s, a in ob.arms.items()}, q)
+    bare = [s for s, k in pc.arm_geoms.items() if not k]
+    if bare:
+        ob.notes.append(f"no capsule or sphere geom below the elbow of the {' and '.join(bare)} arm: self-collision "
+                        "avoidance off; add [[collision.geoms]] and [collision] pairs (docs/collision.md)")
+        return
+    if pc.left_out:
+        ob.notes.append(f"{pc.left_out} collision pair(s) left out: closer than 2 cm with the arms hanging")
+    if pc.pairs:
+        ob.collision = pc
 
 
 def init_robot(model_file: str | Path, folder: str | Path, force: bool = False) -> Onboarding:
@@ -420,6 +455,7 @@ def init_robot(model_file: str | Path, folder: str | Path, force: bool = False) 
         draft = Path(tmp) / "robot.toml"
         draft.write_text(render_toml(ob, Path(tmp)))
         calibrate(ob, load_robot(draft))
+    choose_collision(ob)
     text = render_toml(ob, folder)
     with atomic_file(out, force=force, inputs=[model_file], what="robot config") as tmp:
         Path(tmp).write_text(text)
@@ -440,6 +476,9 @@ def describe(ob: Onboarding) -> list[str]:
     lines.append("limits       position from the model; " + "; ".join(srcs))
     lines.append("levels       " + (" > ".join("[" + ", ".join(lv) + "]" for lv in ob.levels) +
                                     f" ({ob.levels_reason})" if ob.levels else "the paper's [wrist pose] > [elbow]"))
+    pc = ob.collision
+    lines.append("collision    " + (f"avoidance on: {len(pc.pairs)} pairs of {len(pc.geoms)} capsules/spheres "
+                                    "from the model" if pc is not None else "avoidance off (see the notes)"))
     lines.append("calibration  " + ", ".join(f"{j}={v:+.3f}" for j, v in ob.calibration.items() if abs(v) > 1e-6))
     lines.append("             residual from hanging straight: " +
                  ", ".join(f"{s} {r:.3f} rad" for s, r in ob.calibration_residual.items()))
