@@ -356,14 +356,21 @@ def h1_default(shared, tmp_path_factory):
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(strict=True, reason="issue 13 acceptance NOT met: H1-2's default compile of cmu_mb_01_01 "
-                   "puts the right forearm into the pelvis/torso capsules (12 mm); with --avoid-collisions the "
-                   "arms stay clear but the wrist error's 99th percentile is 64 mm")
 def test_h1_2_default_compile_passes(h1_default):
+    """Issue 13 on H1-2: the default compile of cmu_mb_01_01 (avoidance on, wrist position first)
+    passes validation, collision-free, with the wrists on their tracked targets and few frames far
+    from the mapped ones (issue 18's figures)."""
+    from motionc.export.trajectory import read_trajectory
     from motionc.validate import validate
 
     s = validate(h1_default, None, video=False)
     assert s["passed"], [c for c in s["checks"] if not c["passed"]]
+    assert _checks(s)["self_collision"]["passed"]
+    tr = read_trajectory(h1_default)
+    w = np.concatenate([tr[f"ik/errors/{k}_wrist_pos"] for k in ("left", "right")])
+    assert np.percentile(w, 99) < 5e-3 and w.max() < 20e-3
+    far = np.maximum(tr["ik/errors/left_wrist_pos_mapped"], tr["ik/errors/right_wrist_pos_mapped"]) > 0.05
+    assert far.mean() <= 0.10
 
 
 @pytest.mark.slow
