@@ -191,3 +191,47 @@ def test_scene_obstacles_bite_both_ways(ruina, tmp_path):
     assert s["scene"] == str(SCENE) and s["passed"], s["checks"]
     w = np.concatenate([c.errors[f"{x}_wrist_pos"] for x in ("left", "right")])
     assert w.max() < 1e-3 and c.summary["elbow_pos_err_max"] > 0.03  # the elbow went round the lamp
+
+
+def test_clearance_function_matches_mujoco(ruina):
+    """`clearance_function` (what the global IK checks candidates with) against MuJoCo's own geom
+    distances minus each pair's d_safe, over random configurations (more than one chunk)."""
+    import mujoco
+
+    from motionc.robot.collision import CLEARANCE_CHUNK, clearance_function, load_collision
+
+    cc = load_collision(ruina)
+    clear = clearance_function(ruina, cc)
+    m = mujoco.MjModel.from_xml_path(str(ruina.model_file))
+    d = mujoco.MjData(m)
+    adr = [m.jnt_qposadr[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, n)] for n in ruina.joint_names]
+    rng = np.random.default_rng(2)
+    Q = rng.uniform(ruina.limits.lower, ruina.limits.upper, (CLEARANCE_CHUNK + 7, ruina.nq))
+    ours = clear(Q)
+    assert ours.shape == (len(Q),)
+    for k in rng.choice(len(Q), 25, replace=False):
+        d.qpos[:] = 0
+        d.qpos[adr] = Q[k]
+        mujoco.mj_forward(m, d)
+        ref = min(mujoco.mj_geomDistance(m, d, *(mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, x.name)
+                                                  for x in (a, b)), 10.0, None) - ds for a, b, ds in cc.pairs)
+        assert abs(ours[k] - ref) < 1e-6, (k, ours[k], ref)
+
+
+def test_global_ik_with_avoidance_stays_clear_and_within_velocity(ruina):
+    """With avoidance on, the global pass runs (Ruina's default) and every frame of the IK solution
+    keeps each pair at d_safe (within the tolerance), every step within the velocity limits; the
+    frames it could not reach are clamped to the poses reached (their tracked error is ~0)."""
+    from motionc.robot.collision import clearance_function, load_collision
+    from motionc.solver.global_ik import CLEARANCE_TOL
+
+    c = compile_clip(ROOT / "mocap" / "cross_chest.bvh", ruina, SolverOptions.from_robot(ruina, collision=True))
+    Q = c.solution.q
+    assert c.summary["frames_solved_globally"] > 0  # the pass ran on this clip
+    clear = clearance_function(ruina, load_collision(ruina))(Q)
+    assert clear.min() >= -CLEARANCE_TOL - 1e-6, clear.min()
+    dt = float(np.diff(c.keypoints.time).mean())
+    assert np.all(np.abs(np.diff(Q, axis=0)) <= ruina.limits.velocity * dt * (1 + 1e-6))
+    w = np.max([c.errors[f"{s}_wrist_pos"] for s in ("left", "right")], axis=0)
+    assert w.max() < 2e-3
+    assert c.summary["frames_unreachable_collision"] <= c.summary["frames_unreachable"]

@@ -54,6 +54,37 @@ def _check_hanging(robot):
     assert poses["left"][0][1] > 0 > poses["right"][0][1]
 
 
+def _check_collision(robot, cfg):
+    """robot init's [collision]: on, pairs of written geoms, each pair an arm's distal geom against a
+    fixed geom or the other arm's, all clear of d_safe in the calibration pose; the HQP builds them."""
+    from motionc.robot.collision import clearance_function, load_collision
+
+    col = cfg["collision"]
+    assert col["enabled"] is True and col["pairs"]
+    bodies = {g["name"]: g["body"] for g in col["geoms"]}
+    assert {n for p in col["pairs"] for n in p} == set(bodies)
+    moved = {s: {robot.model.frames[robot.model.getFrameId(bodies[n])].name for n in bodies
+                 if any(robot.model.existJointName(j) and _moves(robot, j, bodies[n]) for j in robot.arms[s].joints)}
+             for s in robot.arms}
+    for a, b in col["pairs"]:
+        ba, bb = bodies[a], bodies[b]
+        assert ba in moved["left"] | moved["right"]  # the first of a pair is on an arm
+        assert not (ba in moved["left"] and bb in moved["left"]) and not (ba in moved["right"] and bb in moved["right"])
+    cc = load_collision(robot)
+    assert clearance_function(robot, cc)(robot.q_calibration[None])[0] > 0
+
+
+def _moves(robot, joint: str, body: str) -> bool:
+    """Does `joint` move the frame `body` (Pinocchio: the joint is on the frame's path to the root)?"""
+    m = robot.model
+    j, target = m.getJointId(joint), m.frames[m.getFrameId(body)].parentJoint
+    while target > 0:
+        if target == j:
+            return True
+        target = m.parents[target]
+    return False
+
+
 @pytest.mark.parametrize("rel", sorted(SHARED_MODELS))
 def test_init_shared_models(shared, tmp_path, rel):
     joints, elbow, wrist = SHARED_MODELS[rel]
@@ -80,6 +111,10 @@ def test_init_shared_models(shared, tmp_path, rel):
         assert cfg["locked"]["floating_base_joint"][2] == pytest.approx(1.03)
     else:  # RB-Y1: the actuators' forcerange
         assert cfg["limits"]["left_arm_0"]["effort"] == 70.0 and cfg["limits"]["left_arm_6"]["effort"] == 8.0
+    if "rby1" in rel:  # spheres on every link: pairs from them, avoidance on
+        _check_collision(r, cfg)
+    else:  # H1-2: no capsule or sphere on its arms (mesh-free MJCF), or a URDF: none, and said so
+        assert "collision" not in cfg and not r.config.collision.enabled
 
 
 def test_init_own_humanoid(tmp_path):
@@ -99,6 +134,8 @@ def test_init_own_humanoid(tmp_path):
     assert "effort" not in cfg["limits"]["LArm5"]
     assert "solver" not in cfg  # wrist ranges 4, 2 and 1.6 rad: the paper's priority order
     _check_hanging(r)  # at q = 0 the arms stick out sideways: the optimiser had to lower them
+    _check_collision(r, cfg)  # capsules and spheres on its links (its torso is a box: not paired)
+    assert any("LThigh" in g["body"] for g in cfg["collision"]["geoms"])  # a fixed geom: the legs are locked
 
 
 def test_cli_and_refusals(tmp_path):
