@@ -1,5 +1,5 @@
-"""Passes over a tracked clip: reachability (static IK of badly tracked frames, clamping what the robot
-cannot reach, re-tracking) and wrist first (look-ahead easing of elbow targets).
+"""Passes over a tracked clip: wrist first (look-ahead easing of elbow targets), and the helpers the
+reachability pass (`motionc.solver.global_ik`, with or without collision avoidance) shares.
 
 Each pass takes a `Tracked` (targets, joint solution, achieved poses, errors) and returns a new one
 plus a per-frame mask; steppers are passed in (`motionc.solver.backends`), so the passes never build
@@ -17,7 +17,7 @@ from motionc.metrics import achieved_poses, tracking_errors
 from motionc.retarget import RobotTargets, ease_elbow_targets
 from motionc.robot import SIDES
 from motionc.solver.backends import InterpretedStepper
-from motionc.solver.tracking import IKSolution, solve_clip, static_ik
+from motionc.solver.tracking import IKSolution, solve_clip
 
 
 @dataclass(frozen=True)
@@ -90,35 +90,6 @@ def frames(t: RobotTargets, sl: slice) -> RobotTargets:
         return None if d is None else {s: v[sl] for s, v in d.items()}
     return RobotTargets(cut(t.wrist_pos), cut(t.wrist_rot), cut(t.elbow_pos), t.clamped[sl], t.rate_limited[sl],
                         t.bend_limited[sl], cut(t.elbow_tracked), cut(t.wrist_pos_mapped), cut(t.elbow_pos_mapped))
-
-
-def reachability(st: InterpretedStepper, tr: Tracked, frame_time: float, tol: float,
-                 iterations: int = 15) -> tuple[Tracked, np.ndarray]:
-    """Frames tracked worse than `tol` (m, wrist position) get a static IK (no velocity limits) from
-    where the tracker was; if even that cannot reach the wrist targets, the robot cannot, and those
-    targets are replaced by the nearest pose it reaches (clamped), and the clip is tracked again.
-    Returns the (re)tracked clip and the (N,) mask of frames found unreachable."""
-    targets, sol, err = tr.targets, tr.solution, tr.errors
-    unreachable_mask = np.zeros(len(sol.q), dtype=bool)
-    bad = np.flatnonzero(np.max([err[f"{s}_wrist_pos"] for s in SIDES], axis=0) > tol)
-    if not bad.size:
-        return tr, unreachable_mask
-    # from the tracked configuration, near the solution: 15 iterations converge (shared clips: the
-    # same frames and poses as 40 iterations)
-    T = targets.packed()
-    Qs = static_ik(st, T[bad], sol.q[bad], iterations=iterations)
-    ach_s = achieved_poses(st, Qs)
-    sub = replace(targets, wrist_pos={s: targets.wrist_pos[s][bad] for s in SIDES},
-                  wrist_rot={s: targets.wrist_rot[s][bad] for s in SIDES},
-                  elbow_pos={s: targets.elbow_pos[s][bad] for s in SIDES})
-    err_s = tracking_errors(ach_s, sub)
-    unreachable = np.max([err_s[f"{s}_wrist_pos"] for s in SIDES], axis=0) > tol
-    if not np.any(unreachable):
-        return tr, unreachable_mask
-    idx = bad[unreachable]
-    unreachable_mask[idx] = True
-    reached = {k: v[unreachable] for k, v in ach_s.items()}
-    return track(st, clamp_to_reached(targets, idx, reached), frame_time), unreachable_mask
 
 
 def clamp_to_reached(targets: RobotTargets, idx: np.ndarray, reached: dict) -> RobotTargets:
