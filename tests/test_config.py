@@ -226,6 +226,8 @@ def test_every_mistake_class_bites_only_by_its_edit(tmp_path):
 
 
 def test_valid_configs_parse_with_defaults_from_the_schema(shared):
+    from dataclasses import replace
+
     from motionc.robot import load_robot
     from motionc.robot.config import SolverConfig
     from motionc.solver.options import SolverOptions
@@ -235,7 +237,10 @@ def test_valid_configs_parse_with_defaults_from_the_schema(shared):
     assert len(ruina.config.collision.pairs) == 30 and ruina.config.validation.environment_bodies == ("world", "base")
     for variant in ("mjcf", "urdf"):
         h1 = load_robot(ROOT / "tests" / "robots" / f"unitree_h1_2_{variant}.toml")
-        assert h1.config.solver == SolverConfig() and h1.nq == 14
+        # the MJCF config puts the wrist position first (as `robot init` does for its short wrist pitch)
+        levels = (("wrist_position",), ("wrist_orientation",), ("elbow_position",)) if variant == "mjcf" else \
+            SolverConfig().levels
+        assert h1.config.solver == replace(SolverConfig(), levels=levels) and h1.nq == 14
     # one default for collision avoidance: off in the schema and SolverOptions(); a robot's config turns it
     # on (Ruina does, issue 13), the option overrides
     assert SolverOptions().collision is False and SolverOptions.from_robot(ruina).collision is True

@@ -43,7 +43,7 @@ def parse_levels(value) -> tuple[tuple[str, ...], ...]:
         if isinstance(lv, str) or not isinstance(lv, (list, tuple)) or not lv:
             raise ValueError(f"level {i + 1} must be a non-empty list of task names, got {lv!r}")
         for t in lv:
-            if t not in TASKS:
+            if not isinstance(t, str) or t not in TASKS:  # (a table or list here is no task name either)
                 raise ValueError(f"unknown task {t!r} in level {i + 1} (tasks: {', '.join(TASKS)})")
             if t in seen:
                 raise ValueError(f"task {t!r} is in more than one level")
