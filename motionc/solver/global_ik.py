@@ -3,7 +3,8 @@
 The velocity-level HQP follows one branch of the arm's IK solutions and can run into a joint limit
 where another branch would reach the target. Offline we can afford more (METHOD.md's tracker sees
 one frame; this pass sees the clip):
-1. lagging frames: a wrist farther than `tol` from its target after tracking;
+1. lagging frames: a wrist farther than `tol` from its target after tracking (with avoidance, also
+   frames closer than a pair's d_safe: the tracker's collision slack of last resort);
 2. candidates: the tracked configuration itself, and a multi-start static IK (no velocity limits,
    position limits hard) from the tracked configuration, its neighbours' configurations, the
    calibration pose and seeded random configurations inside the limits (`starts`);
@@ -21,7 +22,8 @@ one frame; this pass sees the clip):
    no more than the previous solution there and tracks the elbows no worse.
 With collision avoidance (`clearance`: the same capsules and minimum distances the HQP's rows keep),
 a candidate closer than a pair's d_safe (by more than `CLEARANCE_TOL`) is no candidate: the branch
-runs through collision-free configurations only (a frame with none keeps its clearest one).
+runs through collision-free configurations only (a frame with none keeps its clearest one), and
+re-tracking is kept only where it touches the robot itself in no more frames than before.
 Frames whose best candidate still misses the target are ones no configuration inside the limits we
 found reaches: `unreachable` (compile_clip clamps those targets to the pose reached: the nearest
 collision-free pose found); of those, `blocked` ones have a candidate that reaches the target but
@@ -225,6 +227,8 @@ def repair(stepper, T: np.ndarray, Q: np.ndarray, q_start: np.ndarray, frame_tim
     for done in range(1, rounds + 1):  # noqa: B007 (reported)
         err = wrist_errors(stepper, Q, T)
         lag = (err > tol) & ~unreachable  # newly lagging frames only: re-tracking can lag somewhere new
+        if clearance is not None:  # and frames where the tracker needed its collision slack (touching)
+            lag |= clearance(Q) < -CLEARANCE_TOL
         if not lag.any():
             done -= 1
             break
@@ -262,7 +266,9 @@ def repair(stepper, T: np.ndarray, Q: np.ndarray, q_start: np.ndarray, frame_tim
                 Qn = stepper.run(Q[b - 1], T[b:c], frame_time)
                 lags_new = np.sum(wrist_errors(stepper, Qn, T[b:c]) > tol)
                 lags_old = np.sum(wrist_errors(stepper, Q[b:c], T[b:c]) > tol)
-                if lags_new <= lags_old and \
+                clear = clearance is None or \
+                    np.sum(clearance(Qn) < -CLEARANCE_TOL) <= np.sum(clearance(Q[b:c]) < -CLEARANCE_TOL)
+                if lags_new <= lags_old and clear and \
                         elbow_errors(stepper, Qn, T[b:c]).mean() <= elbow_errors(stepper, Q[b:c], T[b:c]).mean():
                     Q[b:c] = Qn
     Q, ramped = spread_jumps(np.clip(Q, lo, hi), step_max)
