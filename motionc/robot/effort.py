@@ -106,11 +106,20 @@ def robot_dynamics(robot) -> Dynamics:
     data = model.createData()
     damping = np.asarray(model.damping, dtype=float).copy()
 
+    # batches go to Pinocchio's own loop (one thread: the corpus runs one process per core); the
+    # same RNEA, bit for bit, without a Python call per sample
+    pool = pin.ModelPool(model, 1) if hasattr(pin, "rneaInParallel") else None
+
     def inverse(Q, Qd, Qdd):
         Q, Qd, Qdd = (np.atleast_2d(np.asarray(x, dtype=float)) for x in (Q, Qd, Qdd))
-        out = np.empty_like(Q)
-        for i in range(len(Q)):
-            out[i] = pin.rnea(model, data, Q[i], Qd[i], Qdd[i])
+        if pool is not None and len(Q) > 1:
+            tau = np.empty((model.nv, len(Q)), order="F")
+            pin.rneaInParallel(1, pool, *(np.asfortranarray(x.T) for x in (Q, Qd, Qdd)), tau)
+            out = tau.T
+        else:
+            out = np.empty_like(Q)
+            for i in range(len(Q)):
+                out[i] = pin.rnea(model, data, Q[i], Qd[i], Qdd[i])
         return out + damping * Qd
 
     return Dynamics(effort_limits(robot.model_file, robot.joint_names, robot.config), inverse)
