@@ -18,7 +18,7 @@ import numpy as np
 
 from motionc import __version__, bounds
 from motionc.errors import MotioncError
-from motionc.export.trajectory import FORMAT, FORMAT_VERSION, Trajectory
+from motionc.export.trajectory import FORMAT, FORMAT_VERSION, Column, Stream, Trajectory
 from motionc.metrics import mapped_errors, summarise, summarise_mapped
 from motionc.retarget import RobotTargets, retarget, robot_workspace, swivel_project
 from motionc.robot import Robot
@@ -247,7 +247,7 @@ class Compiler:
             sm = smooth(kp.time, sol.q, robot.limits, dynamics=self.dynamics, **opts_s)
             timings["smooth_s"] = time.perf_counter() - t_s
             timings["total_s"] += timings["smooth_s"]
-            pv, pa, pj = peak_ratios(sm.q, 1.0 / sm.rate, robot.limits)
+            pv, pa, pj = peak_ratios(sm.samples.q, 1.0 / sm.rate, robot.limits)
             summ.update({
                 "control_rate": sm.rate, "limits_policy": sm.policy, "duration_s": float(sm.time[-1]),
                 "time_added_s": sm.time_added, "max_deviation_rad": sm.max_deviation,
@@ -281,8 +281,7 @@ def to_trajectory(c: Compiled) -> Trajectory:
     t_ik = c.keypoints.time
     d: dict[str, np.ndarray] = {
         "joint_names": np.array(r.joint_names, dtype=object),
-        "time": t_ik if c.smoothed is None else c.smoothed.time,
-        "q": c.solution.q if c.smoothed is None else c.smoothed.q,
+        "time": t_ik, "q": c.solution.q,
         "ik/time": t_ik, "ik/q": c.solution.q, "ik/frames": c.keypoints.frames.astype(np.int64),
         "ik/status": c.status if c.status is not None else np.zeros(len(t_ik), dtype=np.uint8),
         "ik/q_start": c.solution.q_start,
@@ -308,9 +307,15 @@ def to_trajectory(c: Compiled) -> Trajectory:
                     d[f"ik/errors/{k}_mapped"] = v
     if c.smoothed is not None:
         sm = c.smoothed
-        d["qd"], d["qdd"] = sm.qd, sm.qdd
-        # feed-forward joint forces (N m): inverse dynamics of (q, qd, qdd), base and locked joints held
-        d["tau"] = sm.tau if sm.tau is not None else robot_dynamics(r).inverse(sm.q, sm.qd, sm.qdd)
+        # the control-rate samples are computed and written chunk by chunk (a `Stream`), never held whole;
+        # /tau: feed-forward joint forces (N m), inverse dynamics of (q, qd, qdd), base and locked joints held
+        dyn = sm.dynamics or robot_dynamics(r)
+        n = len(r.joint_names)
+        st = Stream(len(sm.time), {"time": ((), float), "q": ((n,), float), "qd": ((n,), float),
+                                   "qdd": ((n,), float), "tau": ((n,), float)},
+                    lambda a, b: sm.rows(a, b, dyn))
+        for k in ("time", "q", "qd", "qdd", "tau"):
+            d[k] = Column(st, k)
         d["ik/time_in_output"] = c.smoothed.knot_time
     d["targets/clamped"] = c.targets.clamped
     d["targets/rate_limited"] = c.targets.rate_limited

@@ -16,6 +16,12 @@
   `deferred_signals()` holds them while such a library runs (h5py building the file image).
   Exit codes (cliexit.py): 130 after SIGINT, 143 after SIGTERM, 129 after SIGHUP (handled as SIGTERM).
 
+- `ReservedFile`: a file object whose disk space is reserved up front, for libraries that crash on a
+  failed write (HDF5): the trajectory writer streams into it.
+
+Over 400 lines: the checks, the commits and the cleanup share the temporary-name and signal state;
+split, each part would need the others' internals.
+
 Test-only hook: `MOTIONC_TEST_PAUSE_IN_WRITE=SECONDS` makes `pause_point("write", tmp)` print one line
 `motionc: test pause in write: TMP` to stderr and sleep (the trajectory writer calls it with the HDF5
 file half written), so a test can send a real signal to a process that is inside the write.
@@ -23,6 +29,8 @@ file half written), so a test can send a real signal to a process that is inside
 
 from __future__ import annotations
 
+import errno
+import io
 import os
 import re
 import secrets
@@ -306,6 +314,80 @@ def _oserror(exc: OSError) -> str:
     if exc.strerror:
         return exc.strerror
     return (str(exc).splitlines() or [type(exc).__name__])[0][:200]
+
+
+class ReservedFile(io.RawIOBase):
+    """A writable, seekable file object over `fd` whose disk space is reserved up front
+    (`posix_fallocate` of `reserve` bytes): a full disk or a file size limit is an OSError here,
+    before anything is written, not a failed write inside a library that crashes on one (HDF5
+    segfaults when its writes fail). Should a write still fail (past the reservation), the error is
+    recorded and the write reported done: `check()` raises it from Python code and the caller
+    discards the file. The logical length is what was written; `finish()` truncates to it."""
+
+    def __init__(self, fd: int, reserve: int):
+        super().__init__()
+        self.fd, self.pos, self.size, self.error = fd, 0, 0, None
+        try:
+            if reserve > 0:
+                os.posix_fallocate(fd, 0, int(reserve))
+        except AttributeError:  # no posix_fallocate (macOS): no reservation, failures still recorded
+            pass
+        except OSError as exc:
+            if exc.errno not in (errno.EOPNOTSUPP, errno.EINVAL, errno.ENOSYS):
+                raise
+
+    def readable(self) -> bool:
+        return True
+
+    def writable(self) -> bool:
+        return True
+
+    def seekable(self) -> bool:
+        return True
+
+    def seek(self, offset: int, whence: int = 0) -> int:
+        self.pos = offset if whence == 0 else self.pos + offset if whence == 1 else self.size + offset
+        return self.pos
+
+    def tell(self) -> int:
+        return self.pos
+
+    def readinto(self, b) -> int:
+        n = max(0, min(len(b), self.size - self.pos))
+        data = os.pread(self.fd, n, self.pos) if n else b""
+        b[:len(data)] = data
+        self.pos += len(data)
+        return len(data)
+
+    def write(self, b) -> int:
+        n = len(memoryview(b))
+        if self.error is None:
+            try:
+                done = 0
+                while done < n:
+                    done += os.pwrite(self.fd, memoryview(b)[done:], self.pos + done)
+            except OSError as exc:
+                self.error = exc
+        self.pos += n
+        self.size = max(self.size, self.pos)
+        return n
+
+    def truncate(self, size: int | None = None) -> int:
+        self.size = self.pos if size is None else int(size)
+        return self.size
+
+    def flush(self) -> None:
+        pass
+
+    def check(self) -> None:
+        """Raise the first failed write's OSError, if any."""
+        if self.error is not None:
+            raise self.error
+
+    def finish(self) -> None:
+        """Raise a failed write's error, else cut the file to the length written."""
+        self.check()
+        os.ftruncate(self.fd, self.size)
 
 
 def write_bytes(path: str | Path, data: bytes, force: bool = False, inputs: Iterable = (),

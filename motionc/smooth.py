@@ -26,6 +26,11 @@ samples); Ruckig's targets let each joint brake before its limits and plans whos
 are re-planned. With `dynamics`, time-scale also slows down for the joint forces, and the output is
 verified sample by sample (docs/smoothing.md).
 
+The output is never held whole: `Samples` is the reference with the samples Ruckig planned as
+overrides, and every pass over the samples (verification, forces, the file's `/q /qd /qdd /tau`) reads
+it in blocks of CHUNK rows (`Smoothed.rows`), so memory does not grow with the clip beyond per-frame
+arrays and a few bytes per sample.
+
 Over 400 lines: the reference, the follower and the verification rounds share the segment and knot
 bookkeeping (segment of each sample, knot states, forced segments, slow-down factors); split apart,
 each would re-derive it.
@@ -34,6 +39,7 @@ each would re-derive it.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
@@ -83,6 +89,79 @@ class Quintic:
 
 
 CHUNK = 1 << 15  # samples (or segments) per chunk in the vectorised evaluations
+
+class Samples:
+    """The smoothed output without holding it: sample i (time i dt, s) is the reference `Q` there,
+    except the samples Ruckig planned (`idx` sorted, `over` (k, 3, n): q, qd, qdd) and the ones
+    after the reference's end (`extra` (E, 3, n), coming to rest). `rows(a, b)` computes rows a..b-1,
+    so a long trajectory is evaluated, checked and written chunk by chunk (memory O(chunk))."""
+
+    def __init__(self, Q: Quintic, dt: float, M: int, idx: np.ndarray, over: np.ndarray, extra: np.ndarray):
+        self.Q, self.dt, self.M, self.idx, self.over, self.extra = Q, dt, int(M), idx, over, extra
+        self.n = Q.c.shape[2]
+
+    def __len__(self) -> int:
+        return self.M + len(self.extra)
+
+    def rows(self, a: int, b: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """q (rad), qd (rad/s), qdd (rad/s^2) of samples a..b-1, each (b - a, n)."""
+        a, b = max(0, a), min(len(self), b)
+        if b <= self.M:  # on the reference's timeline: evaluated in place, overrides by slice
+            out = self.Q.evaluate_orders(np.arange(a, max(a, b)) * self.dt, (0, 1, 2))
+            lo, hi = np.searchsorted(self.idx, (a, b))
+            for k in range(3):
+                out[k][self.idx[lo:hi] - a] = self.over[lo:hi, k]
+            return out[0], out[1], out[2]
+        return self.at(np.arange(a, max(a, b)))
+
+    def at(self, i: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """q, qd, qdd of the samples `i` (ascending indices), each (len(i), n)."""
+        i = np.asarray(i, dtype=np.int64)
+        out = [np.empty((len(i), self.n)) for _ in range(3)]
+        ref = i < self.M
+        if ref.any():
+            r = i[ref]
+            for o, x in zip(out, self.Q.evaluate_orders(r * self.dt, (0, 1, 2)), strict=True):
+                o[ref] = x
+            pos = np.minimum(np.searchsorted(self.idx, r), max(len(self.idx) - 1, 0))
+            hit = (self.idx[pos] == r) if len(self.idx) else np.zeros(len(r), bool)
+            rows = np.flatnonzero(ref)[hit]
+            for k in range(3):
+                out[k][rows] = self.over[pos[hit], k]
+        if not ref.all():
+            e = self.extra[i[~ref] - self.M]
+            for k in range(3):
+                out[k][~ref] = e[:, k]
+        return out[0], out[1], out[2]
+
+    @property
+    def q(self) -> _Rows:
+        """The positions as a sliceable, row-computing view (`peak_ratios` reads it in chunks)."""
+        return _Rows(self)
+
+    def blocks(self, chunk: int | None = None, overlap: int = 0):
+        """(a, b, (q, qd, qdd) of rows a .. b + overlap - 1) over the whole output, `chunk` (default
+        CHUNK) rows at a time."""
+        L, chunk = len(self), chunk or CHUNK
+        for a in range(0, L, chunk):
+            b = min(L, a + chunk)
+            yield a, b, self.rows(a, b + overlap)
+
+
+class _Rows:
+    """Rows of `Samples.q` on demand: `len`, and slices with step 1."""
+
+    def __init__(self, s: Samples):
+        self.s = s
+
+    def __len__(self) -> int:
+        return len(self.s)
+
+    def __getitem__(self, k: slice) -> np.ndarray:
+        a, b, _ = k.indices(len(self.s))
+        return self.s.rows(a, b)[0]
+
+
 _QUINTIC = None
 
 
@@ -167,13 +246,16 @@ def knot_derivatives(t: np.ndarray, q: np.ndarray, rest_ends: bool) -> tuple[np.
 
 def quintic(t: np.ndarray, q: np.ndarray, v: np.ndarray, a: np.ndarray) -> Quintic:
     """Quintic Hermite segments through (q, v, a) at the knots t."""
-    T = (t[1:] - t[:-1])[:, None]
-    p0, p1, v0, v1, a0, a1 = q[:-1], q[1:], v[:-1], v[1:], a[:-1], a[1:]
-    c = np.empty((len(T), 6, q.shape[1]))  # filled in place (no stacking copy)
-    c[:, 0], c[:, 1], c[:, 2] = p0, v0, a0 / 2
-    c[:, 3] = (20 * (p1 - p0) - (8 * v1 + 12 * v0) * T - (3 * a0 - a1) * T**2) / (2 * T**3)
-    c[:, 4] = (30 * (p0 - p1) + (14 * v1 + 16 * v0) * T + (3 * a0 - 2 * a1) * T**2) / (2 * T**4)
-    c[:, 5] = (12 * (p1 - p0) - 6 * (v1 + v0) * T - (a0 - a1) * T**2) / (2 * T**5)
+    K = len(t) - 1
+    c = np.empty((K, 6, q.shape[1]))  # filled in place (no stacking copy), segments in chunks: the
+    for i in range(0, K, CHUNK):  # expression temporaries are O(chunk), not O(K)
+        j = min(K, i + CHUNK)
+        T = (t[i + 1:j + 1] - t[i:j])[:, None]
+        p0, p1, v0, v1, a0, a1 = q[i:j], q[i + 1:j + 1], v[i:j], v[i + 1:j + 1], a[i:j], a[i + 1:j + 1]
+        c[i:j, 0], c[i:j, 1], c[i:j, 2] = p0, v0, a0 / 2
+        c[i:j, 3] = (20 * (p1 - p0) - (8 * v1 + 12 * v0) * T - (3 * a0 - a1) * T**2) / (2 * T**3)
+        c[i:j, 4] = (30 * (p0 - p1) + (14 * v1 + 16 * v0) * T + (3 * a0 - 2 * a1) * T**2) / (2 * T**4)
+        c[i:j, 5] = (12 * (p1 - p0) - 6 * (v1 + v0) * T - (a0 - a1) * T**2) / (2 * T**5)
     return Quintic(t=t, c=c)
 
 
@@ -211,19 +293,50 @@ def _segment_ratio(Q: Quintic, lim: JointLimits, samples: int = 12, jerk: bool =
 @dataclass(frozen=True)
 class Smoothed:
     time: np.ndarray  # (M,) s, at the control rate
-    q: np.ndarray  # (M, n) rad
-    qd: np.ndarray  # (M, n) rad/s
-    qdd: np.ndarray  # (M, n) rad/s^2
+    samples: Samples  # q, qd, qdd of every sample, computed on demand (`rows`)
     rate: float  # Hz
     policy: str
     knot_time: np.ndarray  # (N,) the (possibly retimed) time of each IK frame in the output, s
     time_added: float  # s, by time scaling (and coming to rest)
     max_deviation: float  # rad, largest |q - q_ik| at the IK frames (their times in the output)
     ruckig_fraction: float  # fraction of mocap intervals that Ruckig had to plan
-    tau: np.ndarray | None = None  # (M, n) N m, inverse dynamics of (q, qd, qdd), when dynamics were given
+    dynamics: Dynamics | None = None  # gives `tau`, when dynamics were given
     peak_torque_ratio: float = float("nan")  # largest |tau| / effort limit (nan: no dynamics or no limits)
     static_overload: int = 0  # samples where gravity alone exceeds an effort limit (timing cannot help)
     repairs: int = 0  # verification rounds that had to re-plan segments or slow them further
+
+    def rows(self, a: int, b: int, dynamics: Dynamics | None = None) -> dict[str, np.ndarray]:
+        """Samples a..b-1: time (s), q (rad), qd (rad/s), qdd (rad/s^2) and, with dynamics (these or
+        the ones smoothing used), tau (N m, inverse dynamics of (q, qd, qdd))."""
+        q, qd, qdd = self.samples.rows(a, b)
+        out = {"time": self.time[a:b], "q": q, "qd": qd, "qdd": qdd}
+        dyn = dynamics or self.dynamics
+        if dyn is not None:
+            out["tau"] = dyn.inverse(q, qd, qdd)
+        return out
+
+    # whole arrays, for short clips and tests (a long output is read with `rows`)
+    @cached_property
+    def q(self) -> np.ndarray:  # (M, n) rad
+        return self._whole(0)
+
+    @cached_property
+    def qd(self) -> np.ndarray:  # (M, n) rad/s
+        return self._whole(1)
+
+    @cached_property
+    def qdd(self) -> np.ndarray:  # (M, n) rad/s^2
+        return self._whole(2)
+
+    @cached_property
+    def tau(self) -> np.ndarray | None:  # (M, n) N m, inverse dynamics of (q, qd, qdd), with dynamics
+        return None if self.dynamics is None else self.dynamics.inverse(self.q, self.qd, self.qdd)
+
+    def _whole(self, k: int) -> np.ndarray:
+        out = np.empty((len(self.samples), self.samples.n))
+        for a, b, r in self.samples.blocks():
+            out[a:b] = r[k]
+        return out
 
 
 def fd_derivatives(q: np.ndarray, dt: float):
@@ -291,9 +404,9 @@ def _follow(Q: Quintic, ts: np.ndarray, lim: JointLimits, rest_end: bool, margin
     ok = _segment_ratio(Q, lim) <= 0.995
     if force is not None:
         ok &= ~force
-    P, V, A = Q.evaluate_orders(ts, (0, 1, 2))
-    seg = np.clip(np.searchsorted(Q.t, ts, side="right") - 1, 0, K - 1)
-    bounds = np.searchsorted(seg, np.arange(K + 1))  # samples of segment k: bounds[k]:bounds[k+1]
+    # samples of segment k: bounds[k]:bounds[k+1] (a sample's segment is the last k with t[k] <= its
+    # time, clipped to 0..K-1: the first and last bounds are 0 and M)
+    bounds = np.concatenate([[0], np.searchsorted(ts, Q.t[1:K], side="left"), [len(ts)]])
     # Ruckig's targets stay `margin` inside the joint limits: its trajectories may overshoot a target
     ref_p, knot_v, knot_a = Q.evaluate_orders(Q.t, (0, 1, 2))
     knot_p = np.clip(ref_p, lim.lower + margin, lim.upper - margin)
@@ -304,7 +417,11 @@ def _follow(Q: Quintic, ts: np.ndarray, lim: JointLimits, rest_end: bool, margin
     rl = _ruckig_limits(lim, np.broadcast_to(jerk_share, lim.jerk.shape), acc_share)
     inp.max_velocity, inp.max_acceleration, inp.max_jerk = (x.tolist() for x in
                                                             (rl.velocity, rl.acceleration, rl.jerk))
-    tgt_v, tgt_a, tgt_changed = _feasible_target(knot_p, knot_v, knot_a, rl)  # every knot as a Ruckig target
+    # every knot as a Ruckig target (row by row, so in chunks of knots: temporaries O(chunk))
+    parts = [_feasible_target(knot_p[i:i + CHUNK], knot_v[i:i + CHUNK], knot_a[i:i + CHUNK], rl)
+             for i in range(0, len(knot_p), CHUNK)]
+    tgt_v, tgt_a, tgt_changed = (np.concatenate([x[j] for x in parts]) for j in range(3))
+    del parts
     tgt_changed |= moved
     v0, a0, changed = tgt_v[0], tgt_a[0], bool(tgt_changed[0])
     state = (knot_p[0], v0, a0)
@@ -312,14 +429,15 @@ def _follow(Q: Quintic, ts: np.ndarray, lim: JointLimits, rest_end: bool, margin
     on_ref = not changed
     planned = np.zeros(K, dtype=bool)  # segments Ruckig planned
     lo_m, hi_m = lim.lower + margin, lim.upper - margin
-    inside = np.concatenate([np.all((P[i:i + CHUNK] >= lo_m) & (P[i:i + CHUNK] <= hi_m), axis=1)
-                             for i in range(0, len(P), CHUNK)] or [np.zeros(0, bool)])
+    inside = np.concatenate([np.all((P >= lo_m) & (P <= hi_m), axis=1) for P in
+                             (Q.evaluate(ts[i:i + CHUNK], 0) for i in range(0, len(ts), CHUNK))]
+                            or [np.zeros(0, bool)])
     # segments the reference covers as it is (on it, within the limits, ending on a knot Ruckig would
     # target unchanged): skipped in runs, not one by one
     n_out = np.concatenate([[0], np.cumsum(~inside)])
     copy_ok = ok & (n_out[bounds[1:]] == n_out[bounds[:-1]]) & ~tgt_changed[1:]
     need = np.flatnonzero(~copy_ok)
-    q, qd, qdd = P, V, A  # the output is the reference, but where Ruckig takes over
+    idx, over = [], []  # the output is the reference, but where Ruckig takes over: those samples
     k = 0
     while k < K:
         lo, hi = bounds[k], bounds[k + 1]
@@ -345,8 +463,9 @@ def _follow(Q: Quintic, ts: np.ndarray, lim: JointLimits, rest_end: bool, margin
             if how:
                 tv, ta = np.zeros(n), np.zeros(n)
         planned[k] = True
-        for i in range(lo, hi):
-            q[i], qd[i], qdd[i] = traj.at_time(ts[i] - t_state)
+        if hi > lo:
+            idx.append(np.arange(lo, hi))
+            over.append(np.array([traj.at_time(ts[i] - t_state) for i in range(lo, hi)], dtype=float))
         t_end = Q.t[k + 1]
         arrived = traj.duration <= (t_end - t_state) + 1e-9 and how < 2  # (velocity control: not on the knot)
         if arrived:
@@ -357,14 +476,22 @@ def _follow(Q: Quintic, ts: np.ndarray, lim: JointLimits, rest_end: bool, margin
             on_ref = False
         t_state = t_end
         k += 1
+    idx = np.concatenate(idx) if idx else np.zeros(0, dtype=np.int64)
+    over = np.concatenate(over) if over else np.zeros((0, 3, n))
     if len(ts) and ts[-1] >= Q.t[-1] - 1e-12:  # the last sample sits on the last knot
-        q[-1], qd[-1], qdd[-1] = state
+        last = np.array([np.asarray(x, dtype=float) for x in state])[None]
+        if idx.size and idx[-1] == len(ts) - 1:
+            over[-1] = last[0]
+        else:
+            idx, over = np.append(idx, len(ts) - 1), np.concatenate([over, last])
+    dt = ts[1] - ts[0] if len(ts) > 1 else 0.002
+    S = Samples(Q, float(dt), len(ts), idx, over, np.zeros((0, 3, n)))
     extra = []
-    if rest_end and not (np.allclose(qd[-1], 0) and np.allclose(qdd[-1], 0)):
-        dt = ts[1] - ts[0] if len(ts) > 1 else 0.002
-        inp.current_position, inp.current_velocity, inp.current_acceleration = (x.tolist() for x in (q[-1], qd[-1],
-                                                                                                      qdd[-1]))
-        inp.target_position = q[-1].tolist()
+    q_end, qd_end, qdd_end = (x[-1] for x in S.rows(len(ts) - 1, len(ts)))
+    if rest_end and not (np.allclose(qd_end, 0) and np.allclose(qdd_end, 0)):
+        inp.current_position, inp.current_velocity, inp.current_acceleration = (x.tolist() for x in (q_end, qd_end,
+                                                                                                      qdd_end))
+        inp.target_position = q_end.tolist()
         inp.target_velocity, inp.target_acceleration = [0.0] * n, [0.0] * n
         inp.minimum_duration = None
         from ruckig import RuckigError
@@ -384,9 +511,8 @@ def _follow(Q: Quintic, ts: np.ndarray, lim: JointLimits, rest_end: bool, margin
             extra.append(traj.at_time(min(k * dt, traj.duration)))
             k += 1
     if extra:
-        e = np.array(extra)
-        q, qd, qdd = np.vstack([q, e[:, 0]]), np.vstack([qd, e[:, 1]]), np.vstack([qdd, e[:, 2]])
-    return q, qd, qdd, planned
+        S = Samples(Q, S.dt, S.M, idx, over, np.array(extra, dtype=float))
+    return S, planned
 
 
 def _plan(otg, inp, traj, k: int, Result) -> int:
@@ -466,29 +592,34 @@ def _torque_sigma(Q: Quintic, dyn: Dynamics, samples: int = 3, segs: np.ndarray 
     if idx.size == 0:
         return out, 0
     s = np.arange(samples) / samples  # from the segment's start, not its end (the next segment's start)
-    t_a, t_b = Q.t[idx], Q.t[idx + 1]
-    tq = np.minimum((t_a[:, None] + (t_b - t_a)[:, None] * s[None, :]).ravel(), np.repeat(t_b, samples) - 1e-12)
-    q, qd, qdd = Q.evaluate_orders(tq, (0, 1, 2))
-    z = np.zeros_like(q)
-    g = dyn.inverse(q, z, z)
-    t1 = dyn.inverse(q, qd, qdd) - g  # b + c: at the current timing (x = 1)
-    th = dyn.inverse(q, qd / 2, qdd / 4) - g  # b / 2 + c / 4: twice as slow (x = 1/2)
-    c = 2 * (t1 - 2 * th)  # inertia and Coriolis (quadratic in x)
-    b = t1 - c  # viscous (linear in x)
     lim = dyn.limits
-    x = np.ones_like(q)
-    for L in (TORQUE_SHARE * lim.upper, TORQUE_SHARE * lim.lower):  # first x in (0, 1] with tau(x) = L
-        d = g - L
-        with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
-            disc = b * b - 4 * c * d
-            h = -(b + np.where(b >= 0, 1.0, -1.0) * np.sqrt(np.maximum(disc, 0.0))) / 2  # stable roots
-            roots = np.stack([h / c, d / h])  # c = 0: d / h = -d / b, the linear case
-        roots = np.where((disc >= 0) & np.isfinite(roots) & (roots > 0), roots, np.inf)
-        x = np.minimum(x, roots.min(axis=0))
-    static = (g > TORQUE_SHARE * lim.upper) | (g < TORQUE_SHARE * lim.lower)
-    x = np.where(static, 1.0, x)
-    out[idx] = 1.0 / x.reshape(len(idx), samples, -1).min(axis=(1, 2))
-    return out, int(static.any(axis=1).sum())
+    static_n = 0
+    step = max(1, CHUNK // samples)  # segments per chunk: memory O(chunk), not O(K)
+    for c0 in range(0, len(idx), step):
+        ix = idx[c0:c0 + step]
+        t_a, t_b = Q.t[ix], Q.t[ix + 1]
+        tq = np.minimum((t_a[:, None] + (t_b - t_a)[:, None] * s[None, :]).ravel(), np.repeat(t_b, samples) - 1e-12)
+        q, qd, qdd = Q.evaluate_orders(tq, (0, 1, 2))
+        z = np.zeros_like(q)
+        g = dyn.inverse(q, z, z)
+        t1 = dyn.inverse(q, qd, qdd) - g  # b + c: at the current timing (x = 1)
+        th = dyn.inverse(q, qd / 2, qdd / 4) - g  # b / 2 + c / 4: twice as slow (x = 1/2)
+        c = 2 * (t1 - 2 * th)  # inertia and Coriolis (quadratic in x)
+        b = t1 - c  # viscous (linear in x)
+        x = np.ones_like(q)
+        for L in (TORQUE_SHARE * lim.upper, TORQUE_SHARE * lim.lower):  # first x in (0, 1] with tau(x) = L
+            d = g - L
+            with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+                disc = b * b - 4 * c * d
+                h = -(b + np.where(b >= 0, 1.0, -1.0) * np.sqrt(np.maximum(disc, 0.0))) / 2  # stable roots
+                roots = np.stack([h / c, d / h])  # c = 0: d / h = -d / b, the linear case
+            roots = np.where((disc >= 0) & np.isfinite(roots) & (roots > 0), roots, np.inf)
+            x = np.minimum(x, roots.min(axis=0))
+        static = (g > TORQUE_SHARE * lim.upper) | (g < TORQUE_SHARE * lim.lower)
+        x = np.where(static, 1.0, x)
+        out[ix] = 1.0 / x.reshape(len(ix), samples, -1).min(axis=(1, 2))
+        static_n += int(static.any(axis=1).sum())
+    return out, static_n
 
 
 def _warp(t_ik, q_k, v, a, sigma_min, lim, window, h_ik, dyn: Dynamics | None = None,
@@ -519,6 +650,7 @@ def _warp(t_ik, q_k, v, a, sigma_min, lim, window, h_ik, dyn: Dynamics | None = 
     if dyn is not None:  # of the unwarped reference
         r_tau = np.array(tau0, dtype=float) if tau0 is not None else _torque_sigma(Q, dyn)[0]
     if np.any(need > 1.0):
+        Q = None  # the previous reference goes before the next is built
         Q = warped(need)
         if dyn is not None:  # a segment's factor relative to its own (warped) timing; unwarped ones keep theirs
             r_tau[state["segs"]] = _torque_sigma(Q, dyn, segs=state["segs"])[0][state["segs"]]
@@ -529,27 +661,46 @@ def _warp(t_ik, q_k, v, a, sigma_min, lim, window, h_ik, dyn: Dynamics | None = 
         if np.all(r <= 1.0):
             break
         need = np.where(r > 1.0, need * r * 1.01, need)  # each segment's need, from its own ratio
+        Q = None  # the previous reference goes before the next is built
         Q = warped(need)
         if dyn is not None:  # forces re-evaluated where the reference changed only
             r_tau[state["segs"]] = _torque_sigma(Q, dyn, segs=state["segs"])[0][state["segs"]]
     return Q.t, Q, need
 
 
-def _violations(q, qd, qdd, dt, lim: JointLimits, dyn: Dynamics | None):
-    """Samples breaking a velocity, acceleration or jerk limit (finite differences, a sample's index
-    is the first of its stencil), and per-sample torque ratios (None without dynamics)."""
-    v, a, j = fd_derivatives(q, dt)
+def _violations(S: Samples, dt, lim: JointLimits, dyn: Dynamics | None):
+    """Over the samples, in chunks: which break a velocity, acceleration or jerk limit (finite
+    differences; a sample's index is the first of its stencil), per-sample torque ratios (None
+    without dynamics), each joint's largest |jerk| (rad/s^3) and largest excursion past a position
+    limit (rad, <= 0 inside)."""
+    L, n = len(S), S.n
     tol = 1.0 + 1e-9
-    bad = np.zeros(len(q), dtype=bool)
-    for x, L in ((v, lim.velocity), (a, lim.acceleration), (j, lim.jerk)):
-        bad[: len(x)] |= np.any(np.abs(x) > L * tol, axis=1)
-    ratio = None
-    tau = None
-    if dyn is not None:
-        tau = dyn.inverse(q, qd, qdd)
-        b = np.where(tau >= 0, dyn.limits.upper, -dyn.limits.lower)
-        ratio = np.where(np.isfinite(b), np.abs(tau) / np.maximum(b, 1e-12), 0.0).max(axis=1)
-    return bad, ratio, tau
+    bad = np.zeros(L, dtype=bool)
+    ratio = np.zeros(L) if dyn is not None else None
+    jerk, over = np.zeros(n), np.full(n, -np.inf)
+    for a, b, (q, qd, qdd) in S.blocks(overlap=3):
+        v, acc, j = fd_derivatives(q, dt)
+        for x, lk in ((v, lim.velocity), (acc, lim.acceleration), (j, lim.jerk)):
+            m = min(len(x), b - a)
+            bad[a:a + m] |= np.any(np.abs(x[:m]) > lk * tol, axis=1)
+        m = min(len(j), b - a)
+        if m:
+            jerk = np.maximum(jerk, np.abs(j[:m]).max(axis=0))
+        q, qd, qdd = q[:b - a], qd[:b - a], qdd[:b - a]
+        over = np.maximum(over, np.maximum(lim.lower - q, q - lim.upper).max(axis=0))
+        if dyn is not None:
+            tau = dyn.inverse(q, qd, qdd)
+            lk = np.where(tau >= 0, dyn.limits.upper, -dyn.limits.lower)
+            ratio[a:b] = np.where(np.isfinite(lk), np.abs(tau) / np.maximum(lk, 1e-12), 0.0).max(axis=1)
+    return bad, ratio, jerk, over
+
+
+def _position_over(S: Samples, lim: JointLimits) -> np.ndarray:
+    """(n,) each joint's largest excursion past a position limit over the samples (rad, <= 0 inside)."""
+    over = np.full(S.n, -np.inf)
+    for _, _, (q, _, _) in S.blocks():
+        over = np.maximum(over, np.maximum(lim.lower - q, q - lim.upper).max(axis=0))
+    return over
 
 
 def smooth(t_ik: np.ndarray, q_ik: np.ndarray, lim: JointLimits, rate: float, policy: str = "time-scale",
@@ -596,72 +747,82 @@ def smooth(t_ik: np.ndarray, q_ik: np.ndarray, lim: JointLimits, rate: float, po
         if dynamics is not None and _round - best_round > STALL_ROUNDS:
             break
         if scale:
+            Q = S = None  # the previous round's reference and samples go before the next are built
             t, Q, sigma_tau = _warp(t_ik, q_k, v, a, sigma_tau, lim, window, h_ik, tdyn, tau0)
         M = int(np.floor(t[-1] * rate + 1e-9)) + 1
         ts = np.arange(M) * dt
         for _ in range(4):
-            q, qd, qdd, planned = _follow(Q, ts, lim, rest_ends, margin, force, jerk_share, acc_share)
-            over = np.maximum(lim.lower - q, q - lim.upper).max(axis=0)
+            S, planned = _follow(Q, ts, lim, rest_ends, margin, force, jerk_share, acc_share)
+            over = _position_over(S, lim)
             if np.all(over <= 1e-9):
                 break
             # joints that overshot: a wider margin (at most a fifth of the range)
             margin = np.minimum(np.where(over > 1e-9, 4 * (margin + over), margin), 0.2 * (lim.upper - lim.lower))
-        bad, tratio, tau = _violations(q, qd, qdd, dt, lim, dynamics)
-        pos_ok = float(np.maximum(lim.lower - q, q - lim.upper).max()) <= 1e-9
+        bad, tratio, jerk_peak, pos_over = _violations(S, dt, lim, dynamics)
+        pos_ok = float(pos_over.max()) <= 1e-9
         if tratio is not None and pos_ok and not bad.any() and (best is None or tratio.max() < best[0]):
-            best = (float(tratio.max()), q, qd, qdd, planned, tau, t, tratio)
+            best = (float(tratio.max()), S, planned, t, tratio)
             best_round = _round
         n_ts = len(ts)
-        seg_of = np.clip(np.searchsorted(t, np.arange(len(q)) * dt, side="right") - 1, 0, K - 1)
+
+        def seg_of(i, t=t):  # the segment of samples i (only those asked for: no per-sample array)
+            return np.clip(np.searchsorted(t, i * dt, side="right") - 1, 0, K - 1)
+
         fix_t = np.zeros(K, dtype=bool)
         if scale and tratio is not None:
             hot = np.flatnonzero(tratio > (1.0 + TORQUE_SHARE) / 2)  # half the room kept for the controller
             hot = hot[hot < n_ts]
             if hot.size:
-                k = seg_of[hot]
+                k = seg_of(hot)
                 grow = np.ones(K)
                 np.maximum.at(grow, k, np.sqrt(tratio[hot] / TORQUE_SHARE) * 1.02)
                 grow = np.maximum(grow, np.maximum(np.roll(grow, 1), np.roll(grow, -1)))  # and neighbours
                 sigma_tau = sigma_tau * grow  # the hot intervals' needs (the warp spreads them)
                 # Ruckig's segments use the kinematic limits whatever the timing: hot joints plan gentler
-                b = np.where(tau[hot] >= 0, dynamics.limits.upper, -dynamics.limits.lower)
-                hot_j = np.any(np.abs(tau[hot]) > (1.0 + TORQUE_SHARE) / 2 * b, axis=0)
+                tau_hot = dynamics.inverse(*S.at(hot))  # only the hot samples' forces (no whole /tau)
+                b = np.where(tau_hot >= 0, dynamics.limits.upper, -dynamics.limits.lower)
+                hot_j = np.any(np.abs(tau_hot) > (1.0 + TORQUE_SHARE) / 2 * b, axis=0)
                 acc_share = np.where(hot_j & planned[k].any(), acc_share * 0.8, acc_share)
                 fix_t[k] = True
         if bad.any():
-            jv = fd_derivatives(q, dt)[2]
-            if len(jv):
-                over_j = np.abs(jv).max(axis=0) > lim.jerk * (1 + 1e-9)
+            over_j = jerk_peak > lim.jerk * (1 + 1e-9)
+            if len(S) >= 4:
                 jerk_share = np.where(over_j, jerk_share * 0.995, jerk_share)
             idx = np.flatnonzero(bad)
-            idx = np.unique(np.clip(np.concatenate([idx + o for o in range(-1, 4)]), 0, len(q) - 1))
-            ks = seg_of[idx[idx < n_ts]]
+            idx = np.unique(np.clip(np.concatenate([idx + o for o in range(-1, 4)]), 0, len(S) - 1))
+            ks = seg_of(idx[idx < n_ts])
             newly = ~force[ks]
-            if not newly.any() and not fix_t.any() and not (len(jv) and over_j.any()):
+            if not newly.any() and not fix_t.any() and not (len(S) >= 4 and over_j.any()):
                 break
             force[ks] = True
         if not bad.any() and not fix_t.any():
             break
         repairs += 1
     if best is not None and (bad.any() or tratio.max() > best[0]):  # a later round made it worse
-        _, q, qd, qdd, planned, tau, t, tratio = best
-        bad = np.zeros(len(q), dtype=bool)
-    over = float(np.maximum(lim.lower - q, q - lim.upper).max())
+        _, S, planned, t, tratio = best
+        bad = np.zeros(len(S), dtype=bool)
+    over = float(_position_over(S, lim).max())
     if over > 1e-9:
         raise MotioncError(f"smoothed trajectory leaves the joint position limits by {over:.3g} rad")
     if bad.any():
-        v_, a_, j_ = fd_derivatives(q, dt)
-        worst = max(float((np.abs(x) / L).max()) if len(x) else 0.0
-                    for x, L in ((v_, lim.velocity), (a_, lim.acceleration), (j_, lim.jerk)))
+        worst = max(peak_ratios(S.q, dt, lim))
         raise MotioncError(f"smoothing could not keep the velocity, acceleration and jerk limits "
                            f"(peak {worst:.4f} of a limit)")
-    time = np.arange(q.shape[0]) * dt
-    # deviation from the IK solution at the frames (in the output's time, for time-scale)
+    time = np.arange(len(S)) * dt
+    # deviation from the IK solution at the frames (in the output's time, for time-scale): linear
+    # interpolation of the samples, from the two bracketing each frame only
     inside = t <= time[-1] + 1e-12  # frames after the last control sample (less than 1/rate) are not compared
-    qk = np.array([np.interp(t[inside], time, q[:, j]) for j in range(q.shape[1])]).T
-    dev = float(np.abs(qk - q_ik[inside]).max())
+    tk_all, qi_all = t[inside], q_ik[inside]
+    dev = 0.0
+    for c in range(0, len(tk_all), CHUNK):  # frames in chunks: the samples gathered are O(chunk)
+        tk = tk_all[c:c + CHUNK]
+        i = np.clip(np.searchsorted(time, tk, side="right") - 1, 0, max(len(time) - 2, 0))
+        near = np.unique(np.concatenate([i, np.minimum(i + 1, len(time) - 1)]))
+        qn = S.at(near)[0]
+        qk = np.array([np.interp(tk, time[near], qn[:, j]) for j in range(qn.shape[1])]).T
+        dev = max(dev, float(np.abs(qk - qi_all[c:c + CHUNK]).max()))
     peak_t = float(tratio.max()) if tratio is not None and dynamics.limits.limited.any() else float("nan")
-    return Smoothed(time=time, q=q, qd=qd, qdd=qdd, rate=rate, policy=policy, knot_time=t,
+    return Smoothed(time=time, samples=S, rate=rate, policy=policy, knot_time=t,
                     time_added=float(time[-1] - duration0), max_deviation=dev,
                     ruckig_fraction=float(planned.mean()) if len(planned) else 0.0,
-                    tau=tau, peak_torque_ratio=peak_t, static_overload=static, repairs=repairs)
+                    dynamics=dynamics, peak_torque_ratio=peak_t, static_overload=static, repairs=repairs)

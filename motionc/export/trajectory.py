@@ -1,7 +1,8 @@
 """The trajectory file (HDF5). Schema: docs/trajectory-format.md. Written atomically.
 
-`write_trajectory(path, data)` writes to a temporary file beside `path`, fsyncs it and links or renames
-it to `path` (`motionc.fsio`), so a reader never sees a partial file under the final name.
+`write_trajectory(path, data)` writes HDF5 straight into a temporary file beside `path` (long datasets
+as `Stream`s, computed and written chunk by chunk: memory stays bounded), fsyncs it and links or
+renames it to `path` (`motionc.fsio`), so a reader never sees a partial file under the final name.
 `read_trajectory` decodes a file; `check_trajectory` is the entry check of `validate` and `inspect`
 (format, version, datasets and shapes, finiteness, increasing time, the model's hash).
 """
@@ -27,16 +28,53 @@ MAX_READ_BYTES = 4 * 2**30  # a file declaring more data than this is refused be
 _STR = h5py.string_dtype("utf-8")
 
 
+class Stream:
+    """Datasets produced together in row chunks (the smoothed samples: /time, /q, /qd, /qdd, /tau), so
+    a long trajectory is never held whole: `rows(a, b)` returns {name: rows a..b-1} for every column.
+    `columns`: name -> (shape of one row, dtype); `length`: rows of each."""
+
+    def __init__(self, length: int, columns: dict[str, tuple[tuple, np.dtype]], rows, chunk: int = 1 << 15):
+        self.length, self.columns, self.rows, self.chunk = int(length), dict(columns), rows, int(chunk)
+
+    def blocks(self):
+        """(a, b, {name: rows a..b-1}) over the whole length, in order."""
+        for a in range(0, self.length, self.chunk):
+            b = min(self.length, a + self.chunk)
+            yield a, b, self.rows(a, b)
+
+
+class Column:
+    """One dataset of a `Stream`: shape and dtype known, rows computed when written (or, for callers
+    that want the array, by `np.asarray(column)`)."""
+
+    def __init__(self, stream: Stream, name: str):
+        self.stream, self.name = stream, name
+        row, self.dtype = stream.columns[name]
+        self.dtype = np.dtype(self.dtype)
+        self.shape = (stream.length,) + tuple(row)
+
+    def __array__(self, dtype=None, copy=None):
+        out = np.empty(self.shape, dtype=self.dtype)
+        for a, b, d in self.stream.blocks():
+            out[a:b] = d[self.name]
+        return out if dtype is None else out.astype(dtype)
+
+    def __len__(self) -> int:
+        return self.shape[0]
+
+
 @dataclass
 class Trajectory:
-    """In-memory image of a trajectory file: root attributes and datasets by HDF5 path."""
+    """Image of a trajectory file: root attributes and datasets by HDF5 path (numpy arrays, or
+    `Column`s of a `Stream` written chunk by chunk)."""
 
     attrs: dict = field(default_factory=dict)
-    datasets: dict[str, np.ndarray] = field(default_factory=dict)
+    datasets: dict[str, np.ndarray | Column] = field(default_factory=dict)
     summary: dict = field(default_factory=dict)
 
     def __getitem__(self, key: str) -> np.ndarray:
-        return self.datasets[key.lstrip("/")]
+        v = self.datasets[key.lstrip("/")]
+        return np.asarray(v) if isinstance(v, Column) else v
 
 
 def _attr(v):
@@ -67,58 +105,128 @@ def _pays(chunk: np.ndarray) -> bool:
     return len(zlib.compress(b, 1)) <= (1 - MIN_SAVING) * len(b)
 
 
-def _storage(arr: np.ndarray) -> dict:
-    """create_dataset keyword arguments for a numeric array: chunked rows, shuffle + compression where
-    it pays (`_pays`)."""
-    if COMPRESSION == "none" or arr.ndim == 0 or arr.nbytes < MIN_COMPRESSED or arr.dtype.kind not in "fiub":
+def _storage(shape: tuple, dtype: np.dtype, sample: np.ndarray) -> dict:
+    """create_dataset keyword arguments for a numeric dataset of `shape`: chunked rows, shuffle +
+    compression where it pays (`_pays`, decided on `sample`, its first rows)."""
+    dtype = np.dtype(dtype)
+    row = int(np.prod(shape[1:], dtype=np.int64)) * dtype.itemsize
+    if COMPRESSION == "none" or len(shape) == 0 or shape[0] * row < MIN_COMPRESSED or dtype.kind not in "fiub":
         return {}
-    rows = max(1, min(arr.shape[0], CHUNK_BYTES // max(1, arr[0].nbytes)))
-    if not _pays(arr[:max(1, min(rows, (1 << 16) // max(1, arr[0].nbytes)))]):  # a 64 kB sample decides
-        return {"chunks": (rows,) + arr.shape[1:]}
-    opts = {"chunks": (rows,) + arr.shape[1:], "shuffle": arr.dtype.itemsize > 1, "compression": COMPRESSION}
+    rows = max(1, min(shape[0], CHUNK_BYTES // max(1, row)))
+    if not _pays(sample[:max(1, min(rows, (1 << 16) // max(1, row)))]):  # a 64 kB sample decides
+        return {"chunks": (rows,) + tuple(shape[1:])}
+    opts = {"chunks": (rows,) + tuple(shape[1:]), "shuffle": dtype.itemsize > 1, "compression": COMPRESSION}
     if COMPRESSION == "gzip":
         opts["compression_opts"] = GZIP_LEVEL
     return opts
 
 
+STREAM_ROWS = 1 << 15  # rows of a `Stream` computed and written at a time (rounded to whole chunks)
+
+
 def write_trajectory(path: str | Path, traj: Trajectory, force: bool = True, inputs: Iterable = ()) -> Path:
-    """Write atomically (temporary file beside `path`, fsync, link or rename: `motionc.fsio`).
+    """Write atomically: HDF5 straight into a temporary file beside `path` (`Stream` columns chunk by
+    chunk, so memory stays bounded), fsync, link or rename (`motionc.fsio`).
 
     Refuses a target that is not a regular file or is one of `inputs`; with `force=False` also an
-    existing file, including one a concurrent writer created meanwhile. The HDF5 image is built in
-    memory and written with plain file I/O, so a full disk is one clean error (HDF5 itself may crash
-    when its writes fail). Returns `path`."""
+    existing file, including one a concurrent writer created meanwhile. A failed write (a full disk)
+    is one clean error and leaves the previous file. Signals are held while h5py runs (it may swallow
+    a KeyboardInterrupt) and raised between its calls. Returns `path`."""
     path = Path(path)
     with fsio.atomic_file(path, force=force, inputs=inputs) as tmp:
-        with fsio.deferred_signals():  # h5py may swallow a KeyboardInterrupt: raised after the image instead
-            image = memoryview(file_image(traj))  # slices without copies
-        with open(tmp, "xb") as fh:
-            half = len(image) // 2
-            fh.write(image[:half])
-            fh.flush()
-            fsio.pause_point("write", tmp)  # test-only hook (MOTIONC_TEST_PAUSE_IN_WRITE), the file half written
-            fh.write(image[half:])
+        fd = os.open(tmp, os.O_RDWR | os.O_CREAT | os.O_EXCL, 0o644)
+        try:
+            fo = fsio.ReservedFile(fd, _size_bound(traj))  # a full disk fails here, before HDF5 writes
+            with fsio.deferred_signals():
+                f = h5py.File(fo, "w", track_order=True)
+            try:
+                _fill(f, traj, tmp, fo)
+            except BaseException:
+                with fsio.deferred_signals():
+                    try:
+                        f.close()
+                    except Exception:  # noqa: BLE001 - the first error is the one reported
+                        pass
+                raise
+            with fsio.deferred_signals():
+                f.close()
+            fo.finish()
+        finally:
+            os.close(fd)
     return path
 
 
-def file_image(traj: Trajectory) -> bytes:
-    """The bytes of the HDF5 file of `traj` (h5py's in-memory core driver: nothing touches the disk)."""
-    with h5py.File(f"motionc-image-{id(traj)}.h5", "w", driver="core", backing_store=False, track_order=True) as f:
+def _size_bound(traj: Trajectory) -> int:
+    """Bytes the file cannot exceed: every dataset stored raw (a filter that does not shrink a chunk
+    leaves it raw), strings and attributes, plus HDF5's own structures (object headers, chunk indexes)."""
+    n = 0
+    for v in traj.datasets.values():
+        if isinstance(v, Column):
+            n += int(np.prod(v.shape, dtype=np.int64)) * v.dtype.itemsize
+        else:
+            v = np.asarray(v)
+            n += sum(len(str(x).encode()) + 32 for x in v.ravel()) if v.dtype.kind in "UO" else v.nbytes
+    n += sum(len(str(_attr(x)).encode()) + 256 for x in (*traj.attrs.values(), *traj.summary.values()))
+    return int(n * 1.02) + (1 << 20) + 4096 * len(traj.datasets)
+
+
+def _fill(f: h5py.File, traj: Trajectory, tmp: Path, fo: fsio.ReservedFile) -> None:
+    """Attributes, datasets (arrays whole, `Column`s created empty), then every `Stream` in blocks
+    (a failed write of `fo` is raised between blocks, from Python code)."""
+    streams: dict[int, tuple[Stream, dict]] = {}  # id -> (stream, its first block)
+    dsets: dict[str, h5py.Dataset] = {}
+    with fsio.deferred_signals():
         for k, v in traj.attrs.items():
             f.attrs[k] = _attr(v)
-        for i, (name, arr) in enumerate(traj.datasets.items()):
-            arr = np.asarray(arr)
-            if arr.dtype.kind in "UO":
-                f.create_dataset(name, data=np.asarray(arr, dtype=object), dtype=_STR)
+    for i, (name, arr) in enumerate(traj.datasets.items()):
+        with fsio.deferred_signals():
+            if isinstance(arr, Column):
+                st = arr.stream
+                if id(st) not in streams:
+                    streams[id(st)] = (st, st.rows(0, min(st.length, STREAM_ROWS)))
+                sample = np.asarray(streams[id(st)][1][arr.name])
+                dsets[name] = f.create_dataset(name, shape=arr.shape, dtype=arr.dtype,
+                                               **_storage(arr.shape, arr.dtype, sample))
             else:
-                f.create_dataset(name, data=arr, **_storage(arr))
+                arr = np.asarray(arr)
+                if arr.dtype.kind in "UO":
+                    f.create_dataset(name, data=np.asarray(arr, dtype=object), dtype=_STR)
+                else:
+                    f.create_dataset(name, data=arr, **_storage(arr.shape, arr.dtype, arr))
             if i == len(traj.datasets) // 2:
-                fsio.pause_point("image", Path(f.filename))  # test-only (MOTIONC_TEST_PAUSE_IN_IMAGE)
+                fsio.pause_point("image", tmp)  # test-only (MOTIONC_TEST_PAUSE_IN_IMAGE), signals held
+    with fsio.deferred_signals():
         g = f.create_group("summary")
         for k, v in traj.summary.items():
             g.attrs[k] = _attr(v)
+    paused = False
+    for st, first in streams.values():
+        cols = [(n, c.name) for n, c in traj.datasets.items() if isinstance(c, Column) and c.stream is st]
+        rows = max([dsets[n].chunks[0] for n, _ in cols if dsets[n].chunks] or [1])
+        step = max(rows, STREAM_ROWS // rows * rows)  # whole chunks per block: no chunk is written twice
+        a = 0
+        while a < st.length:
+            b = min(st.length, a + step)
+            n0 = len(first[cols[0][1]]) if first is not None else 0
+            block = {c: first[c][a:b] for _, c in cols} if b <= n0 else st.rows(a, b)
+            with fsio.deferred_signals():
+                for n, c in cols:
+                    dsets[n][a:b] = block[c]
+            fo.check()
+            if b > n0:
+                first = None
+            a = b
+            if not paused and a >= st.length // 2:
+                paused = _pause_half_written(f, tmp)
+    if not paused:
+        _pause_half_written(f, tmp)
+
+
+def _pause_half_written(f: h5py.File, tmp: Path) -> bool:
+    with fsio.deferred_signals():
         f.flush()
-        return f.id.get_file_image()
+    fsio.pause_point("write", tmp)  # test-only hook (MOTIONC_TEST_PAUSE_IN_WRITE), the file half written
+    return True
 
 
 def read_trajectory(path: str | Path) -> Trajectory:
