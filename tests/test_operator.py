@@ -222,10 +222,11 @@ def test_keypoints_and_targets_unchanged(shared, ruina, name, want):
     assert (m.name, unit, scale) == (want["joint_map"], want["units"], want["scale"])
     kp, notes = operator_keypoints(c, m, scale)
     assert [int(kp.frames[0]), len(kp.frames)] == want["frames"] and notes == want["notes"]
-    # the baseline predates issue 18's reachable volume: compare with the paper's box clamp
+    # the baseline predates issue 18: compare with the paper's box clamp and scales (no reachable volume, no fit)
     from dataclasses import replace
 
-    box = replace(ruina, config=replace(ruina.config, retarget=replace(ruina.config.retarget, reachable_volume=False)))
+    box = replace(ruina, config=replace(ruina.config, retarget=replace(ruina.config.retarget, reachable_volume=False,
+                                                                   fit_scales=False)))
     t = retarget(kp, box, robot_workspace(box))
     idx = want["samples"]
     for s in SIDES:
