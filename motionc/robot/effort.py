@@ -5,16 +5,26 @@ Sources, combined per joint by taking the tightest bound of each sign:
 - MJCF joint `actuatorfrcrange` (with `actuatorfrclimited`);
 - URDF `<limit effort=...>` (symmetric);
 - the robot config: `[limits.<joint>] effort` or `[limits.default] effort` (symmetric).
-A joint none of them limits gets (-inf, inf); `sources` names what was found, per joint.
+A joint none of them limits gets (-inf, inf); `sources` names what was found, per joint. What MuJoCo
+compiles from an MJCF is cached (keyed by the bytes of the file and its includes), so a compile
+loads no MuJoCo once the robot has been seen.
+
+`robot_dynamics`: Pinocchio's RNEA over many samples in one C call (runtime/motionc_rnea.c, for trees
+of 1-DoF revolute/prismatic joints, checked against `pin.rnea` on the model when it is set up), else
+`pin.rnea` per sample.
 """
 
 from __future__ import annotations
 
+import hashlib
+import json
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+
+MJCF_CACHE_VERSION = "1"  # bump when _mjcf reads something else
 
 
 @dataclass(frozen=True)
@@ -49,6 +59,55 @@ def _mjcf(model_file: Path, names: list[str], lo, hi, src) -> None:
                 src[i].append("actuator forcerange")
 
 
+def _mjcf_files(model_file: Path) -> list[Path]:
+    """The MJCF file and the files its <include>s name (recursively; relative to the model's folder,
+    as MuJoCo resolves them); missing ones are left to MuJoCo to report."""
+    seen, todo = [], [model_file]
+    while todo:
+        f = todo.pop()
+        if f in seen or not f.is_file():
+            continue
+        seen.append(f)
+        try:
+            root = ET.parse(f).getroot()
+        except ET.ParseError:
+            continue  # MuJoCo says what is wrong
+        todo += [model_file.parent / e.get("file") for e in root.iter("include") if e.get("file")]
+    return seen
+
+
+def _mjcf_cached(model_file: Path, names: list[str], lo, hi, src) -> None:
+    """`_mjcf` through the user cache: MuJoCo (0.2-0.4 s to import and compile a model) runs only the
+    first time a model file (with its includes) and joint list are seen."""
+    from motionc.cache import atomic_write_bytes, cache_dir
+
+    h = hashlib.sha256(f"{MJCF_CACHE_VERSION}|{'|'.join(names)}".encode())
+    for f in _mjcf_files(model_file):
+        h.update(hashlib.sha256(f.read_bytes()).digest())
+    entry = cache_dir("effort") / f"{h.hexdigest()[:32]}.json"
+    try:
+        d = json.loads(entry.read_text())
+        got = np.asarray(d["lower"], dtype=float), np.asarray(d["upper"], dtype=float), d["sources"]
+        if got[0].shape == got[1].shape == (len(names),) and len(got[2]) == len(names):
+            lo[:], hi[:] = np.maximum(lo, got[0]), np.minimum(hi, got[1])
+            for i, s in enumerate(got[2]):
+                src[i] += [str(x) for x in s]
+            return
+    except (OSError, ValueError, KeyError, TypeError):
+        pass  # not cached yet, or an unreadable entry: computed again and rewritten
+    n = len(names)
+    lo_m, hi_m, src_m = np.full(n, -np.inf), np.full(n, np.inf), [[] for _ in range(n)]
+    _mjcf(model_file, names, lo_m, hi_m, src_m)
+    try:
+        atomic_write_bytes(entry, json.dumps({"lower": lo_m.tolist(), "upper": hi_m.tolist(),
+                                              "sources": src_m}).encode())
+    except OSError:
+        pass  # a read-only cache only costs the next run the same work
+    lo[:], hi[:] = np.maximum(lo, lo_m), np.minimum(hi, hi_m)
+    for i, s in enumerate(src_m):
+        src[i] += s
+
+
 def _urdf(model_file: Path, names: list[str], lo, hi, src) -> None:
     root = ET.parse(model_file).getroot()
     eff = {}
@@ -70,7 +129,7 @@ def effort_limits(model_file: Path, joint_names, config=None) -> EffortLimits:
     lo, hi = np.full(n, -np.inf), np.full(n, np.inf)
     src: list[list[str]] = [[] for _ in range(n)]
     if Path(model_file).suffix.lower() == ".xml":
-        _mjcf(Path(model_file), names, lo, hi, src)
+        _mjcf_cached(Path(model_file), names, lo, hi, src)
     else:
         _urdf(Path(model_file), names, lo, hi, src)
     lim = config.limits if config is not None else {}
@@ -97,21 +156,94 @@ class Dynamics:
         return self.inverse(q, z, z)
 
 
-def robot_dynamics(robot) -> Dynamics:
+def _tree(model) -> dict | None:
+    """The arrays of runtime/motionc_rnea.c for a Pinocchio model whose joints are all 1-DoF
+    revolute or prismatic (motion subspace a unit angular or linear axis); None otherwise."""
+    b = {k: [] for k in ("parent", "R0", "p0", "kind", "axis", "mass", "com", "inertia", "iv")}
+    for i in range(1, model.njoints):
+        j = model.joints[i]
+        if j.nq != 1 or j.nv != 1:
+            return None
+        jd = j.createData()
+        j.calc(jd, np.zeros(1))
+        S = np.asarray(jd.S, dtype=float).ravel()
+        kind = 0 if np.allclose(S[:3], 0.0) else 1 if np.allclose(S[3:], 0.0) else -1
+        axis = S[3:] if kind == 0 else S[:3]
+        if kind < 0 or abs(np.linalg.norm(axis) - 1.0) > 1e-12:
+            return None
+        X, inert = model.jointPlacements[i], model.inertias[i]
+        b["parent"].append(model.parents[i] - 1)
+        b["R0"].append(X.rotation.ravel())
+        b["p0"].append(X.translation)
+        b["kind"].append(kind)
+        b["axis"].append(axis)
+        b["mass"].append(inert.mass)
+        b["com"].append(inert.lever)
+        b["inertia"].append(np.asarray(inert.inertia).ravel())
+        b["iv"].append(j.idx_v)
+    ints = ("parent", "kind", "iv")
+    return {k: np.ascontiguousarray(v, dtype=np.int64 if k in ints else float) for k, v in b.items()}
+
+
+def _c_rnea(model):
+    """(Q, Qd, Qdd) -> RNEA forces (M, nv) by runtime/motionc_rnea.c, or None (a joint it does not
+    model, no C compiler, a build failure, or results that disagree with `pin.rnea`)."""
+    import ctypes
+
+    import pinocchio as pin
+
+    tree = _tree(model) if model.nq == model.nv and model.njoints > 1 else None
+    if tree is None:
+        return None
+    try:
+        from motionc.native import build_helper
+
+        lib = ctypes.CDLL(str(build_helper("motionc_rnea")))
+    except Exception:  # no compiler, or a build failure: pin.rnea per sample
+        return None
+    f = lib.motionc_rnea
+    f.restype = None
+    f.argtypes = [ctypes.c_long] * 3 + [ctypes.c_void_p] * 15
+    nb, nv = len(tree["kind"]), model.nv
+    g = np.ascontiguousarray(model.gravity.linear, dtype=float)
+    arm = np.asarray(model.armature, dtype=float).copy()
+    work = np.empty(nb * 30)
+    keys = ("parent", "R0", "p0", "kind", "axis", "mass", "com", "inertia", "iv")
+
+    def rnea(Q, Qd, Qdd):
+        ptrs = [tree[k].ctypes.data for k in keys]  # `tree` is kept alive by this closure
+        Q, Qd, Qdd = (np.ascontiguousarray(x, dtype=float) for x in (Q, Qd, Qdd))
+        out = np.empty_like(Q)
+        f(len(Q), nb, nv, *ptrs, g.ctypes.data, Q.ctypes.data, Qd.ctypes.data, Qdd.ctypes.data,
+          out.ctypes.data, work.ctypes.data)
+        return out + arm * Qdd
+
+    rng = np.random.default_rng(0)
+    X = [rng.uniform(-2.0, 2.0, (3, nv)) for _ in range(3)]
+    data = model.createData()
+    ref = np.array([pin.rnea(model, data, *(x[i] for x in X)) for i in range(3)])
+    return rnea if np.allclose(rnea(*X), ref, rtol=1e-9, atol=1e-9) else None
+
+
+def robot_dynamics(robot, native: bool = True) -> Dynamics:
     """Pinocchio RNEA on the reduced model (armature included), plus the model's viscous joint damping
-    (`damping * qd`, a force the actuator must overcome); Coulomb friction is not included."""
+    (`damping * qd`, a force the actuator must overcome); Coulomb friction is not included. `native`:
+    the C evaluator where it applies (`_c_rnea`), else `pin.rnea` per sample."""
     import pinocchio as pin
 
     model = robot.model
     data = model.createData()
     damping = np.asarray(model.damping, dtype=float).copy()
+    fast = _c_rnea(model) if native else None
 
-    # batches go to Pinocchio's own loop (one thread: the corpus runs one process per core); the
-    # same RNEA, bit for bit, without a Python call per sample
-    pool = pin.ModelPool(model, 1) if hasattr(pin, "rneaInParallel") else None
+    # otherwise batches go to Pinocchio's own loop (one thread: the corpus runs one process per core);
+    # the same RNEA, bit for bit, without a Python call per sample
+    pool = pin.ModelPool(model, 1) if fast is None and hasattr(pin, "rneaInParallel") else None
 
     def inverse(Q, Qd, Qdd):
         Q, Qd, Qdd = (np.atleast_2d(np.asarray(x, dtype=float)) for x in (Q, Qd, Qdd))
+        if fast is not None:
+            return fast(Q, Qd, Qdd) + damping * Qd
         if pool is not None and len(Q) > 1:
             tau = np.empty((model.nv, len(Q)), order="F")
             pin.rneaInParallel(1, pool, *(np.asfortranarray(x.T) for x in (Q, Qd, Qdd)), tau)

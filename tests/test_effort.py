@@ -1,0 +1,104 @@
+"""robot/effort.py: the C RNEA against Pinocchio's, and MuJoCo's effort limits through the cache."""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pinocchio as pin
+
+from motionc.robot import load_robot
+from motionc.robot.effort import _c_rnea, _tree, effort_limits, robot_dynamics
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def _robots(shared):
+    specs = ["ruina", str(ROOT / "tests" / "robots" / "mini_float")]
+    if shared is not None:
+        specs += [str(ROOT / "tests" / "robots" / f"unitree_h1_2_{k}.toml") for k in ("mjcf", "urdf")]
+    return specs
+
+
+def test_c_rnea_equals_pinocchio_rnea():
+    """Every robot at hand takes the C path (no silent fallback) and agrees with pin.rnea (plus
+    damping) at random states far from the self-check's, to 1e-9 of the force scale."""
+    rng = np.random.default_rng(7)
+    for spec in _robots(os.environ.get("MOTIONC_SHARED")):
+        r = load_robot(spec)
+        assert _c_rnea(r.model) is not None, spec
+        fast, slow = robot_dynamics(r), robot_dynamics(r, native=False)
+        lo, hi = r.limits.lower, r.limits.upper
+        Q = rng.uniform(lo, hi, (200, r.nq))
+        Qd, Qdd = rng.uniform(-6, 6, (200, r.nq)), rng.uniform(-60, 60, (200, r.nq))
+        a, b = fast.inverse(Q, Qd, Qdd), slow.inverse(Q, Qd, Qdd)
+        assert np.abs(b).max() > 1.0  # forces that are not all zero
+        assert np.abs(a - b).max() < 1e-9 * np.abs(b).max(), spec
+        data = r.model.createData()
+        ref = np.array([pin.rnea(r.model, data, Q[i], Qd[i], Qdd[i]) for i in range(3)])
+        assert np.allclose(fast.inverse(Q[:3], Qd[:3], Qdd[:3]) - r.model.damping * Qd[:3], ref, atol=1e-9)
+        assert np.allclose(fast.gravity(Q[:5]), slow.gravity(Q[:5]), atol=1e-9)
+
+
+def test_c_rnea_declines_joints_it_does_not_model():
+    """A floating base (a 7/6-DoF joint) and a spherical joint: no C path; pin.rnea per sample."""
+    m = pin.buildSampleModelHumanoid()  # free flyer + spherical-free chains
+    assert _tree(m) is None and _c_rnea(m) is None
+    m2 = pin.Model()
+    j = m2.addJoint(0, pin.JointModelSpherical(), pin.SE3.Identity(), "s")
+    m2.appendBodyToJoint(j, pin.Inertia.Random(), pin.SE3.Identity())
+    assert _tree(m2) is None
+
+
+def test_c_rnea_handles_unaligned_and_prismatic_axes():
+    """A chain with an unaligned revolute axis, a prismatic joint and offsets: equal to pin.rnea."""
+    m = pin.Model()
+    rng = np.random.default_rng(3)
+    parent = 0
+    joints = [pin.JointModelRevoluteUnaligned(0.3, -0.8, 0.52), pin.JointModelPZ(), pin.JointModelRX(),
+              pin.JointModelPrismaticUnaligned(0.6, 0.0, 0.8), pin.JointModelRY()]
+    for k, jm in enumerate(joints):
+        X = pin.SE3(pin.exp3(rng.normal(size=3)), rng.normal(size=3) * 0.2)
+        parent = m.addJoint(parent if k != 3 else 1, jm, X, f"j{k}")  # a branch at joint 1
+        m.appendBodyToJoint(parent, pin.Inertia.Random(), pin.SE3.Identity())
+    m.armature = np.full(m.nv, 0.02)
+    f = _c_rnea(m)
+    assert f is not None
+    data = m.createData()
+    Q, Qd, Qdd = (rng.uniform(-2, 2, (20, m.nv)) for _ in range(3))
+    ref = np.array([pin.rnea(m, data, Q[i], Qd[i], Qdd[i]) for i in range(20)])
+    assert np.abs(f(Q, Qd, Qdd) - ref).max() < 1e-10 * max(1.0, np.abs(ref).max())
+
+
+def test_mjcf_limits_are_cached_and_follow_the_file(tmp_path, ruina):
+    """The first call computes with MuJoCo and writes the entry; a process without MuJoCo then gets
+    the same limits from the cache; an edited model (a new forcerange) is a new entry."""
+    cache = tmp_path / "cache"
+    env = {**os.environ, "MOTIONC_CACHE": str(cache), "PYTHONPATH": str(ROOT)}
+    folder = tmp_path / "robot"
+    shutil.copytree(Path(ruina.model_file).parent, folder)
+    xml = folder / Path(ruina.model_file).name
+    names = list(ruina.joint_names)
+    code = ("import json, sys\nfrom motionc.robot.effort import effort_limits\n"
+            f"e = effort_limits({str(xml)!r}, {names!r})\n"
+            "print(json.dumps([e.lower.tolist(), e.upper.tolist(), e.sources, sys.modules.get('mujoco') is not None]))")
+    run = [sys.executable, "-c", code]
+    first = json.loads(subprocess.run(run, env=env, capture_output=True, text=True, check=True).stdout)
+    assert first[3] is True and list((cache / "effort").glob("*.json"))
+    blocked = [sys.executable, "-c", "import sys; sys.modules['mujoco'] = None\n" + code]
+    second = json.loads(subprocess.run(blocked, env=env, capture_output=True, text=True, check=True).stdout)
+    assert second[:3] == first[:3] and second[3] is False
+    assert first[:3] == [effort_limits(ruina.model_file, names).lower.tolist(),
+                         effort_limits(ruina.model_file, names).upper.tolist(),
+                         effort_limits(ruina.model_file, names).sources]
+    text = xml.read_text()
+    assert 'forcerange="-12 12"' in text
+    xml.write_text(text.replace('forcerange="-12 12"', 'forcerange="-7 7"'))
+    third = json.loads(subprocess.run(run, env=env, capture_output=True, text=True, check=True).stdout)
+    assert third[3] is True and len(list((cache / "effort").glob("*.json"))) == 2
+    assert min(third[1]) == 7.0 and min(first[1]) == 12.0
