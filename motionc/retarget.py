@@ -44,15 +44,17 @@ import hashlib
 import io
 import math
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
-import casadi as ca
 import numpy as np
 
 from motionc import so3
 from motionc.cache import atomic_write_bytes, cache_dir
 from motionc.robot import Robot
-from motionc.robot.kinematics import SymbolicKinematics
 from motionc.sources.keypoints import SIDES, OperatorKeypoints
+
+if TYPE_CHECKING:
+    import casadi as ca
 
 # Anatomical hand frame (columns x: to the fingers, y: to the thumb, z = x cross y) of either hand
 # hanging at the side with the palm facing the thigh, in the pelvis frame (x fwd, y left, z up).
@@ -109,7 +111,12 @@ class RobotTargets:
 
 
 def _root_frame_function(robot: Robot) -> ca.Function:
-    """q -> per side (p_shoulder, p_elbow, p_wrist, R_wrist) in the root frame."""
+    """q -> per side (p_shoulder, p_elbow, p_wrist, R_wrist) in the root frame (only when the
+    workspace is not cached: a compile with a cached one loads no CasADi)."""
+    import casadi as ca
+
+    from motionc.robot.kinematics import SymbolicKinematics
+
     k = SymbolicKinematics(robot.model)
     root = k.frame(robot.root_frame)
     outs = []

@@ -4,6 +4,7 @@ points load, and module size."""
 from __future__ import annotations
 
 import ast
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -83,6 +84,51 @@ def test_cli_help_does_not_load_the_solver_stack():
             "print(sorted(m for m in ('casadi', 'pinocchio', 'mujoco') if m in sys.modules), file=sys.stderr)")
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT)
     assert r.stderr.strip().splitlines()[-1] == "[]", r.stderr
+
+
+HEAVY = ("casadi", "pinocchio", "mujoco", "h5py", "numpy", "scipy")
+
+
+def _loaded_after(argv: list[str], env: dict | None = None) -> tuple[int, list[str], str]:
+    """Run the CLI in a fresh interpreter with `argv`: its exit code, which of HEAVY it loaded, stdout."""
+    code = (f"import sys; sys.argv = ['motionc', *{argv!r}]\nfrom motionc.cli import main\nrc = 0\ntry:\n"
+            "    main()\nexcept SystemExit as e:\n    rc = e.code or 0\n"
+            f"print('LOADED', rc, sorted(m for m in {HEAVY!r} if m in sys.modules), file=sys.stderr)")
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT,
+                       env={**os.environ, **(env or {})})
+    line = [x for x in r.stderr.splitlines() if x.startswith("LOADED ")]
+    assert line, r.stderr
+    _, rc, mods = line[-1].split(" ", 2)
+    return int(rc), ast.literal_eval(mods), r.stdout
+
+
+@pytest.mark.parametrize("argv", [["--version"], ["--help"], ["compile", "--help"], ["validate", "--help"],
+                                  ["export", "--help"], ["inspect", "--help"]])
+def test_cli_start_up_loads_no_numeric_stack(argv):
+    """Issue 17: --version and each command's --help import only click and motionc's leaf modules."""
+    rc, mods, _ = _loaded_after(argv)
+    assert rc == 0 and mods == [], f"motionc {' '.join(argv)} loads {mods}"
+
+
+def test_compile_module_loads_no_mujoco_or_casadi():
+    code = "import motionc.compiler, sys; print(sorted(m for m in ('casadi', 'mujoco') if m in sys.modules))"
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT, check=True)
+    assert r.stdout.strip() == "[]", f"motionc.compiler loads {r.stdout.strip()}"
+
+
+def test_compile_with_warm_caches_loads_only_what_it_needs(tmp_path):
+    """A compile of a clip for a robot seen before (compiled step, workspace and effort limits cached)
+    loads neither MuJoCo (effort limits are cached) nor CasADi (the step is the cached C library):
+    the import set of the compile path is pinned. The first run fills the caches."""
+    env = {"MOTIONC_CACHE": os.environ.get("MOTIONC_CACHE", str(tmp_path / "cache"))}
+    argv = ["compile", str(ROOT / "mocap" / "box_lift.bvh"), "-o", str(tmp_path / "a.h5"), "--force"]
+    rc, _, out = _loaded_after(argv, env)
+    assert rc == 0, out
+    rc, mods, out = _loaded_after(argv, env)
+    assert rc == 0 and "frames" in out
+    assert "mujoco" not in mods and "casadi" not in mods, mods
+    assert {"numpy", "pinocchio", "h5py"} <= set(mods)  # what it does need: the check is not vacuous
+    assert (tmp_path / "a.h5").is_file()
 
 
 def test_modules_over_400_lines_say_why():

@@ -4,8 +4,9 @@
 from __future__ import annotations
 
 import ctypes
+from functools import cached_property
+from typing import TYPE_CHECKING
 
-import casadi as ca
 import numpy as np
 
 from motionc import layout
@@ -13,8 +14,12 @@ from motionc.errors import MotioncError
 from motionc.layout import N_TARGET
 from motionc.robot import Robot
 from motionc.solver.build import build, cached_build
-from motionc.solver.hqp import HQP
 from motionc.solver.options import SolverOptions
+
+if TYPE_CHECKING:
+    import casadi as ca
+
+    from motionc.solver.hqp import HQP
 
 
 class InterpretedStepper:
@@ -30,9 +35,16 @@ class InterpretedStepper:
         self.n = robot.nq
         if hqp is not None or self.backend == "interpreted":
             # a QP ending without success raises, so the frame fails as in the generated C (motionc.solver.hqp)
-            self.hqp = hqp or HQP(robot, opts, error_on_fail=True)
-            self.step, self.fk = self.hqp.step, self.hqp.tasks.fk
+            self.hqp = hqp or _hqp(robot, opts, error_on_fail=True)
         self._maps: dict[int, ca.Function] = {}
+
+    @property
+    def step(self) -> ca.Function:
+        return self.hqp.step
+
+    @property
+    def fk(self) -> ca.Function:
+        return self.hqp.tasks.fk
 
     def poses(self, q: np.ndarray) -> list[np.ndarray]:
         """`fk` over frames (N, n): the six outputs, each (rows, N) (rotations (3, 3N))."""
@@ -124,7 +136,7 @@ class CompiledStepper(InterpretedStepper):
 
     def __init__(self, robot: Robot, opts: SolverOptions):
         b = cached_build(robot, opts)
-        super().__init__(robot, opts, hqp=None if b else HQP(robot, opts))
+        super().__init__(robot, opts, hqp=None if b else _hqp(robot, opts))
         self.build = b or build(self.hqp)
         self.lib = ctypes.CDLL(str(self.build.library))
         dp = ctypes.POINTER(ctypes.c_double)
@@ -133,11 +145,22 @@ class CompiledStepper(InterpretedStepper):
         self.lib.motionc_run_clip.restype = ctypes.c_int
         if self.lib.motionc_nq() != self.n:
             raise MotioncError(f"compiled library {self.build.library} does not match the robot")
-        self.step = ca.external("motionc_step", str(self.build.library))
-        self.fk = ca.external("fk_root", str(self.build.library))
         self.failed_steps = 0  # frames whose step failed (held their configuration), over all runs
         self.lib.motionc_fk_frames.argtypes = [ctypes.c_int, ctypes.c_void_p, ctypes.c_void_p]
         self.lib.motionc_fk_frames.restype = ctypes.c_int
+
+    @cached_property
+    def step(self) -> ca.Function:
+        """The library's step as a `casadi.external` (loaded on first use: a clip run needs none)."""
+        import casadi as ca
+
+        return ca.external("motionc_step", str(self.build.library))
+
+    @cached_property
+    def fk(self) -> ca.Function:
+        import casadi as ca
+
+        return ca.external("fk_root", str(self.build.library))
 
     def poses(self, q: np.ndarray) -> list[np.ndarray]:
         """`fk` over frames (N, n) in one C call: the six outputs, each (rows, N) as fk.map would give."""
@@ -177,6 +200,13 @@ class CompiledStepper(InterpretedStepper):
 
     def run_last(self, Q0: np.ndarray, targets: np.ndarray, dt: float, vscale: float) -> np.ndarray:
         return np.stack([self.run(Q0[b], targets[b], dt, vscale)[-1] for b in range(Q0.shape[0])])
+
+
+def _hqp(robot: Robot, opts: SolverOptions, **kw) -> HQP:
+    """The symbolic HQP (CasADi): built only for the interpreter or a library not cached yet."""
+    from motionc.solver.hqp import HQP
+
+    return HQP(robot, opts, **kw)
 
 
 def stepper(robot: Robot, opts: SolverOptions, backend: str = "compiled") -> InterpretedStepper:

@@ -17,9 +17,9 @@ import os
 import shutil
 import time
 from dataclasses import dataclass
+from functools import lru_cache
 from pathlib import Path
-
-import casadi as ca
+from typing import TYPE_CHECKING
 
 from motionc import layout
 from motionc.cache import cache_dir
@@ -34,8 +34,10 @@ from motionc.native import (
     usable_entry,
 )
 from motionc.robot import Robot
-from motionc.solver.hqp import HQP
 from motionc.solver.options import SolverOptions
+
+if TYPE_CHECKING:
+    from motionc.solver.hqp import HQP
 
 CFLAGS = ("-O3", "-fPIC", "-shared", "-Wl,-Bsymbolic")  # -Bsymbolic: calls bind inside the library
 CODEGEN_VERSION = "2"
@@ -49,7 +51,24 @@ _CODE_SOURCES = [_PKG / n for n in ("solver/hqp.py", "solver/formulations.py", "
 
 
 def casadi_dir() -> Path:
-    return Path(ca.__file__).resolve().parent
+    import importlib.util
+
+    spec = importlib.util.find_spec("casadi")  # its folder, without loading it
+    if spec is None or not spec.origin:
+        raise MotioncError("casadi is not installed (pip install casadi)")
+    return Path(spec.origin).resolve().parent
+
+
+@lru_cache(maxsize=1)
+def casadi_version() -> str:
+    """CasADi's version for the cache key, from its wheel's metadata folder beside the package (found
+    without importing CasADi: a cached build loads none); imported when that folder is not unique."""
+    found = sorted(casadi_dir().parent.glob("casadi-*.dist-info"))
+    if len(found) == 1:
+        return found[0].name[len("casadi-"):-len(".dist-info")]
+    import casadi
+
+    return casadi.__version__
 
 
 def qp_build_inputs(qpsol: str) -> tuple[list[str], list[Path]]:
@@ -69,7 +88,7 @@ def build_key(robot: Robot, opts: SolverOptions) -> str:
     h = hashlib.sha256()
     r = robot
     for part in (r.model_file.read_bytes(), r.config_file.read_bytes(), opts.key().encode(),
-                 ca.__version__.encode(), " ".join(CFLAGS).encode(), compiler_id(compiler()).encode(),
+                 casadi_version().encode(), " ".join(CFLAGS).encode(), compiler_id(compiler()).encode(),
                  (RUNTIME_DIR / "motionc_clip.c").read_bytes(), (RUNTIME_DIR / "motionc_clip.h").read_bytes(),
                  *[p.read_bytes() for p in _CODE_SOURCES], CODEGEN_VERSION.encode(),
                  Path(opts.scene).read_bytes() if opts.scene else b""):
@@ -79,6 +98,8 @@ def build_key(robot: Robot, opts: SolverOptions) -> str:
 
 def write_sources(hqp: HQP, folder: Path) -> list[Path]:
     """Generated step (`motionc_step.c/.h`) and the runtime (`motionc_clip.c/.h`) into `folder`."""
+    import casadi as ca
+
     folder.mkdir(parents=True, exist_ok=True)
     cg = ca.CodeGenerator("motionc_step.c", {"with_header": True})
     cg.add(hqp.step)
@@ -135,7 +156,7 @@ def build(hqp: HQP) -> Build:
         cmd = [compiler(), *CFLAGS, *inc, "-o", str(tmp / LIB_NAME), str(tmp / "motionc_step.c"),
                str(tmp / "motionc_clip.c"), *map(str, libs), "-lm"]
         run_compiler(cmd, "the generated step")
-        (tmp / "build.json").write_text(json.dumps({"key": key, "command": cmd, "casadi": ca.__version__,
+        (tmp / "build.json").write_text(json.dumps({"key": key, "command": cmd, "casadi": casadi_version(),
                                                     "robot": hqp.robot.name, "options": hqp.opts.key()}))
 
     build_folder(final, lib, make)
