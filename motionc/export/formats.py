@@ -12,10 +12,13 @@ from __future__ import annotations
 import importlib
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from motionc import fsio
 from motionc.errors import MotioncError
-from motionc.export.motion import RobotMotion, load_motion
+
+if TYPE_CHECKING:  # the registry itself is light: `compile --export` checks names before any work
+    from motionc.export.motion import RobotMotion
 
 
 @dataclass(frozen=True)
@@ -80,6 +83,8 @@ def write_motion(motion: RobotMotion, fmt: Format | str, out: str | Path, force:
 def export(src: str | Path, fmt: Format | str, out: str | Path | None = None, fps: float | None = None,
            force: bool = True) -> Path:
     """Export trajectory file `src` as `fmt` to `out` [default: beside `src`]; `fps` resamples."""
+    from motionc.export.motion import load_motion
+
     fmt = get_format(fmt) if isinstance(fmt, str) else fmt
     return write_motion(load_motion(src, fps), fmt, out if out is not None else default_output(src, fmt), force,
                         [src])
