@@ -62,9 +62,12 @@ void motionc_rnea(long M, long nb, long nv, const long* parent, const double* R0
         J[0] = c + ax[0] * ax[0] * C, J[1] = ax[0] * ax[1] * C - ax[2] * sn, J[2] = ax[0] * ax[2] * C + ax[1] * sn;
         J[3] = ax[1] * ax[0] * C + ax[2] * sn, J[4] = c + ax[1] * ax[1] * C, J[5] = ax[1] * ax[2] * C - ax[0] * sn;
         J[6] = ax[2] * ax[0] * C - ax[1] * sn, J[7] = ax[2] * ax[1] * C + ax[0] * sn, J[8] = c + ax[2] * ax[2] * C;
-        for (k = 0; k < 9; ++k)
-          R[k] = R0[b * 9 + (k / 3) * 3] * J[k % 3] + R0[b * 9 + (k / 3) * 3 + 1] * J[3 + k % 3]
-                 + R0[b * 9 + (k / 3) * 3 + 2] * J[6 + k % 3];
+        for (k = 0; k < 3; ++k) { /* row k of R0 J */
+          const double* r0 = R0 + b * 9 + k * 3;
+          R[k * 3] = r0[0] * J[0] + r0[1] * J[3] + r0[2] * J[6];
+          R[k * 3 + 1] = r0[0] * J[1] + r0[1] * J[4] + r0[2] * J[7];
+          R[k * 3 + 2] = r0[0] * J[2] + r0[1] * J[5] + r0[2] * J[8];
+        }
         memcpy(p, p0 + b * 3, 3 * sizeof(double));
       } else {
         double d[3] = {ax[0] * x, ax[1] * x, ax[2] * x}, e[3];
