@@ -31,9 +31,10 @@ def _unpin() -> None:
         os.sched_setaffinity(0, ALL_CPUS)
 
 
-def motionc(args: list[str], pythonpath: Path = ROOT, env: dict | None = None, check: bool = False) -> dict:
-    """Run `python -m motionc.cli ARGS`: wall s, exit code, output."""
-    e = {**os.environ, "PYTHONPATH": str(pythonpath), **(env or {})}
+def motionc(args: list[str], pythonpath: Path = ROOT, env: dict | None = None, check: bool = False,
+            unset: tuple[str, ...] = ()) -> dict:
+    """Run `python -m motionc.cli ARGS` (environment: ours plus `env`, less `unset`): wall s, exit code, output."""
+    e = {k: v for k, v in {**os.environ, "PYTHONPATH": str(pythonpath), **(env or {})}.items() if k not in unset}
     t0 = time.perf_counter()
     p = subprocess.run([sys.executable, "-m", "motionc.cli", *args], cwd=ROOT, env=e, capture_output=True,
                        text=True, preexec_fn=_unpin)
@@ -154,24 +155,36 @@ def bench_long(shared: Path, work: Path, sizes=(2752, 50_000, 200_000), ic_sizes
 
 
 def bench_startup(shared: Path, work: Path, repeats: int = 5) -> dict:
-    """`motionc --version`, and the CLI on cmu_mb_01_01 today vs now (interleaved, medians)."""
+    """`motionc --version`, and the CLI on cmu_mb_01_01 today vs now (interleaved, medians of `repeats`):
+    as this environment runs Python, and with bytecode caching (PYTHONDONTWRITEBYTECODE unset, after a
+    run that writes the .pyc files), as an installed package has it. Both trees are fresh copies (no
+    .pyc of an earlier run in either)."""
     import statistics
 
     today = today_tree(work)
+    now_tree = work / "now"
+    if not now_tree.is_dir():
+        shutil.copytree(ROOT / "motionc", now_tree / "motionc", ignore=shutil.ignore_patterns("__pycache__"))
     clip = shared / "mocap" / "cmu_mb_01_01.bvh"
-    ver = [motionc(["--version"])["wall_s"] for _ in range(repeats)]
-    now, old = [], []
+    ver = [motionc(["--version"], pythonpath=now_tree)["wall_s"] for _ in range(repeats)]
     args = ["compile", str(clip), "-o", str(work / "mb.h5"), "--force"]
-    motionc(args, check=True)
-    if today:
-        motionc(args, pythonpath=today, check=True)  # its own build of the step, cached
-    for _ in range(3):
-        now.append(motionc(args, check=True)["wall_s"])
+    res = {"version_s": statistics.median(ver), "repeats": repeats}
+    for tag, unset in (("", ()), ("_pyc", ("PYTHONDONTWRITEBYTECODE",))):
+        def run(path, unset=unset):
+            return motionc(args, pythonpath=path, check=True, unset=unset)
+
+        run(now_tree)
         if today:
-            old.append(motionc(args, pythonpath=today, check=True)["wall_s"])
-    res = {"version_s": statistics.median(ver), "cli_now_s": statistics.median(now)}
-    if old:
-        res.update({"cli_today_s": statistics.median(old), "speedup": statistics.median(old) / res["cli_now_s"]})
+            run(today)  # its own build of the step, cached (and its .pyc written)
+        now, old = [], []
+        for _ in range(repeats):
+            now.append(run(now_tree)["wall_s"])
+            if today:
+                old.append(run(today)["wall_s"])
+        res[f"cli_now{tag}_s"] = statistics.median(now)
+        if old:
+            res[f"cli_today{tag}_s"] = statistics.median(old)
+            res[f"speedup{tag}"] = res[f"cli_today{tag}_s"] / res[f"cli_now{tag}_s"]
     return res
 
 
@@ -227,10 +240,14 @@ def markdown(res: dict) -> str:
         lines.append("")
     if "startup" in res:
         s = res["startup"]
-        lines += [f"`motionc --version`: {s['version_s']:.3f} s (median of 5; criterion < 0.15 s). CLI on "
+        n = s.get("repeats", 5)
+        lines += [f"`motionc --version`: {s['version_s']:.3f} s (median of {n}; criterion < 0.15 s). CLI on "
                   f"cmu_mb_01_01: {s['cli_now_s']:.2f} s now"
                   + (f", {s['cli_today_s']:.2f} s today ({BASE_REV}): {s['speedup']:.2f}x (criterion >= 2x)"
-                     if "speedup" in s else "") + " (medians of 3, interleaved).", ""]
+                     if "speedup" in s else "") + f" (medians of {n}, interleaved)"
+                  + (f"; with bytecode caching (.pyc, as installed): {s['cli_now_pyc_s']:.2f} s now, "
+                     f"{s['cli_today_pyc_s']:.2f} s today, {s['speedup_pyc']:.2f}x" if "speedup_pyc" in s else "")
+                  + ".", ""]
     if "sigkill" in res:
         k = res["sigkill"]
         lines += [f"SIGKILL of a {k['clips']}-clip corpus run after {k['complete_after_kill']} outputs, then the "
