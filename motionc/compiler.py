@@ -13,6 +13,7 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -28,9 +29,12 @@ from motionc.solver import global_ik, passes
 from motionc.solver.backends import InterpretedStepper, stepper
 from motionc.solver.options import SolverOptions
 from motionc.solver.tracking import IKSolution
-from motionc.sources import MarkerClip, MarkerMap, load_keypoints
+from motionc.sources import load_keypoints
 from motionc.sources.bvh import Clip
 from motionc.sources.keypoints import SIDES, JointMap, OperatorKeypoints
+
+if TYPE_CHECKING:
+    from motionc.sources import MarkerClip, MarkerMap
 
 # /ik/status flags (a frame may carry several)
 STATUS_CLAMPED = 1  # a wrist target was clamped into the workspace / reach

@@ -8,16 +8,31 @@ from __future__ import annotations
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from motionc.errors import MotioncError
 from motionc.sources.bvh import Clip, read_bvh
-from motionc.sources.c3d import MarkerClip, MarkerMap, read_c3d
+
+if TYPE_CHECKING:
+    from motionc.sources.c3d import MarkerClip, MarkerMap, read_c3d
+
+_LAZY = {"MarkerClip", "MarkerMap", "read_c3d"}  # the C3D side, loaded when a C3D file is read
+
+
+def __getattr__(name: str):
+    if name in _LAZY:
+        from motionc.sources import c3d
+
+        return getattr(c3d, name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 def load_clip(path: str | Path) -> Clip | MarkerClip:
     """A clip file (BVH, or C3D markers) -> Clip / MarkerClip. Raises MotioncError naming the file."""
     p = Path(path)
     if p.suffix.lower() == ".c3d":
+        from motionc.sources.c3d import read_c3d
+
         return read_c3d(p)
     return read_bvh(p)
 
@@ -38,14 +53,15 @@ def load_keypoints(path: str | Path, units: str | float | None = None, joint_map
                    frames: Callable[[int], slice] | None = None) -> Source:
     """Clip file -> keypoints. `joint_map`: a joint map (BVH) or marker map (C3D) TOML, else detected;
     `units` forces the length unit; `frames(n)` selects frames of an n-frame clip."""
-    from motionc.sources.c3d import c3d_scale, detect_marker_map, load_marker_map, marker_keypoints
     from motionc.sources.keypoints import detect_joint_map, infer_scale, load_joint_map, operator_keypoints
 
     clip = load_clip(path)
     if clip.n_frames < 2:
         raise MotioncError(f"clip has {clip.n_frames} frame(s); at least 2 are needed", clip.path)
     sl = frames(clip.n_frames) if frames else slice(0, clip.n_frames)
-    if isinstance(clip, MarkerClip):
+    if not isinstance(clip, Clip):  # C3D markers
+        from motionc.sources.c3d import c3d_scale, detect_marker_map, load_marker_map, marker_keypoints
+
         mapping = load_marker_map(joint_map) if joint_map else detect_marker_map(clip)
         scale, unit = c3d_scale(clip, units)
         kp, notes = marker_keypoints(clip, mapping, scale, sl)
