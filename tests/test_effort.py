@@ -102,3 +102,21 @@ def test_mjcf_limits_are_cached_and_follow_the_file(tmp_path, ruina):
     third = json.loads(subprocess.run(run, env=env, capture_output=True, text=True, check=True).stdout)
     assert third[3] is True and len(list((cache / "effort").glob("*.json"))) == 2
     assert min(third[1]) == 7.0 and min(first[1]) == 12.0
+
+
+def test_mjcf_cache_follows_included_files(tmp_path, monkeypatch):
+    """The cache key covers the files an MJCF includes: editing an included actuator's forcerange is a
+    new entry with the new limit, not the cached old one."""
+    monkeypatch.setenv("MOTIONC_CACHE", str(tmp_path / "cache"))
+    (tmp_path / "main.xml").write_text(
+        '<mujoco><worldbody><body name="b"><joint name="j" type="hinge"/><geom size="0.1" mass="1"/></body>'
+        '</worldbody><include file="act.xml"/></mujoco>')
+    act = tmp_path / "act.xml"
+    act.write_text('<mujoco><actuator><motor joint="j" gear="2" forcerange="-5 5" forcelimited="true"/>'
+                   '</actuator></mujoco>')
+    first = effort_limits(tmp_path / "main.xml", ["j"])
+    assert first.upper.tolist() == [10.0] and first.sources == [["actuator forcerange"]]
+    assert effort_limits(tmp_path / "main.xml", ["j"]).upper.tolist() == [10.0]  # from the cache
+    act.write_text(act.read_text().replace('"-5 5"', '"-3 3"'))
+    assert effort_limits(tmp_path / "main.xml", ["j"]).upper.tolist() == [6.0]
+    assert len(list((tmp_path / "cache" / "effort").glob("*.json"))) == 2
