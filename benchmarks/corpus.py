@@ -24,6 +24,9 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 BASE_REV = os.environ.get("MOTIONC_BENCH_BASE", "811c6e8")
 ALL_CPUS = set(range(os.cpu_count() or 1))
+# `python -m` puts the working directory (ROOT) first on sys.path, ahead of PYTHONPATH: without -P
+# a run meant for the exported "today" tree imports ROOT's motionc instead
+SAFE_PATH = ["-P"]
 
 
 def _unpin() -> None:
@@ -36,7 +39,7 @@ def motionc(args: list[str], pythonpath: Path = ROOT, env: dict | None = None, c
     """Run `python -m motionc.cli ARGS` (environment: ours plus `env`, less `unset`): wall s, exit code, output."""
     e = {k: v for k, v in {**os.environ, "PYTHONPATH": str(pythonpath), **(env or {})}.items() if k not in unset}
     t0 = time.perf_counter()
-    p = subprocess.run([sys.executable, "-m", "motionc.cli", *args], cwd=ROOT, env=e, capture_output=True,
+    p = subprocess.run([sys.executable, *SAFE_PATH, "-m", "motionc.cli", *args], cwd=ROOT, env=e, capture_output=True,
                        text=True, preexec_fn=_unpin)
     res = {"wall_s": time.perf_counter() - t0, "rc": p.returncode, "stdout": p.stdout, "stderr": p.stderr}
     if check and p.returncode != 0:
@@ -49,7 +52,8 @@ def motionc_rss(args: list[str], pythonpath: Path = ROOT, env: dict | None = Non
     e = {**os.environ, "PYTHONPATH": str(pythonpath), **(env or {})}
     t0 = time.perf_counter()
     with tempfile.TemporaryFile("w+") as fo, tempfile.TemporaryFile("w+") as fe:
-        p = subprocess.Popen([sys.executable, "-m", "motionc.cli", *args], cwd=ROOT, env=e, stdout=fo, stderr=fe,
+        p = subprocess.Popen([sys.executable, *SAFE_PATH, "-m", "motionc.cli", *args], cwd=ROOT, env=e, stdout=fo,
+                             stderr=fe,
                              preexec_fn=_unpin)
         _, status, ru = os.wait4(p.pid, 0)
         wall = time.perf_counter() - t0
@@ -172,6 +176,13 @@ def bench_startup(shared: Path, work: Path, repeats: int = 5) -> dict:
     for tag, unset in (("", ()), ("_pyc", ("PYTHONDONTWRITEBYTECODE",))):
         def run(path, unset=unset):
             return motionc(args, pythonpath=path, check=True, unset=unset)
+
+        for tree in (now_tree, today) if today else (now_tree,):  # each run imports its own tree's code
+            where = subprocess.run([sys.executable, *SAFE_PATH, "-c", "import motionc; print(motionc.__file__)"],
+                                   cwd=ROOT, env={**os.environ, "PYTHONPATH": str(tree)}, capture_output=True,
+                                   text=True, check=True).stdout.strip()
+            if not Path(where).is_relative_to(tree):
+                raise RuntimeError(f"a run meant for {tree} imports {where}")
 
         run(now_tree)
         if today:
