@@ -140,7 +140,8 @@ def robot_workspace(robot: Robot, samples: int | None = None, seed: int | None =
     path = cache_dir("workspace") / f"{robot.name}-{key}.npz"
     if path.is_file():
         try:
-            d = np.load(path)
+            with np.load(path) as z:
+                d = {k: z[k] for k in z.files}  # each member read once (an npz reads on every lookup)
             return {s: ArmWorkspace(*[d[f"{s}_{f}"] if d[f"{s}_{f}"].ndim else float(d[f"{s}_{f}"])
                                       for f in ArmWorkspace.__dataclass_fields__]) for s in SIDES}
         except Exception:
