@@ -120,3 +120,21 @@ def test_mjcf_cache_follows_included_files(tmp_path, monkeypatch):
     act.write_text(act.read_text().replace('"-5 5"', '"-3 3"'))
     assert effort_limits(tmp_path / "main.xml", ["j"]).upper.tolist() == [6.0]
     assert len(list((tmp_path / "cache" / "effort").glob("*.json"))) == 2
+
+
+def test_mjcf_limits_without_a_cache_folder_or_with_a_damaged_entry(tmp_path, monkeypatch, ruina):
+    """A cache path that cannot be a folder: the limits come from MuJoCo (no error); a damaged entry
+    is recomputed and rewritten."""
+    names = list(ruina.joint_names)
+    ref = effort_limits(ruina.model_file, names)
+    (tmp_path / "file").write_text("x")
+    monkeypatch.setenv("MOTIONC_CACHE", str(tmp_path / "file"))
+    e = effort_limits(ruina.model_file, names)
+    assert e.upper.tolist() == ref.upper.tolist() and e.sources == ref.sources
+    monkeypatch.setenv("MOTIONC_CACHE", str(tmp_path / "cache"))
+    effort_limits(ruina.model_file, names)
+    (entry,) = (tmp_path / "cache" / "effort").glob("*.json")
+    entry.write_text('{"lower": [1], "upper": "x", "sources": 3}')
+    e = effort_limits(ruina.model_file, names)
+    assert e.lower.tolist() == ref.lower.tolist() and e.sources == ref.sources
+    assert json.loads(entry.read_text())["upper"] == ref.upper.tolist()

@@ -76,36 +76,46 @@ def _mjcf_files(model_file: Path) -> list[Path]:
     return seen
 
 
+def _read_entry(entry: Path, n: int):
+    """(lower, upper, sources) of a cache entry for n joints, or None (missing or not one)."""
+    try:
+        d = json.loads(entry.read_text())
+        lo, hi, src = np.asarray(d["lower"], dtype=float), np.asarray(d["upper"], dtype=float), d["sources"]
+    except (OSError, ValueError, KeyError, TypeError):
+        return None
+    ok = (lo.shape == hi.shape == (n,) and isinstance(src, list) and len(src) == n
+          and all(isinstance(x, list) and all(isinstance(y, str) for y in x) for x in src))
+    return (lo, hi, src) if ok else None
+
+
 def _mjcf_cached(model_file: Path, names: list[str], lo, hi, src) -> None:
     """`_mjcf` through the user cache: MuJoCo (0.2-0.4 s to import and compile a model) runs only the
-    first time a model file (with its includes) and joint list are seen."""
+    first time a model file (with its includes) and joint list are seen. Without a usable cache
+    folder, MuJoCo every time."""
     from motionc.cache import atomic_write_bytes, cache_dir
+    from motionc.errors import MotioncError
 
     h = hashlib.sha256(f"{MJCF_CACHE_VERSION}|{'|'.join(names)}".encode())
     for f in _mjcf_files(model_file):
         h.update(hashlib.sha256(f.read_bytes()).digest())
-    entry = cache_dir("effort") / f"{h.hexdigest()[:32]}.json"
     try:
-        d = json.loads(entry.read_text())
-        got = np.asarray(d["lower"], dtype=float), np.asarray(d["upper"], dtype=float), d["sources"]
-        if got[0].shape == got[1].shape == (len(names),) and len(got[2]) == len(names):
-            lo[:], hi[:] = np.maximum(lo, got[0]), np.minimum(hi, got[1])
-            for i, s in enumerate(got[2]):
-                src[i] += [str(x) for x in s]
-            return
-    except (OSError, ValueError, KeyError, TypeError):
-        pass  # not cached yet, or an unreadable entry: computed again and rewritten
-    n = len(names)
-    lo_m, hi_m, src_m = np.full(n, -np.inf), np.full(n, np.inf), [[] for _ in range(n)]
-    _mjcf(model_file, names, lo_m, hi_m, src_m)
-    try:
-        atomic_write_bytes(entry, json.dumps({"lower": lo_m.tolist(), "upper": hi_m.tolist(),
-                                              "sources": src_m}).encode())
-    except OSError:
-        pass  # a read-only cache only costs the next run the same work
-    lo[:], hi[:] = np.maximum(lo, lo_m), np.minimum(hi, hi_m)
-    for i, s in enumerate(src_m):
-        src[i] += s
+        entry = cache_dir("effort") / f"{h.hexdigest()[:32]}.json"
+    except MotioncError:
+        entry = None
+    got = _read_entry(entry, len(names)) if entry is not None else None
+    if got is None:
+        n = len(names)
+        got = np.full(n, -np.inf), np.full(n, np.inf), [[] for _ in range(n)]
+        _mjcf(model_file, names, *got)
+        if entry is not None:
+            try:
+                atomic_write_bytes(entry, json.dumps({"lower": got[0].tolist(), "upper": got[1].tolist(),
+                                                      "sources": got[2]}).encode())
+            except OSError:
+                pass  # a read-only cache only costs the next run the same work
+    lo[:], hi[:] = np.maximum(lo, got[0]), np.minimum(hi, got[1])
+    for i, x in enumerate(got[2]):
+        src[i] += x
 
 
 def _urdf(model_file: Path, names: list[str], lo, hi, src) -> None:
