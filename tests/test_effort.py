@@ -40,8 +40,9 @@ def test_c_rnea_equals_pinocchio_rnea():
         assert np.abs(b).max() > 1.0  # forces that are not all zero
         assert np.abs(a - b).max() < 1e-9 * np.abs(b).max(), spec
         data = r.model.createData()
-        ref = np.array([pin.rnea(r.model, data, Q[i], Qd[i], Qdd[i]) for i in range(3)])
-        assert np.allclose(fast.inverse(Q[:3], Qd[:3], Qdd[:3]) - r.model.damping * Qd[:3], ref, atol=1e-9)
+        ref = np.array([pin.rnea(r.model, data, Q[i], Qd[i], Qdd[i]) for i in range(len(Q))])
+        assert np.allclose(fast.inverse(Q[:3], Qd[:3], Qdd[:3]) - r.model.damping * Qd[:3], ref[:3], atol=1e-9)
+        assert np.abs(b - r.model.damping * Qd - ref).max() < 1e-12  # the fallback (Pinocchio's batch) too
         assert np.allclose(fast.gravity(Q[:5]), slow.gravity(Q[:5]), atol=1e-9)
 
 

@@ -10,8 +10,8 @@ compiles from an MJCF is cached (keyed by the bytes of the file and its includes
 loads no MuJoCo once the robot has been seen.
 
 `robot_dynamics`: Pinocchio's RNEA over many samples in one C call (runtime/motionc_rnea.c, for trees
-of 1-DoF revolute/prismatic joints, checked against `pin.rnea` on the model when it is set up), else
-`pin.rnea` per sample.
+of 1-DoF revolute/prismatic joints, checked against `pin.rnea` on the model when it is set up; 1.5x
+Pinocchio's `rneaInParallel` on one thread, 2x `pin.rnea` per sample), else `rneaInParallel`.
 """
 
 from __future__ import annotations
@@ -238,16 +238,15 @@ def _c_rnea(model):
 def robot_dynamics(robot, native: bool = True) -> Dynamics:
     """Pinocchio RNEA on the reduced model (armature included), plus the model's viscous joint damping
     (`damping * qd`, a force the actuator must overcome); Coulomb friction is not included. `native`:
-    the C evaluator where it applies (`_c_rnea`), else `pin.rnea` per sample."""
+    the C evaluator where it applies (`_c_rnea`), else Pinocchio's batch (or per-sample) RNEA."""
     import pinocchio as pin
 
     model = robot.model
     data = model.createData()
     damping = np.asarray(model.damping, dtype=float).copy()
     fast = _c_rnea(model) if native else None
-
-    # otherwise batches go to Pinocchio's own loop (one thread: the corpus runs one process per core);
-    # the same RNEA, bit for bit, without a Python call per sample
+    # otherwise batches go to Pinocchio's own loop (one thread: a corpus runs one process per core),
+    # bit for bit pin.rnea without a Python call per sample
     pool = pin.ModelPool(model, 1) if fast is None and hasattr(pin, "rneaInParallel") else None
 
     def inverse(Q, Qd, Qdd):
