@@ -118,10 +118,13 @@ def test_compile_module_loads_no_mujoco_or_casadi():
 
 def test_compile_with_warm_caches_loads_only_what_it_needs(tmp_path):
     """A compile of a clip for a robot seen before (compiled step, workspace and effort limits cached)
-    loads neither MuJoCo (effort limits are cached) nor CasADi (the step is the cached C library):
-    the import set of the compile path is pinned. The first run fills the caches."""
+    without collision avoidance loads neither MuJoCo (effort limits are cached) nor CasADi (the step
+    is the cached C library): the import set of the compile path is pinned. (With avoidance, the
+    global pass's clearance check reads the MJCF's capsules with MuJoCo and evaluates CasADi
+    distances: robot/collision.py.) The first run fills the caches."""
     env = {"MOTIONC_CACHE": os.environ.get("MOTIONC_CACHE", str(tmp_path / "cache"))}
-    argv = ["compile", str(ROOT / "mocap" / "box_lift.bvh"), "-o", str(tmp_path / "a.h5"), "--force"]
+    argv = ["compile", str(ROOT / "mocap" / "box_lift.bvh"), "-o", str(tmp_path / "a.h5"), "--force",
+            "--no-avoid-collisions"]
     rc, _, out = _loaded_after(argv, env)
     assert rc == 0, out
     rc, mods, out = _loaded_after(argv, env)

@@ -7,7 +7,7 @@ Sources, combined per joint by taking the tightest bound of each sign:
 - the robot config: `[limits.<joint>] effort` or `[limits.default] effort` (symmetric).
 A joint none of them limits gets (-inf, inf); `sources` names what was found, per joint. What MuJoCo
 compiles from an MJCF is cached (keyed by the bytes of the file and its includes), so a compile
-loads no MuJoCo once the robot has been seen.
+loads no MuJoCo for them once the robot has been seen.
 
 `robot_dynamics`: Pinocchio's RNEA over many samples in one C call (runtime/motionc_rnea.c, for trees
 of 1-DoF revolute/prismatic joints, checked against `pin.rnea` on the model when it is set up; 1.5x
