@@ -164,8 +164,9 @@ def test_reservation_failure_is_an_oserror_before_any_write(tmp_path):
 
 
 def test_batched_inverse_dynamics_is_pinocchios_rnea_bit_for_bit(ruina):
-    """`robot_dynamics` hands batches to Pinocchio's rneaInParallel: the same numbers as one
-    `pin.rnea` per sample (plus the viscous damping)."""
+    """Without the C evaluator (`native=False`, or a model it does not take), `robot_dynamics` hands
+    batches to Pinocchio's rneaInParallel: the same numbers as one `pin.rnea` per sample (plus the
+    viscous damping); the default C RNEA agrees to 1e-12 of the force scale (tests/test_effort.py)."""
     import pinocchio as pin
 
     m = ruina.model
@@ -175,9 +176,10 @@ def test_batched_inverse_dynamics_is_pinocchios_rnea_bit_for_bit(ruina):
     qd, qdd = rng.normal(size=(300, m.nv)), rng.normal(size=(300, m.nv)) * 5
     d = m.createData()
     want = np.array([pin.rnea(m, d, q[i], qd[i], qdd[i]) for i in range(300)]) + np.asarray(m.damping) * qd
-    got = robot_dynamics(ruina).inverse(q, qd, qdd)
+    got = robot_dynamics(ruina, native=False).inverse(q, qd, qdd)
     assert np.array_equal(got, want)
-    assert np.array_equal(robot_dynamics(ruina).inverse(q[:1], qd[:1], qdd[:1]), want[:1])
+    assert np.array_equal(robot_dynamics(ruina, native=False).inverse(q[:1], qd[:1], qdd[:1]), want[:1])
+    assert np.abs(robot_dynamics(ruina).inverse(q, qd, qdd) - want).max() < 1e-12 * np.abs(want).max()
 
 
 def test_writes_failing_inside_hdf5_past_the_reservation_are_one_clean_error(tmp_path):
