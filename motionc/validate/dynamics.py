@@ -107,7 +107,50 @@ class Replay:
 
 def replay(mj, m, d, qpos0, qadr, dadr, dr: Drive, Qs, Qds, tau_ff, limits) -> Replay:
     """Simulate from the reference's first state; Qs, Qds, tau_ff (S, n) at the model's timestep.
-    `limits` (lower, upper) (n,): effort limits of generalised-force dofs (as an actuator would cut)."""
+    `limits` (lower, upper) (n,): effort limits of generalised-force dofs (as an actuator would cut).
+
+    Integration is `implicitfast` (unless the model's is `implicit`): a servo's damping is far stiffer
+    than an explicit step allows on a light joint (RB-Y1's wrist: kv 400 N m s/rad on 0.011 kg m^2,
+    2 ms steps: kv dt / I = 73, explicit Euler needs < 2). Each actuator-driven dof's PD damping `kd`
+    is its actuator's velocity bias (integrated implicitly, against the reference's end-of-step
+    velocity). The actuator's limits are applied here, not by MuJoCo (whose clamp acts on the
+    start-of-step force, before the implicit damping): the drive's torque at the step's start,
+    `tau_ff + kp e + kd e_dot`, must be inside the actuator's ctrlrange and forcerange and the joint's
+    actuatorfrcrange, else the step is saturated and the clipped torque is applied as a constant."""
+    saved = (m.opt.integrator, m.actuator_biastype.copy(), m.actuator_biasprm.copy(),
+             m.actuator_forcelimited.copy(), m.actuator_ctrllimited.copy(), m.jnt_actfrclimited.copy())
+    try:
+        return _replay(mj, m, d, qpos0, qadr, dadr, dr, Qs, Qds, tau_ff, limits)
+    finally:
+        (m.opt.integrator, m.actuator_biastype[:], m.actuator_biasprm[:], m.actuator_forcelimited[:],
+         m.actuator_ctrllimited[:], m.jnt_actfrclimited[:]) = saved
+
+
+def _replay(mj, m, d, qpos0, qadr, dadr, dr: Drive, Qs, Qds, tau_ff, limits) -> Replay:
+    on = dr.actuator >= 0
+    a_on = dr.actuator[on]
+    g = dr.gear[on]
+    gain = m.actuator_gainprm[:, 0].copy()
+    b0, b1 = m.actuator_biasprm[:, 0].copy(), m.actuator_biasprm[:, 1].copy()
+    lo_f = np.where(m.actuator_forcelimited, m.actuator_forcerange[:, 0], -np.inf)[a_on]
+    hi_f = np.where(m.actuator_forcelimited, m.actuator_forcerange[:, 1], np.inf)[a_on]
+    lo_c = np.where(m.actuator_ctrllimited, m.actuator_ctrlrange[:, 0], -np.inf)[a_on]
+    hi_c = np.where(m.actuator_ctrllimited, m.actuator_ctrlrange[:, 1], np.inf)[a_on]
+    jid = m.dof_jntid[dadr]
+    jlo = np.where(m.jnt_actfrclimited[jid], m.jnt_actfrcrange[jid, 0], -np.inf)
+    jhi = np.where(m.jnt_actfrclimited[jid], m.jnt_actfrcrange[jid, 1], np.inf)
+    jf_lo, jf_hi = np.minimum(jlo[on] / g, jhi[on] / g), np.maximum(jlo[on] / g, jhi[on] / g)  # gear < 0
+    lo_f, hi_f = np.maximum(lo_f, jf_lo), np.minimum(hi_f, jf_hi)  # in actuator force units
+    if m.opt.integrator != mj.mjtIntegrator.mjINT_IMPLICIT:
+        m.opt.integrator = mj.mjtIntegrator.mjINT_IMPLICITFAST
+    ikd = np.where(dr.w[on] == 0, dr.kd[on], 0.0)  # PD damping integrated implicitly (fixed gains)
+    b2 = -ikd / g**2
+    m.actuator_biastype[a_on] = mj.mjtBias.mjBIAS_AFFINE
+    m.actuator_forcelimited[a_on] = 0
+    m.actuator_ctrllimited[a_on] = 0
+    m.jnt_actfrclimited[jid[on]] = 0
+    others = np.array([a for a in np.setdiff1d(np.arange(m.nu), a_on) if _affine(m, a)], dtype=int)
+    m.actuator_biasprm[others, 2] = 0.0  # other actuators (a velocity servo beside a position one): no force
     mj.mj_resetData(m, d)
     d.qpos[:] = qpos0
     d.qpos[qadr] = Qs[0]
@@ -118,21 +161,8 @@ def replay(mj, m, d, qpos0, qadr, dadr, dr: Drive, Qs, Qds, tau_ff, limits) -> R
     out = np.empty((S, n))
     sat = np.zeros(m.nu, dtype=int)
     sat_dof = np.zeros(n, dtype=int)
-    on = dr.actuator >= 0
-    a_on = dr.actuator[on]
-    gain = m.actuator_gainprm[:, 0]
-    b = m.actuator_biasprm[:, :3]
-    others = np.setdiff1d(np.arange(m.nu), a_on)
-    aff_o = np.array([_affine(m, a) for a in others], dtype=bool)
-    lo_f = np.where(m.actuator_forcelimited, m.actuator_forcerange[:, 0], -np.inf)
-    hi_f = np.where(m.actuator_forcelimited, m.actuator_forcerange[:, 1], np.inf)
-    lo_c = np.where(m.actuator_ctrllimited, m.actuator_ctrlrange[:, 0], -np.inf)
-    hi_c = np.where(m.actuator_ctrllimited, m.actuator_ctrlrange[:, 1], np.inf)
     ct = bool((dr.w > 0).any())
     acc, res = np.zeros(m.nv), np.zeros(m.nv)
-    jid = m.dof_jntid[dadr]
-    jlo = np.where(m.jnt_actfrclimited[jid], m.jnt_actfrcrange[jid, 0], -np.inf)
-    jhi = np.where(m.jnt_actfrclimited[jid], m.jnt_actfrcrange[jid, 1], np.inf)
     for k in range(S):
         q, qd = d.qpos[qadr], d.qvel[dadr]
         out[k] = q  # the state at the reference's time k
@@ -143,19 +173,19 @@ def replay(mj, m, d, qpos0, qadr, dadr, dr: Drive, Qs, Qds, tau_ff, limits) -> R
             mj.mj_mulM(m, d, res, acc)  # M of the last step's forward pass
             tau += res[dadr]
         if on.any():
-            g = dr.gear[on]
             L, V = g * q[on], g * qd[on]
-            ctrl = (tau[on] / g - b[a_on, 0] - b[a_on, 1] * L - b[a_on, 2] * V) / gain[a_on]
-            cut_c = (ctrl < lo_c[a_on]) | (ctrl > hi_c[a_on])
-            d.ctrl[a_on] = ctrl
-            force = gain[a_on] * np.clip(ctrl, lo_c[a_on], hi_c[a_on]) + b[a_on, 0] + b[a_on, 1] * L + b[a_on, 2] * V
-            cut = cut_c | (force < lo_f[a_on]) | (force > hi_f[a_on]) | (g * force < jlo[on]) | (g * force > jhi[on])
+            ctrl = (tau[on] / g - b0[a_on] - b1[a_on] * L - b2 * V) / gain[a_on]  # the drive's command
+            force = gain[a_on] * np.clip(ctrl, lo_c, hi_c) + b0[a_on] + b1[a_on] * L + b2 * V
+            cut = (ctrl < lo_c) | (ctrl > hi_c) | (force < lo_f) | (force > hi_f)
+            # unsaturated: the damping acts against the reference's velocity at the end of the step
+            free = ctrl + ikd * (Qds[min(k + 1, S - 1)][on] - Qds[k][on]) / (g * gain[a_on])
+            held = (np.clip(force, lo_f, hi_f) - b0[a_on] - b1[a_on] * L) / gain[a_on]  # constant force
+            d.ctrl[a_on] = np.where(cut, held, free)
+            m.actuator_biasprm[a_on, 2] = np.where(cut, 0.0, b2)
             sat[a_on] += cut
             sat_dof[on] += cut
-        if len(others):  # other actuators (e.g. a velocity servo beside a position one): no force
-            lo = others[aff_o]
-            L, V = d.actuator_length[lo], d.actuator_velocity[lo]
-            d.ctrl[lo] = -(b[lo, 0] + b[lo, 1] * L + b[lo, 2] * V) / gain[lo]
+        if len(others):
+            d.ctrl[others] = -(b0[others] + b1[others] * d.actuator_length[others]) / gain[others]
         if (~on).any():
             t = tau[~on]
             cut = (t < limits[0][~on]) | (t > limits[1][~on])

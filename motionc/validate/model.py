@@ -37,6 +37,7 @@ class Models:
     collision_geoms: np.ndarray  # (ngeom,) bool, the robot's collision geometry (col and sim share ids)
     env_body: np.ndarray  # (nbody,) bool: the world and the config's environment bodies
     notes: list[str] = field(default_factory=list)
+    excluded: list[dict] = field(default_factory=list)  # body pairs excluded: {bodies: [a, b], reason}
 
 
 def _locked_qpos(m, robot, attrs) -> tuple[np.ndarray, list[str]]:
@@ -128,15 +129,15 @@ def build_models(model_file: Path, active: list[str], robot, attrs, scene=None) 
     extra = _add_config_geoms(spec, col_geoms + list(cfg["geoms"]), robot)
     if scene is not None:
         _add_scene(spec, m0, d0, attrs["root_frame"], scene)
-    for b1, b2 in cfg["exclude"]:
-        ex = spec.add_exclude()
-        ex.bodyname1, ex.bodyname2 = str(b1), str(b2)
-    try:
-        sim = spec.compile()
-        col = spec.compile()
-    except Exception as exc:  # MuJoCo raises ValueError with its compiler message
-        raise MotioncError(f"cannot build the validation model: {str(exc).strip().splitlines()[0]}",
-                           model_file) from None
+    excluded = [{"bodies": [str(b1), str(b2)], "reason": "[validation] exclude"} for b1, b2 in cfg["exclude"]]
+    _add_excludes(spec, excluded)
+    sim = _compile(spec, model_file)
+    tree = [{"bodies": list(p), "reason": "parent and child in the model's tree (MuJoCo's parent filter, "
+             "lost where the locked joints are welded to the world)"} for p in _lost_parent_pairs(m0, sim)]
+    _add_excludes(spec, tree)
+    excluded += tree
+    sim = _compile(spec, model_file)
+    col = _compile(spec, model_file)
     env_names = set(cfg["environment_bodies"])
     env_body = np.array([b == 0 or mj.mj_id2name(sim, mj.mjtObj.mjOBJ_BODY, b) in env_names
                          for b in range(sim.nbody)])
@@ -159,7 +160,102 @@ def build_models(model_file: Path, active: list[str], robot, attrs, scene=None) 
     for g in np.flatnonzero(is_col):  # the contact's margin is the check's, not the model's
         col.geom_margin[g] = 0.0
         col.geom_gap[g] = 0.0
-    return Models(sim, col, welded, is_col, env_body, notes)
+    models = Models(sim, col, welded, is_col, env_body, notes, excluded)
+    always = always_touching(models, active, float(cfg["penetration_tolerance"]))
+    if always:
+        stuck = [{"bodies": list(p), "reason": f"in contact in the model's reference pose and in all {n} random "
+                  "poses within the joint limits (the model's own geometry)"} for p, n in always]
+        _add_excludes(spec, stuck)
+        models.excluded += stuck
+        sim, col2 = _compile(spec, model_file), _compile(spec, model_file)
+        for f in ("geom_contype", "geom_conaffinity", "body_contype", "body_conaffinity", "geom_margin", "geom_gap"):
+            getattr(col2, f)[:] = getattr(col, f)
+        models.sim, models.col = sim, col2
+    return models
+
+
+def _compile(spec, model_file):
+    try:
+        return spec.compile()
+    except Exception as exc:  # MuJoCo raises ValueError with its compiler message
+        raise MotioncError(f"cannot build the validation model: {str(exc).strip().splitlines()[0]}",
+                           model_file) from None
+
+
+def _add_excludes(spec, pairs: list[dict]) -> None:
+    for p in pairs:
+        ex = spec.add_exclude()
+        ex.bodyname1, ex.bodyname2 = p["bodies"]
+
+
+def _filtered(m, b1: int, b2: int) -> bool:
+    """Whether MuJoCo never collides bodies b1, b2 of `m`: same weld, parent and child (weld level,
+    not the world), or an `<exclude>`."""
+    import mujoco as mj
+
+    w1, w2 = int(m.body_weldid[b1]), int(m.body_weldid[b2])
+    if w1 == w2:
+        return True
+    if not m.opt.disableflags & mj.mjtDisableBit.mjDSBL_FILTERPARENT and w1 and w2 and (
+            w1 == m.body_weldid[m.body_parentid[w2]] or w2 == m.body_weldid[m.body_parentid[w1]]):
+        return True
+    lo, hi = min(b1, b2), max(b1, b2)
+    return bool(np.isin((lo << 16) + hi, m.exclude_signature[: m.nexclude]))
+
+
+def _lost_parent_pairs(m0, m) -> list[tuple[str, str]]:
+    """Body pairs (with geoms) MuJoCo's parent-child filter leaves out in the file's model `m0` but not
+    in the validation model `m` (welding a body to the world turns its weld id to 0, which the filter
+    skips)."""
+    import mujoco as mj
+
+    has_geom = np.bincount(m0.geom_bodyid, minlength=m0.nbody) > 0
+    name = [mj.mj_id2name(m0, mj.mjtObj.mjOBJ_BODY, b) for b in range(m0.nbody)]
+    ids = {n: mj.mj_name2id(m, mj.mjtObj.mjOBJ_BODY, n) for n in name}
+    out = []
+    for b1 in np.flatnonzero(has_geom):
+        for b2 in np.flatnonzero(has_geom):
+            if b2 <= b1 or not b1 or not _filtered(m0, int(b1), int(b2)) or \
+                    m0.body_weldid[b1] == m0.body_weldid[b2]:
+                continue  # only pairs the file's parent filter removes
+            i1, i2 = ids[name[b1]], ids[name[b2]]
+            if i1 >= 0 and i2 >= 0 and not _filtered(m, i1, i2):
+                out.append((name[b1], name[b2]))
+    return out
+
+
+def always_touching(models: Models, active: list[str], tol: float, n: int = 100,
+                    seed: int = 0) -> list[tuple[tuple[str, str], int]]:
+    """Robot body pairs of `models.col` that penetrate deeper than `tol` (m) in the reference pose (the
+    file's locked configuration, driven joints at qpos0) and in each of `n` random poses of the driven
+    joints uniform within their limits (MoveIt's "always in collision"): geometry, not motion."""
+    import mujoco as mj
+
+    m = models.col
+    d = mj.MjData(m)
+    jid = [mj.mj_name2id(m, mj.mjtObj.mjOBJ_JOINT, j) for j in active]
+    jid = [j for j in jid if j >= 0 and m.jnt_type[j] in (mj.mjtJoint.mjJNT_HINGE, mj.mjtJoint.mjJNT_SLIDE)]
+    adr = np.array([m.jnt_qposadr[j] for j in jid], dtype=int)
+    lo = np.array([m.jnt_range[j][0] if m.jnt_limited[j] else -np.pi for j in jid])
+    hi = np.array([m.jnt_range[j][1] if m.jnt_limited[j] else np.pi for j in jid])
+    rng = np.random.default_rng(seed)
+    common = None
+    for k in range(n + 1):
+        d.qpos[:] = m.qpos0
+        if k:
+            d.qpos[adr] = rng.uniform(lo, hi)
+        mj.mj_kinematics(m, d)
+        mj.mj_collision(m, d)
+        touching = set()
+        for c in d.contact[: d.ncon]:
+            b1, b2 = int(m.geom_bodyid[c.geom1]), int(m.geom_bodyid[c.geom2])
+            if c.dist < -tol and not (models.env_body[b1] or models.env_body[b2]):
+                touching.add((min(b1, b2), max(b1, b2)))
+        common = touching if common is None else common & touching
+        if not common:
+            return []
+    name = [mj.mj_id2name(m, mj.mjtObj.mjOBJ_BODY, b) for b in range(m.nbody)]
+    return [((name[a], name[b]), n) for a, b in sorted(common)]
 
 
 def _add_config_geoms(spec, geoms: list, robot) -> set[str]:
@@ -231,3 +327,11 @@ def arm_bodies(m, shoulder_body: int) -> np.ndarray:
     for b in range(shoulder_body + 1, m.nbody):  # MuJoCo orders bodies depth-first: parents first
         inside[b] = inside[m.body_parentid[b]]
     return inside
+
+
+def checked_partners(m, collision_geoms: np.ndarray, inside: np.ndarray) -> int:
+    """Body pairs MuJoCo's filters (weld, parent, `<exclude>`) leave to be checked between the
+    collision geometry on the bodies `inside` (nbody,) bool (an arm) and any other collision geometry."""
+    bodies = np.unique(m.geom_bodyid[collision_geoms])
+    mine = [b for b in bodies if inside[b]]
+    return sum(not _filtered(m, int(a), int(b)) for a in mine for b in bodies if b != a and not (inside[b] and b < a))

@@ -33,7 +33,7 @@ from motionc.robot.config import ValidationConfig
 from motionc.robot.effort import effort_limits
 from motionc.robot.scene import load_scene
 from motionc.validate.dynamics import drive, inverse_dynamics, replay
-from motionc.validate.model import arm_bodies, build_models
+from motionc.validate.model import arm_bodies, build_models, checked_partners
 
 if not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
     os.environ.setdefault("MUJOCO_GL", "egl")  # before mujoco is imported: offscreen rendering
@@ -122,14 +122,17 @@ class Playback:
             out[f"{s}_wrist_rot"].append(Rr.T @ Rw)
             out[f"{s}_elbow_pos"].append(Rr.T @ (pe - pr))
 
-    def uncovered_arms(self) -> list[str]:
-        """Sides whose arm (the shoulder body's subtree) carries no collision geometry."""
-        out = []
+    def uncovered_arms(self) -> dict[str, str]:
+        """Sides whose arm (the shoulder body's subtree) the self-collision check cannot see: no
+        collision geometry on it, or every pair it has is excluded. {side: why}."""
+        out = {}
         for s in SIDES:
             b = self.body.get(f"{s}_shoulder_frame", self.body[f"{s}_elbow_frame"])
             inside = arm_bodies(self.mc, b)
             if not (self.models.collision_geoms & inside[self.mc.geom_bodyid]).any():
-                out.append(s)
+                out[s] = "no collision geometry"
+            elif not checked_partners(self.mc, self.models.collision_geoms, inside):
+                out[s] = "every collision pair excluded"
         return out
 
     def contacts(self, Q, tol):
@@ -186,9 +189,11 @@ def _collision_checks(pb: Playback, Q, cfg) -> tuple[list[Check], dict, list[str
         detail = ", ".join(f"{p} ({v['frames']} samples, {v['deepest_m'] * 1e3:.1f} mm)" for p, v in
                            sorted(ps.items(), key=lambda x: -x[1]["deepest_m"])[:4]) or "none"
         passed = not ps
+        if kind == "self" and pb.models.excluded:
+            detail += "; excluded: " + ", ".join(f"{'/'.join(e['bodies'])} ({e['reason']})" for e in pb.models.excluded)
         if kind == "self" and uncovered:
-            w = (f"vacuous: no collision geometry on the {' and '.join(uncovered)} arm(s) (add capsules with "
-                 "[[validation.geoms]] in the robot config)")
+            w = ("vacuous: " + "; ".join(f"{why} on the {s} arm" for s, why in uncovered.items())
+                 + " (add capsules with [[validation.geoms]] in the robot config, or fewer [validation] exclude)")
             warnings.append(w)
             passed, detail = False, f"{w}; contacts: {detail}"
         checks.append(Check(f"{kind}_collision", passed, deep, cfg["penetration_tolerance"], detail))
@@ -299,6 +304,8 @@ def validate(path: str | Path, out_dir: str | Path | None = None, video: bool = 
         "passed": all(c.passed for c in checks), "checks": [asdict(c) for c in checks],
         "warnings": list(file_warnings) + warnings + pb.models.notes + dr.notes,
         "model": {"welded_joints": pb.models.welded, "collision_geoms": int(pb.models.collision_geoms.sum()),
+                  "excluded_pairs": pb.models.excluded, "integrator": "implicitfast" if m.opt.integrator !=
+                  mj.mjtIntegrator.mjINT_IMPLICIT else "implicit",
                   "controller": dr.mode, "kp": dict(zip(names, dr.kp.tolist(), strict=True)),
                   "kd": dict(zip(names, dr.kd.tolist(), strict=True)),
                   "pd_bandwidth_rad_s": dict(zip(names, dr.w.tolist(), strict=True))},
