@@ -405,3 +405,95 @@ def test_ruina_default_compile_passes(clip, tmp_path):
     assert r.returncode == 0, r.stderr
     r = cli("validate", str(out), "--no-video")
     assert r.returncode == 0, r.stdout + r.stderr
+
+
+# --- pairs the self-collision check leaves out: adjacent in the tree, or always in contact -----------
+
+SHOULDER_BALL = ('<joint name="left_shoulder_pitch" ',
+                 '<geom name="left_shoulder_ball" type="sphere" size="0.12"/>\n'
+                 '                  <joint name="left_shoulder_pitch" ')
+
+
+def test_excluded_pairs_are_said_and_the_check_still_sees(kind_file, tmp_path):
+    """A ball on mini_float's left shoulder link overlaps the chest (the link's parent, welded to the
+    world in the validation model: MuJoCo's parent filter no longer applies) and the upper arm (about
+    the same joint centre: in contact whatever the joints do). Both pairs are excluded and said so in
+    the report; the check still fails on an arm driven through the torso."""
+    from motionc.validate import validate
+
+    if kind_file[0] != "mini_float":
+        pytest.skip("one robot suffices: the variant edits mini_float's model")
+    p = _variant(kind_file, tmp_path, lambda s: s.replace(*SHOULDER_BALL))
+    s = validate(p, None, video=False, allow_model_change=True, on_warning=lambda m: None)
+    ex = {tuple(e["bodies"]): e["reason"] for e in s["model"]["excluded_pairs"]}
+    assert "parent and child" in ex[("torso", "left_shoulder_pitch_link")]
+    assert "in all 100 random poses" in ex[("left_shoulder_pitch_link", "left_upper_arm")]
+    assert len(ex) == 2, ex  # nothing else: the chest and the right arm are not always in contact
+    c = _checks(s)["self_collision"]
+    assert c["passed"], c
+    assert "torso/left_shoulder_pitch_link (parent and child" in c["detail"]
+    assert "left_shoulder_pitch_link/left_upper_arm (in contact" in c["detail"]
+    col, _ = _planted("self_collision", p, tmp_path)
+    c = _checks(validate(col, None, video=False, allow_model_change=True, on_warning=lambda m: None))
+    assert not c["self_collision"]["passed"] and "vacuous" not in c["self_collision"]["detail"]
+
+
+def test_arm_whose_every_pair_is_excluded_is_vacuous(kind_file, tmp_path):
+    import mujoco
+
+    from motionc.export.trajectory import read_trajectory
+    from motionc.validate import Playback, validate
+    from motionc.validate.model import arm_bodies
+
+    if kind_file[0] != "mini_float":
+        pytest.skip("one robot suffices: the variant edits mini_float's model")
+    p = _variant(kind_file, tmp_path, lambda s: s)
+    pb = Playback(read_trajectory(p))
+    m = pb.mc
+    left = arm_bodies(m, pb.body["left_shoulder_frame"])
+    bodies = sorted({int(b) for b in m.geom_bodyid[pb.models.collision_geoms]})
+    name = [mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_BODY, b) for b in range(m.nbody)]
+    pairs = [[name[a], name[b]] for a in bodies if left[a] for b in bodies if b != a and not (left[b] and b < a)]
+    assert len(pairs) > 5
+    toml = tmp_path / "robot.toml"
+    base = toml.read_text()
+    toml.write_text(base.replace("[validation]\n", f"[validation]\nexclude = {json.dumps(pairs)}\n"))
+    s = validate(p, None, video=False, allow_model_change=True, on_warning=lambda m: None)
+    c = _checks(s)["self_collision"]
+    assert not c["passed"] and "vacuous: every collision pair excluded on the left arm" in c["detail"], c
+    assert "right arm" not in c["detail"]
+    assert any("vacuous" in w for w in s["warnings"])
+    # one pair fewer excluded (the left hand against the torso): the arm is seen again
+    fewer = [q for q in pairs if set(q) != {"torso", "left_hand"}]
+    assert len(fewer) == len(pairs) - 1
+    toml.write_text(base.replace("[validation]\n", f"[validation]\nexclude = {json.dumps(fewer)}\n"))
+    c = _checks(validate(p, None, video=False, allow_model_change=True, on_warning=lambda m: None))["self_collision"]
+    assert c["passed"] and "vacuous" not in c["detail"], c
+
+
+def test_stiff_servos_on_light_joints_are_tracked(kind_file, tmp_path):
+    """mini_float with RB-Y1's kind of drives: position servos (kp 4000 N m/rad, kv 400 N m s/rad) on
+    every joint, explicit Euler in the file. kv dt / I is 16 on the wrists (explicit Euler needs < 2):
+    the replay diverged before (MuJoCo clamping the start-of-step force as well); the replay integrates
+    the servo's damping implicitly and tracks the unedited file."""
+    import re
+
+    from motionc.validate import validate
+
+    if kind_file[0] != "mini_float":
+        pytest.skip("one robot suffices: the variant edits mini_float's model")
+
+    def servos(s):
+        s = s.replace('integrator="implicitfast"', 'integrator="Euler"')
+        return re.sub(r'<motor name="(\w+)" joint="(\w+)" gear="1"/>',
+                      r'<general name="\1" joint="\2" gainprm="4000" biastype="affine" biasprm="0 -4000 -400"/>', s)
+
+    p = _variant(kind_file, tmp_path, servos)
+    s = validate(p, None, video=False, allow_model_change=True, on_warning=lambda m: None)
+    c = _checks(s)
+    assert set(s["model"]["kd"].values()) == {400.0}  # the servos' own gains
+    assert c["tracking_error"]["passed"] and c["tracking_error"]["value"] < 0.01, c["tracking_error"]
+    assert s["model"]["integrator"] == "implicitfast"
+    step, _ = _planted("tracking_error", p, tmp_path)  # and a step no servo can follow still fails
+    c = _checks(validate(step, None, video=False, allow_model_change=True, on_warning=lambda m: None))
+    assert not c["tracking_error"]["passed"]
