@@ -497,3 +497,39 @@ def test_stiff_servos_on_light_joints_are_tracked(kind_file, tmp_path):
     step, _ = _planted("tracking_error", p, tmp_path)  # and a step no servo can follow still fails
     c = _checks(validate(step, None, video=False, allow_model_change=True, on_warning=lambda m: None))
     assert not c["tracking_error"]["passed"]
+
+
+@pytest.mark.slow
+def test_rby1_default_compile_verdicts_mean_something(shared, tmp_path):
+    """Rainbow RB-Y1 onboarded by `motionc robot init`, default compile of cmu_mb_01_01. Before: every
+    sample 'collided' (the shoulders against their parent link_torso_5, 16 mm: the model's own
+    geometry, the parent filter lost by welding the torso to the world) and the replay lost the arms
+    (2.3 rad; the contacts pushing the shoulders, servo damping kv 400 on 0.011 kg m^2 wrists under
+    explicit Euler). Now those pairs are excluded and said so, the servos track; force_limits is
+    checked against the file's own /tau (Pinocchio) and the model's forcerange, independently."""
+    import mujoco
+
+    from motionc.export.trajectory import read_trajectory
+    from motionc.validate import validate
+
+    model = shared / "robots" / "rainbow_rby1" / "rby1a_1.2_nomesh.xml"
+    r = cli("robot", "init", str(model), "-o", str(tmp_path / "rby1"))
+    assert r.returncode == 0, r.stderr
+    out = tmp_path / "mb.h5"
+    r = cli("compile", str(shared / "mocap" / "cmu_mb_01_01.bvh"), "--robot", str(tmp_path / "rby1"), "-o", str(out))
+    assert r.returncode == 0, r.stderr
+    s = validate(out, None, video=False)
+    c = _checks(s)
+    assert c["self_collision"]["passed"], c["self_collision"]
+    for side in ("left", "right"):
+        assert f"link_torso_5/link_{side}_arm_0 (parent and child" in c["self_collision"]["detail"]
+    assert c["tracking_error"]["passed"] and c["tracking_error"]["value"] < 0.05, c["tracking_error"]
+    assert c["joint_limits"]["passed"] and c["task_error"]["passed"] and c["environment_collision"]["passed"]
+    tr = read_trajectory(out)
+    m = mujoco.MjModel.from_xml_path(str(model))
+    names = [str(n) for n in tr["joint_names"]]
+    lim = np.array([next(m.actuator_forcerange[a][1] for a in range(m.nu) if m.actuator_trnid[a][0] ==
+                         mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, n)) for n in names])
+    ratio = float((np.abs(tr["tau"]) / lim).max())
+    assert c["force_limits"]["value"] == pytest.approx(ratio, rel=1e-6)
+    assert c["force_limits"]["passed"] == (ratio <= 1.0)
