@@ -139,3 +139,45 @@ def test_mjcf_limits_without_a_cache_folder_or_with_a_damaged_entry(tmp_path, mo
     e = effort_limits(ruina.model_file, names)
     assert e.lower.tolist() == ref.lower.tolist() and e.sources == ref.sources
     assert json.loads(entry.read_text())["upper"] == ref.upper.tolist()
+
+
+def _ruina_with(tmp_path: Path, actuator: str) -> Path:
+    """A copy of Ruina whose left_elbow servo is `actuator` (an MJCF <position> element)."""
+    src = Path(load_robot("ruina").folder)
+    dst = tmp_path / "ruina_servo"
+    shutil.copytree(src, dst)
+    xml = dst / "ruina.xml"
+    old = '<position name="left_elbow" joint="left_elbow" kp="300" kv="12" forcerange="-40 40"/>'
+    text = xml.read_text()
+    assert old in text
+    xml.write_text(text.replace(old, actuator))
+    return dst
+
+
+def test_position_limits_narrowed_to_what_the_servo_can_be_commanded_to(tmp_path, monkeypatch):
+    """A position servo whose ctrlrange (over its gear) is narrower than the joint's range bounds the
+    trajectory: load_robot's limits are the intersection; the other joints keep the model's range."""
+    monkeypatch.setenv("MOTIONC_CACHE", str(tmp_path / "cache"))
+    base = load_robot("ruina")
+    i = base.joint_names.index("left_elbow")
+    assert (base.limits.lower[i], base.limits.upper[i]) == (-2.6, 0.0)
+    folder = _ruina_with(tmp_path, '<position name="left_elbow" joint="left_elbow" kp="300" kv="12" gear="2" '
+                                   'inheritrange="0" ctrllimited="true" ctrlrange="-3.0 -0.2" forcerange="-40 40"/>')
+    r = load_robot(folder)
+    np.testing.assert_allclose([r.limits.lower[i], r.limits.upper[i]], [-1.5, -0.1])  # ctrlrange / gear
+    others = np.arange(r.nq) != i
+    np.testing.assert_array_equal(r.limits.lower[others], base.limits.lower[others])
+    np.testing.assert_array_equal(r.limits.upper[others], base.limits.upper[others])
+    assert (r.model.lowerPositionLimit[i], r.model.upperPositionLimit[i]) == (r.limits.lower[i], r.limits.upper[i])
+
+
+def test_a_servo_range_outside_the_joint_range_is_refused(tmp_path, monkeypatch):
+    monkeypatch.setenv("MOTIONC_CACHE", str(tmp_path / "cache"))
+    folder = _ruina_with(tmp_path, '<position name="left_elbow" joint="left_elbow" kp="300" kv="12" '
+                                   'inheritrange="0" ctrllimited="true" ctrlrange="0.5 1.0" forcerange="-40 40"/>')
+    out = tmp_path / "x.h5"
+    p = subprocess.run([sys.executable, "-m", "motionc.cli", "compile", str(ROOT / "mocap" / "box_lift.bvh"),
+                        "--robot", str(folder), "-o", str(out)], capture_output=True, text=True, cwd=ROOT)
+    assert p.returncode == 2, p.stderr
+    assert "ruina.xml" in p.stderr and "left_elbow" in p.stderr and "ctrlrange" in p.stderr
+    assert len(p.stderr.strip().splitlines()) == 1 and not out.exists(), p.stderr

@@ -24,7 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
-MJCF_CACHE_VERSION = "1"  # bump when _mjcf reads something else
+MJCF_CACHE_VERSION = "2"  # bump when _mjcf reads something else
 
 
 @dataclass(frozen=True)
@@ -38,7 +38,9 @@ class EffortLimits:
         return np.isfinite(self.lower) & np.isfinite(self.upper)
 
 
-def _mjcf(model_file: Path, names: list[str], lo, hi, src) -> None:
+def _mjcf(model_file: Path, names: list[str], lo, hi, src, cmd_lo, cmd_hi) -> None:
+    """Force ranges (lo, hi, src) and the position range the joint's position servos can be commanded
+    to (cmd_lo, cmd_hi: `ctrlrange` / gear of a ctrllimited actuator with an affine position bias)."""
     import mujoco as mj
 
     m = mj.MjModel.from_xml_path(str(model_file))
@@ -46,6 +48,12 @@ def _mjcf(model_file: Path, names: list[str], lo, hi, src) -> None:
         j = mj.mj_name2id(m, mj.mjtObj.mjOBJ_JOINT, n)
         if j < 0:
             continue
+        for a in range(m.nu):
+            if (m.actuator_trntype[a] == mj.mjtTrn.mjTRN_JOINT and m.actuator_trnid[a][0] == j
+                    and m.actuator_ctrllimited[a] and m.actuator_biastype[a] == mj.mjtBias.mjBIAS_AFFINE
+                    and m.actuator_biasprm[a][1] < 0 and m.actuator_gear[a][0] != 0):
+                r = np.sort(np.array(m.actuator_ctrlrange[a]) / float(m.actuator_gear[a][0]))
+                cmd_lo[i], cmd_hi[i] = max(cmd_lo[i], r[0]), min(cmd_hi[i], r[1])
         if m.jnt_actfrclimited[j]:
             lo[i], hi[i] = max(lo[i], m.jnt_actfrcrange[j][0]), min(hi[i], m.jnt_actfrcrange[j][1])
             src[i].append("joint actuatorfrcrange")
@@ -77,18 +85,20 @@ def _mjcf_files(model_file: Path) -> list[Path]:
 
 
 def _read_entry(entry: Path, n: int):
-    """(lower, upper, sources) of a cache entry for n joints, or None (missing or not one)."""
+    """(lower, upper, sources, cmd_lower, cmd_upper) of a cache entry for n joints, or None (missing or
+    not one)."""
     try:
         d = json.loads(entry.read_text())
         lo, hi, src = np.asarray(d["lower"], dtype=float), np.asarray(d["upper"], dtype=float), d["sources"]
+        clo, chi = np.asarray(d["cmd_lower"], dtype=float), np.asarray(d["cmd_upper"], dtype=float)
     except (OSError, ValueError, KeyError, TypeError):
         return None
-    ok = (lo.shape == hi.shape == (n,) and isinstance(src, list) and len(src) == n
+    ok = (lo.shape == hi.shape == clo.shape == chi.shape == (n,) and isinstance(src, list) and len(src) == n
           and all(isinstance(x, list) and all(isinstance(y, str) for y in x) for x in src))
-    return (lo, hi, src) if ok else None
+    return (lo, hi, src, clo, chi) if ok else None
 
 
-def _mjcf_cached(model_file: Path, names: list[str], lo, hi, src) -> None:
+def _mjcf_read(model_file: Path, names: list[str]):
     """`_mjcf` through the user cache: MuJoCo (0.2-0.4 s to import and compile a model) runs only the
     first time a model file (with its includes) and joint list are seen. Without a usable cache
     folder, MuJoCo every time."""
@@ -105,17 +115,35 @@ def _mjcf_cached(model_file: Path, names: list[str], lo, hi, src) -> None:
     got = _read_entry(entry, len(names)) if entry is not None else None
     if got is None:
         n = len(names)
-        got = np.full(n, -np.inf), np.full(n, np.inf), [[] for _ in range(n)]
+        got = (np.full(n, -np.inf), np.full(n, np.inf), [[] for _ in range(n)], np.full(n, -np.inf),
+               np.full(n, np.inf))
         _mjcf(model_file, names, *got)
         if entry is not None:
             try:
                 atomic_write_bytes(entry, json.dumps({"lower": got[0].tolist(), "upper": got[1].tolist(),
-                                                      "sources": got[2]}).encode())
+                                                      "sources": got[2], "cmd_lower": got[3].tolist(),
+                                                      "cmd_upper": got[4].tolist()}).encode())
             except OSError:
                 pass  # a read-only cache only costs the next run the same work
+    return got
+
+
+def _mjcf_cached(model_file: Path, names: list[str], lo, hi, src) -> None:
+    got = _mjcf_read(model_file, names)
     lo[:], hi[:] = np.maximum(lo, got[0]), np.minimum(hi, got[1])
     for i, x in enumerate(got[2]):
         src[i] += x
+
+
+def command_limits(model_file: Path, joint_names) -> tuple[np.ndarray, np.ndarray]:
+    """(lower, upper) (n,) rad or m: the positions the joints' position servos can be commanded to (an
+    MJCF position actuator's `ctrlrange` over its gear); (-inf, inf) where none bounds a joint or the
+    model is a URDF. A trajectory beyond them cannot be followed whatever the joint's `range` says."""
+    names = [str(n) for n in joint_names]
+    if Path(model_file).suffix.lower() != ".xml":
+        return np.full(len(names), -np.inf), np.full(len(names), np.inf)
+    got = _mjcf_read(Path(model_file), names)
+    return got[3].copy(), got[4].copy()
 
 
 def _urdf(model_file: Path, names: list[str], lo, hi, src) -> None:

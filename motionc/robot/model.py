@@ -256,6 +256,20 @@ def load_robot(spec: str | Path = "ruina") -> Robot:
         raise with_key_line(exc, cfg_file, text) from None
 
 
+def _commandable(model_file: Path, joint_names, lower: np.ndarray, upper: np.ndarray):
+    """The joint range narrowed to what the joint's position servo can be commanded to (MJCF
+    `ctrlrange`; `effort.command_limits`); a servo range outside the joint's range is refused."""
+    from motionc.robot.effort import command_limits
+
+    clo, chi = command_limits(model_file, joint_names)
+    tol = 1e-9  # a servo range equal to the joint's (MJCF inheritrange) up to rounding leaves it as it is
+    lo, hi = np.where(clo > lower + tol, clo, lower), np.where(chi < upper - tol, chi, upper)
+    for i in np.flatnonzero(lo >= hi):
+        raise MotioncError(f"joint '{joint_names[i]}': its position actuator's ctrlrange [{clo[i]:g}, {chi[i]:g}] "
+                           f"does not overlap the joint's range [{lower[i]:g}, {upper[i]:g}]", model_file)
+    return lo, hi
+
+
 def _load(cfg: RobotConfig, cfg_file: Path) -> Robot:
     """The robot of a parsed config: its model loaded, checked against it and reduced."""
     model_file = Path(os.path.expandvars(cfg.model))
@@ -284,6 +298,8 @@ def _load(cfg: RobotConfig, cfg_file: Path) -> Robot:
     upper = model.upperPositionLimit.copy()
     if not (np.all(np.isfinite(lower)) and np.all(np.isfinite(upper)) and np.all(lower < upper)):
         raise MotioncError("every arm joint needs finite position limits in the model", model_file)
+    lower, upper = _commandable(model_file, joint_names, lower, upper)
+    model.lowerPositionLimit[:], model.upperPositionLimit[:] = lower, upper
 
     q_cal = np.zeros(n)
     for j, v in cfg.calibration.items():

@@ -41,7 +41,7 @@ import pinocchio as pin
 
 from motionc.errors import MotioncError
 from motionc.layout import SIDES
-from motionc.robot.model import _load_model
+from motionc.robot.model import _commandable, _load_model
 
 DEFAULT_VELOCITY = 10.0  # rad/s, where the model has no velocity limit (MJCF never has one)
 DEFAULT_ACCELERATION = 100.0  # rad/s^2
@@ -300,6 +300,14 @@ def onboard(model_file: str | Path) -> Onboarding:
                 limits[name]["effort"] = f
             sources[name] = ("velocity from the model" if has_v else "default velocity") + \
                 (", effort from the model" if "effort" in limits[name] else ", no effort limit in the model")
+    names = list(plim)
+    plo, phi = (np.array([plim[j][k] for j in names]) for k in (0, 1))
+    nlo, nhi = _commandable(model_file, names, plo, phi)
+    narrowed = [j for i, j in enumerate(names) if (nlo[i], nhi[i]) != (plo[i], phi[i])]
+    plim.update({j: (float(nlo[i]), float(nhi[i])) for i, j in enumerate(names)})
+    if narrowed:
+        notes.append("position limits narrowed to the position servos' ctrlrange (what they can be commanded "
+                     "to): " + ", ".join(narrowed))
     active = {n for s in SIDES for n in arms[s].joints}
     locked = {}
     for i in range(1, full.njoints):
