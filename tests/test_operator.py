@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import subprocess
+import sys
 from dataclasses import replace
 from pathlib import Path
 
@@ -239,3 +241,28 @@ def test_keypoints_and_targets_unchanged(shared, ruina, name, want):
             np.testing.assert_allclose(a.mean(axis=0), want[f"{s}_{k}_mean"], rtol=0, atol=1e-12)
     assert [int(t.clamped.sum()), int(t.rate_limited.sum()), int(t.bend_limited.sum())] == \
         [want["t_clamped"], want["t_rate_limited"], want["t_bend_limited"]]
+
+
+@pytest.mark.parametrize("edits, match", [
+    ([('left_elbow = "l_forearm"', 'left_elbow = "l_forarm"')], "lacks joints.*left_elbow=l_forarm"),
+    ([('left_elbow = "l_forearm"', 'left_elbow = "X"'), ('left_wrist = "l_hand"', 'left_wrist = "l_forearm"'),
+      ('left_hand = "l_hand"', 'left_hand = "l_forearm"'), ('left_elbow = "X"', 'left_elbow = "l_hand"')],
+     "left_wrist=l_forearm is not below left_elbow=l_hand"),
+])
+def test_a_joint_map_with_a_typo_or_roles_out_of_order_is_one_line(tmp_path, edits, match):
+    """An arm role naming no joint of the skeleton, or an elbow below its wrist: one line naming the
+    clip, exit 2 - before the units are inferred (which used to crash on the missing name)."""
+    src = (ROOT / "motionc" / "sources" / "skeletons" / "motionc.toml").read_text()
+    for old, new in edits:
+        assert old in src
+        src = src.replace(old, new)
+    jm = tmp_path / "map.toml"
+    jm.write_text(src.replace("detect", "# detect"))
+    c = read_bvh(ROOT / "mocap" / "box_lift.bvh")
+    with pytest.raises(MotioncError, match=match):
+        infer_scale(c, load_joint_map(jm))
+    out = tmp_path / "x.h5"
+    p = subprocess.run([sys.executable, "-m", "motionc.cli", "compile", str(ROOT / "mocap" / "box_lift.bvh"),
+                        "--joint-map", str(jm), "-o", str(out)], capture_output=True, text=True, cwd=ROOT)
+    assert p.returncode == 2 and len(p.stderr.strip().splitlines()) == 1 and "box_lift.bvh" in p.stderr, p.stderr
+    assert not out.exists()

@@ -147,11 +147,29 @@ def detect_joint_map(clip: Clip) -> JointMap:
                     hand_reference=hand_reference, why=tuple(why))
 
 
+def _ancestor(parents, a: int, b: int) -> bool:
+    """Joint a is a strict ancestor of joint b."""
+    while b >= 0:
+        b = int(parents[b])
+        if b == a:
+            return True
+    return False
+
+
 def check_joint_map(clip: Clip, jmap: JointMap) -> None:
+    """Every joint the map names is in the skeleton, and each arm's roles are in chain order
+    (shoulder above elbow above wrist); else one line naming the clip and the roles."""
     names = set(clip.skeleton.names)
     missing = [f"{r}={v}" for r, v in jmap.joints.items() if v not in names]
     if missing:
         raise MotioncError(f"skeleton lacks joints of map '{jmap.name}': {', '.join(missing)}", clip.path)
+    sk = clip.skeleton
+    for s in SIDES:
+        chain = [f"{s}_{k}" for k in ("shoulder", "elbow", "wrist") if f"{s}_{k}" in jmap.joints]
+        for up, down in zip(chain, chain[1:], strict=False):
+            if not _ancestor(sk.parents, sk.index(jmap.joints[up]), sk.index(jmap.joints[down])):
+                raise MotioncError(f"joint map '{jmap.name}': {down}={jmap.joints[down]} is not below "
+                                   f"{up}={jmap.joints[up]} in the skeleton (roles out of chain order)", clip.path)
 
 
 def infer_scale(clip: Clip, jmap: JointMap, units: str | float | None = None) -> tuple[float, str]:
@@ -171,6 +189,7 @@ def infer_scale(clip: Clip, jmap: JointMap, units: str | float | None = None) ->
         name = units if isinstance(units, str) and units in UNITS else f"{v:g} m"
     else:
         v, name = None, None
+    check_joint_map(clip, jmap)
     rest = rest_positions(clip.skeleton)
     j = clip.skeleton.index
     lengths = []
