@@ -13,9 +13,12 @@
 
 from __future__ import annotations
 
+import errno
 import os
+import re
 import signal
 import sys
+from pathlib import Path
 
 import click
 
@@ -30,6 +33,28 @@ def _fail(exc: BaseException) -> None:
     msg = str(exc).splitlines()[0] if str(exc) else exc.__class__.__name__
     click.echo(f"motionc: error: {msg[:MAX_LINE]}", err=True)
     sys.exit(2)
+
+
+# the file system refuses a path (permissions, read-only, full): bad input, not a bug (exit 2)
+CANNOT_WRITE = {errno.EACCES, errno.EPERM, errno.EROFS, errno.ENOSPC, errno.EDQUOT, errno.ENOTDIR}
+_TMP_NAME = re.compile(r"^\.(?P<name>.+)\.\d+-[0-9a-f]{8}(\.[^.]+)?" + re.escape(fsio.TMP_SUFFIX) + "$")
+
+
+def shown_path(filename: str) -> str:
+    """The output a temporary name (`fsio.tmp_path`) stands for; other names as they are."""
+    p = Path(filename)
+    m = _TMP_NAME.match(p.name)
+    return str(p.parent / m.group("name")) if m else filename
+
+
+def _internal(exc: BaseException) -> None:
+    """A bug: one line (MOTIONC_DEBUG=1 re-raises for the traceback), exit 1."""
+    if os.environ.get("MOTIONC_DEBUG"):
+        raise exc
+    msg = (str(exc).strip().splitlines() or [type(exc).__name__])[-1]
+    click.echo(f"motionc: internal error ({type(exc).__name__}): {msg[:MAX_LINE]} "
+               "(set MOTIONC_DEBUG=1 for the traceback)", err=True)
+    sys.exit(1)
 
 
 def _stopped(exc: BaseException) -> None:
@@ -91,11 +116,11 @@ class MotioncGroup(click.Group):
             raise
         except (click.exceptions.Exit, click.exceptions.Abort, click.ClickException):
             raise
+        except OSError as exc:
+            fsio.check_signal()
+            if exc.errno not in CANNOT_WRITE or not exc.filename:
+                _internal(exc)
+            _fail(MotioncError(str(exc.strerror or exc), shown_path(str(exc.filename))))
         except Exception as exc:  # a bug: still one line (MOTIONC_DEBUG=1 shows the traceback)
             fsio.check_signal()
-            if os.environ.get("MOTIONC_DEBUG"):
-                raise
-            msg = (str(exc).strip().splitlines() or [type(exc).__name__])[-1]
-            click.echo(f"motionc: internal error ({type(exc).__name__}): {msg[:MAX_LINE]} "
-                       "(set MOTIONC_DEBUG=1 for the traceback)", err=True)
-            sys.exit(1)
+            _internal(exc)

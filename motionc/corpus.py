@@ -428,6 +428,19 @@ class Progress:
             self.stream.write("\n")
 
 
+def _check_writable(outdir: Path) -> None:
+    """The output folder can be made and written to, before any clip is compiled (else one line, exit 2)."""
+    from motionc.fsio import discard, tmp_path
+
+    try:
+        outdir.mkdir(parents=True, exist_ok=True)
+        probe = tmp_path(outdir / "probe")
+        probe.write_bytes(b"")
+        discard(probe)
+    except OSError as exc:
+        raise MotioncError(f"cannot write the output folder: {exc.strerror or exc}", outdir) from None
+
+
 def compile_corpus(paths, outdir, robot_spec, solver, backend, smoothing, units, joint_map, frames, do_validate,
                     force, jobs, shard, executor, scheduler, exports=()) -> int:
     """`motionc compile PATH... -o OUTDIR` (the CLI's options): messages, bar, summary; the exit code
@@ -439,6 +452,7 @@ def compile_corpus(paths, outdir, robot_spec, solver, backend, smoothing, units,
         raise MotioncError("a corpus needs an output folder (-o OUTDIR)", "-o")
     if outdir.exists() and not outdir.is_dir():
         raise MotioncError("output exists and is not a folder", outdir)
+    _check_writable(outdir)
     from motionc.sources.keypoints import UNITS
 
     if units is not None and units not in UNITS:  # bad options are refused once here, not on every clip

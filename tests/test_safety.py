@@ -722,3 +722,41 @@ def test_c_example_says_why_it_refuses(bundle, tmp_path):
                        capture_output=True, text=True, timeout=60)
     assert r.returncode == 2 and "invalid argument" in r.stderr, r.stderr
     assert not (tmp_path / "o.csv").exists()
+
+
+def _unwritable_places(tmp_path: Path) -> list[Path]:
+    """Folders no command may write into: below a regular file (everywhere), and /sys/kernel where the
+    system has one that refuses writes (root included)."""
+    f = tmp_path / "a_file"
+    f.write_text("x")
+    places = [f / "out"]
+    sysk = Path("/sys/kernel")
+    if sysk.is_dir():
+        try:
+            (sysk / "motionc-probe").mkdir()
+        except OSError:
+            places.append(sysk / "out")
+        else:
+            (sysk / "motionc-probe").rmdir()
+    return places
+
+
+@pytest.mark.parametrize("argv", [
+    ["compile", str(ROOT / "mocap"), "-o", "{o}"],
+    ["validate", "{h5}", "-o", "{o}", "--no-video"],
+    ["robot", "init", str(RUINA / "ruina.xml"), "-o", "{o}"],
+    ["codegen", "--robot", "ruina", "-o", "{o}"],
+    ["samples", "-o", "{o}"],
+], ids=lambda a: a[0] if a[0] != "robot" else "robot-init")
+def test_an_output_folder_that_cannot_be_written_is_one_line(tmp_path, argv):
+    """Unwritable output folders are bad input (one line naming the place, exit 2), for every command
+    that writes a folder - not an internal error, and no clip is compiled before it is said."""
+    h5 = tmp_path / "e.h5"
+    if "{h5}" in argv:
+        assert _cli("compile", ROOT / "mocap" / "ellipse.bvh", "-o", h5, "--no-smooth").returncode == 0
+    for o in _unwritable_places(tmp_path):
+        p = _cli(*[a.format(o=o, h5=h5) for a in argv])
+        assert p.returncode == 2, p.stderr
+        assert len(p.stderr.strip().splitlines()) == 1 and "internal error" not in p.stderr, p.stderr
+        assert str(o.parent) in p.stderr, p.stderr
+        assert "compiled" not in p.stderr, p.stderr
