@@ -50,6 +50,7 @@ from motionc.robot.effort import Dynamics
 POLICIES = ("time-scale", "track")
 RUCKIG_SHARE = 0.999999  # of each limit, given to Ruckig (less would let a reference at the limit run away)
 TORQUE_SHARE = 0.9  # of each effort limit, planned for: the rest is the controller's feedback and friction
+SCALE_MIN = 0.1  # smallest scale of Ruckig's acceleration limits in a segment whose forces were over
 ROUNDS_TAU, STALL_ROUNDS = 30, 6  # verification rounds with dynamics; stop after this many without a lower peak
 
 
@@ -389,14 +390,17 @@ def _feasible_target(p, v, acc, lim: JointLimits):
 
 def _follow(Q: Quintic, ts: np.ndarray, lim: JointLimits, rest_end: bool, margin: np.ndarray,
             force: np.ndarray | None = None, jerk_share: np.ndarray | float = 1.0,
-            acc_share: np.ndarray | float = 1.0):
+            acc_share: np.ndarray | float = 1.0, seg_scale: np.ndarray | None = None):
     """Samples of the reference Q at times ts, within the limits: a segment whose continuous velocity,
     acceleration and jerk are within the limits, that stays `margin` inside the position limits up
     to and including its end knot, and that is entered on the reference, is copied; any other (and
     any with `force` set) is replaced by a Ruckig trajectory from where the robot is to the segment's
     end state, at least as long as the segment (state-to-state, so Community Ruckig suffices). The
     robot is on the reference only where its state equals the reference's (a knot moved inside the
-    margin, or a target velocity Ruckig cannot reach, keeps it off until a later knot is reached)."""
+    margin, or a target velocity Ruckig cannot reach, keeps it off until a later knot is reached).
+    `seg_scale` (K,) in (0, 1]: segment k is planned with every joint's acceleration limit times x
+    (its inertial forces scale with it; velocity and jerk limits unchanged, so a joint moving fast
+    can still brake before its position limit)."""
     from ruckig import InputParameter, Result, Ruckig, Trajectory
 
     n = Q.c.shape[2]
@@ -448,6 +452,13 @@ def _follow(Q: Quintic, ts: np.ndarray, lim: JointLimits, rest_end: bool, margin
             k = nxt
             continue
         tv, ta, changed = tgt_v[k + 1], tgt_a[k + 1], bool(tgt_changed[k + 1])
+        x = 1.0 if seg_scale is None else float(seg_scale[k])
+        if x < 1.0:  # a segment whose forces were over: gentler limits, and a target they can reach
+            rk = JointLimits(rl.lower, rl.upper, rl.velocity, rl.acceleration * x, rl.jerk)
+            tv, ta, ch = _feasible_target(knot_p[k + 1][None], knot_v[k + 1][None], knot_a[k + 1][None], rk)
+            tv, ta, changed = tv[0], ta[0], changed or bool(ch[0])
+            inp.max_velocity, inp.max_acceleration, inp.max_jerk = (y.tolist() for y in
+                                                                    (rk.velocity, rk.acceleration, rk.jerk))
         inp.current_position, inp.current_velocity, inp.current_acceleration = (np.asarray(x).tolist() for x in state)
         inp.target_position, inp.target_velocity, inp.target_acceleration = (knot_p[k + 1].tolist(), tv.tolist(),
                                                                              ta.tolist())
@@ -462,6 +473,9 @@ def _follow(Q: Quintic, ts: np.ndarray, lim: JointLimits, rest_end: bool, margin
             how = _plan(otg, inp, traj, k, Result)
             if how:
                 tv, ta = np.zeros(n), np.zeros(n)
+        if x < 1.0:
+            inp.max_velocity, inp.max_acceleration, inp.max_jerk = (y.tolist() for y in
+                                                                    (rl.velocity, rl.acceleration, rl.jerk))
         planned[k] = True
         if hi > lo:
             idx.append(np.arange(lo, hi))
@@ -533,7 +547,7 @@ def _plan(otg, inp, traj, k: int, Result) -> int:
             inp.control_interface = ControlInterface.Velocity
         try:
             res = otg.calculate(inp, traj)
-        except (RuntimeError, RuckigError) as exc:
+        except (RuntimeError, RuckigError, ValueError) as exc:  # ValueError: a code the binding cannot map
             err = str(exc).strip().splitlines()[0]
             continue
         finally:
@@ -668,6 +682,32 @@ def _warp(t_ik, q_k, v, a, sigma_min, lim, window, h_ik, dyn: Dynamics | None = 
     return Q.t, Q, need
 
 
+def _scale_planned(seg_scale: np.ndarray, k: np.ndarray, S: Samples, hot: np.ndarray, dyn: Dynamics
+                   ) -> np.ndarray:
+    """Lower the acceleration scale x of the Ruckig-planned segments `k` holding the hot samples
+    `hot` (and of the segment before each, whose chase they continue) so that, with the force
+    beyond gravity scaling with the accelerations, the samples' forces would come to TORQUE_SHARE
+    of the effort limits: x = (T - g) / (tau - g) per joint over its limit, T = TORQUE_SHARE x the
+    limit on tau's side (the smallest over the joints and samples of a segment, at most a halving
+    per round, never below SCALE_MIN; the verification re-checks)."""
+    q, qd, qdd = S.at(hot)
+    tau = dyn.inverse(q, qd, qdd)
+    z = np.zeros_like(q)
+    g = dyn.inverse(q, z, z)
+    L = np.where(tau >= 0, dyn.limits.upper, dyn.limits.lower)
+    T = TORQUE_SHARE * L
+    with np.errstate(divide="ignore", invalid="ignore"):
+        x2 = np.where(np.abs(tau) > np.abs(T), (T - g) / (tau - g), 1.0)
+    x2 = np.where(np.isfinite(x2), x2, 1.0)
+    x = np.clip(x2, 0.5, 1.0).min(axis=1) * 0.98
+    out = seg_scale.copy()
+    for kk in (k, np.maximum(k - 1, 0)):
+        f = np.ones(len(out))
+        np.minimum.at(f, kk, x)
+        out = out * f
+    return np.maximum(out, SCALE_MIN)
+
+
 def _violations(S: Samples, dt, lim: JointLimits, dyn: Dynamics | None):
     """Over the samples, in chunks: which break a velocity, acceleration or jerk limit (finite
     differences; a sample's index is the first of its stencil), per-sample torque ratios (None
@@ -738,6 +778,7 @@ def smooth(t_ik: np.ndarray, q_ik: np.ndarray, lim: JointLimits, rate: float, po
     # amplifies to ~1e-3 of a 2000 rad/s^3 limit: a joint still over its jerk limit plans with 0.5% less
     jerk_share = np.ones(len(lim.lower))
     acc_share = np.ones(len(lim.lower))  # lowered for joints whose forces stay hot (Ruckig's segments)
+    seg_scale = np.ones(K)  # per segment, Ruckig's limits as if slowed by 1 / x (forces over in its plan)
     repairs = 0
     best = None  # the round with the lowest force peak among those within every kinematic limit
     best_round = 0
@@ -752,7 +793,7 @@ def smooth(t_ik: np.ndarray, q_ik: np.ndarray, lim: JointLimits, rate: float, po
         M = int(np.floor(t[-1] * rate + 1e-9)) + 1
         ts = np.arange(M) * dt
         for _ in range(4):
-            S, planned = _follow(Q, ts, lim, rest_ends, margin, force, jerk_share, acc_share)
+            S, planned = _follow(Q, ts, lim, rest_ends, margin, force, jerk_share, acc_share, seg_scale)
             over = _position_over(S, lim)
             if np.all(over <= 1e-9):
                 break
@@ -778,11 +819,18 @@ def smooth(t_ik: np.ndarray, q_ik: np.ndarray, lim: JointLimits, rate: float, po
                 np.maximum.at(grow, k, np.sqrt(tratio[hot] / TORQUE_SHARE) * 1.02)
                 grow = np.maximum(grow, np.maximum(np.roll(grow, 1), np.roll(grow, -1)))  # and neighbours
                 sigma_tau = sigma_tau * grow  # the hot intervals' needs (the warp spreads them)
-                # Ruckig's segments use the kinematic limits whatever the timing: hot joints plan gentler
-                tau_hot = dynamics.inverse(*S.at(hot))  # only the hot samples' forces (no whole /tau)
-                b = np.where(tau_hot >= 0, dynamics.limits.upper, -dynamics.limits.lower)
-                hot_j = np.any(np.abs(tau_hot) > (1.0 + TORQUE_SHARE) / 2 * b, axis=0)
-                acc_share = np.where(hot_j & planned[k].any(), acc_share * 0.8, acc_share)
+                # Ruckig's segments use the kinematic limits whatever the timing: a hot one (and the one
+                # before it, whose chase it continues) plans with limits scaled as a slow-down would
+                pl = planned[k]
+                if pl.any():
+                    seg_scale = _scale_planned(seg_scale, k[pl], S, hot[pl], dynamics)
+                if pl.any() and best is not None and best_round != _round:
+                    # no lower peak this round (the breach moved to another chase): the joints over their
+                    # limits there plan gentler everywhere
+                    tau_hot = dynamics.inverse(*S.at(hot[pl]))
+                    b = np.where(tau_hot >= 0, dynamics.limits.upper, -dynamics.limits.lower)
+                    hot_j = np.any(np.abs(tau_hot) > (1.0 + TORQUE_SHARE) / 2 * b, axis=0)
+                    acc_share = np.where(hot_j, acc_share * 0.8, acc_share)
                 fix_t[k] = True
         if bad.any():
             over_j = jerk_peak > lim.jerk * (1 + 1e-9)

@@ -246,8 +246,8 @@ def test_limits_hold_with_dynamics_on_random_clips(ruina, ruina_dynamics, case, 
     """time-scale with Ruina's dynamics (Pinocchio RNEA, armature, damping) and random limits: every
     velocity, acceleration, jerk and position limit holds at every sample (finite differences of the
     samples), or smoothing refuses in one line; the forces it reports are the inverse dynamics of the
-    samples, recomputed here, and their peak over the effort limits is the one it reports (a peak over
-    1 is then a note of the compile: the effort limit is not a guarantee, docs/smoothing.md)."""
+    samples, recomputed here, and their peak over the effort limits is the one it reports; the
+    effort limits (above the clip's gravity, so a timing exists) hold at every sample too."""
     from motionc.errors import MotioncError
 
     t, q, lim, dyn, e = _mocap_case(ruina, ruina_dynamics, *case)
@@ -260,6 +260,7 @@ def test_limits_hold_with_dynamics_on_random_clips(ruina, ruina_dynamics, case, 
     tau = ruina_dynamics.inverse(s.q, s.qd, s.qdd)
     assert np.allclose(tau, s.tau)
     assert s.peak_torque_ratio == pytest.approx((np.abs(tau) / e).max(), rel=1e-9)
+    assert s.static_overload == 0 and s.peak_torque_ratio <= 1.0
 
 
 def test_time_scale_slows_locally_and_minimally(ruina):
