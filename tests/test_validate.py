@@ -524,7 +524,10 @@ def test_rby1_default_compile_verdicts_mean_something(shared, tmp_path):
     for side in ("left", "right"):
         assert f"link_torso_5/link_{side}_arm_0 (parent and child" in c["self_collision"]["detail"]
     assert c["tracking_error"]["passed"] and c["tracking_error"]["value"] < 0.05, c["tracking_error"]
-    assert c["joint_limits"]["passed"] and c["task_error"]["passed"] and c["environment_collision"]["passed"]
+    assert c["joint_limits"]["passed"] and c["task_error"]["passed"]
+    env = c["environment_collision"]  # RB-Y1's model has no floor: nothing to collide with, said, not PASS
+    assert not env["passed"] and env["detail"].startswith("vacuous: no environment geometry"), env
+    assert any(w.startswith("vacuous: no environment geometry") for w in s["warnings"]), s["warnings"]
     tr = read_trajectory(out)
     m = mujoco.MjModel.from_xml_path(str(model))
     names = [str(n) for n in tr["joint_names"]]
@@ -533,3 +536,30 @@ def test_rby1_default_compile_verdicts_mean_something(shared, tmp_path):
     ratio = float((np.abs(tr["tau"]) / lim).max())
     assert c["force_limits"]["value"] == pytest.approx(ratio, rel=1e-6)
     assert c["force_limits"]["passed"] == (ratio <= 1.0)
+
+
+def test_an_environment_without_geometry_is_vacuous_not_pass(tmp_path):
+    """Ruina without its floor (and its platform not counted as environment): environment_collision has
+    nothing to test, so it fails as vacuous and says so (Ruina as bundled passes it)."""
+    import shutil
+
+    folder = tmp_path / "ruina_nofloor"
+    shutil.copytree(ROOT / "motionc" / "robot" / "bundled" / "ruina", folder)
+    xml = folder / "ruina.xml"
+    text = xml.read_text()
+    floor = '<geom name="floor" type="plane" size="3 3 0.05" material="grid" contype="2" conaffinity="2"/>'
+    assert floor in text
+    xml.write_text(text.replace(floor, ""))
+    toml = folder / "robot.toml"
+    env = 'environment_bodies = ["world", "base"]'
+    assert env in toml.read_text()
+    toml.write_text(toml.read_text().replace(env, 'environment_bodies = ["world"]'))  # the platform is not either
+    for robot, vacuous in ((str(folder), True), ("ruina", False)):
+        out = tmp_path / f"{vacuous}.h5"
+        r = cli("compile", str(ROOT / "mocap" / "box_lift.bvh"), "--robot", robot, "-o", str(out), "--frames", "0:60")
+        assert r.returncode == 0, r.stderr
+        from motionc.validate import validate
+
+        env = _checks(validate(out, None, video=False))["environment_collision"]
+        assert env["passed"] is not vacuous, env
+        assert env["detail"].startswith("vacuous: no environment geometry") is vacuous, env

@@ -5,7 +5,8 @@ models of `validate.model` (joints the file does not drive welded where the file
 - kinematic replay: wrist and elbow poses against the file's targets, for the IK solution (`/ik/q`)
   and for the final trajectory (`/q` at each frame's time); self-collision and environment
   collision over every sample of `/q` on the robot's collision geometry, whatever its contact bits
-  (an arm without collision geometry makes the check fail as vacuous, never pass);
+  (an arm without collision geometry makes the check fail as vacuous, never pass; so does an
+  environment without geometry for environment_collision);
 - dynamics: the joint forces the trajectory needs (`mj_inverse`, contacts off) against the force
   limits the model and config state (`robot.effort`; a joint without any limit fails the check);
   a replay through the model's actuators under inverse-dynamics feed-forward plus PD
@@ -122,6 +123,10 @@ class Playback:
             out[f"{s}_wrist_rot"].append(Rr.T @ Rw)
             out[f"{s}_elbow_pos"].append(Rr.T @ (pe - pr))
 
+    def environment_geoms(self) -> int:
+        """How many geoms the environment has (world, [validation] environment_bodies, scene obstacles)."""
+        return int(self.env_body[self.mc.geom_bodyid].sum())
+
     def uncovered_arms(self) -> dict[str, str]:
         """Sides whose arm (the shoulder body's subtree) the self-collision check cannot see: no
         collision geometry on it, or every pair it has is excluded. {side: why}."""
@@ -196,6 +201,12 @@ def _collision_checks(pb: Playback, Q, cfg) -> tuple[list[Check], dict, list[str
                  + " (add capsules with [[validation.geoms]] in the robot config, or fewer [validation] exclude)")
             warnings.append(w)
             passed, detail = False, f"{w}; contacts: {detail}"
+        if kind == "environment" and not pb.environment_geoms():
+            w = ("vacuous: no environment geometry (no geom on the world or the [validation] environment_bodies, "
+                 "no scene): nothing to collide with was checked (give a --scene with a floor or table, or add "
+                 "one to the model)")
+            warnings.append(w)
+            passed, detail = False, w
         checks.append(Check(f"{kind}_collision", passed, deep, cfg["penetration_tolerance"], detail))
     return checks, pairs, warnings
 
