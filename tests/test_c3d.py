@@ -191,3 +191,16 @@ def test_damaged_c3d_fails_cleanly(truth, tmp_path):
             load_keypoints(p)
         except MotioncError as exc:
             assert f"bad{k}.c3d" in str(exc)
+
+
+def test_a_truncated_c3d_is_refused_not_cut_short(truth, tmp_path):
+    """A file cut inside its frames: the reader would stop quietly at the last whole frame; motionc
+    compares with the header's frame range and refuses it in one line (a whole file still reads)."""
+    d, _, m = truth
+    whole = write_c3d(d / "whole_t.c3d", {k: v[:40] for k, v in m.items()})
+    assert read_c3d(whole).points.shape[0] == 40
+    raw = whole.read_bytes()
+    cut = tmp_path / "cut.c3d"
+    cut.write_bytes(raw[: len(raw) - len(raw) // 4])
+    with pytest.raises(MotioncError, match=r"cut\.c3d.*truncated: the header says 40 frames, the file holds"):
+        read_c3d(cut)

@@ -81,6 +81,7 @@ def read_c3d(path: str | Path) -> MarkerClip:
             r = c3d.Reader(io.BytesIO(raw))
             labels = tuple(str(x).strip() for x in r.point_labels)
             frames = [p[:, :4].copy() for _, p, _ in r.read_frames(copy=False)]
+            expected = int(r.last_frame) - int(r.first_frame) + 1
             units = r.get("POINT:UNITS").string_value.strip() if r.get("POINT:UNITS") else ""
             rate = float(r.point_rate)
     except MotioncError:
@@ -89,6 +90,8 @@ def read_c3d(path: str | Path) -> MarkerClip:
         raise MotioncError(f"not a readable C3D file ({type(exc).__name__}: {str(exc)[:80]})", path) from None
     if not frames or not labels:
         raise MotioncError("C3D file has no marker data (no frames or no point labels)", path)
+    if len(frames) != expected:  # the reader stops quietly at the end of the bytes
+        raise MotioncError(f"truncated: the header says {expected} frames, the file holds {len(frames)}", path)
     if not (np.isfinite(rate) and rate > 0):
         raise MotioncError(f"C3D point rate must be positive, found {rate}", path)
     A = np.stack(frames).astype(float)[:, : len(labels)]
