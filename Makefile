@@ -39,7 +39,7 @@ lint: $(STAMP)
 
 ## samples: regenerate mocap/*.bvh from motionc.mocapgen
 samples: $(STAMP)
-	$(VENV)/bin/motionc samples -o mocap
+	$(VENV)/bin/motionc samples -o mocap --force
 
 clean:
 	rm -rf $(VENV) outputs/*.h5 outputs/bench

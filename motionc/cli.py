@@ -516,8 +516,10 @@ def robot_init(model, output, force):
 @main.command("samples")
 @click.option("-o", "--output", type=click.Path(path_type=Path), default=Path("mocap"), show_default=True)
 @click.option("--fps", type=float, default=60.0, show_default=True, help="Frame rate (0 < fps <= 1000).")
-def samples(output, fps):
-    """Write motionc's own sample clips (box lift, ellipse) as BVH (each replaced atomically)."""
+@click.option("--force", is_flag=True, help="Replace existing files that are not these samples.")
+def samples(output, fps, force):
+    """Write motionc's own sample clips (box lift, ellipse, cross chest) as BVH (each written atomically;
+    an existing file with other content is refused unless --force)."""
     from motionc.bounds import MAX_SAMPLE_FPS, check_range
     from motionc.mocapgen import write_samples
 
@@ -525,7 +527,7 @@ def samples(output, fps):
     if output.exists() and not output.is_dir():
         raise MotioncError("output exists and is not a folder", output)
 
-    for p in write_samples(output, fps):
+    for p in write_samples(output, fps, force):
         click.echo(str(p))
 
 

@@ -24,6 +24,7 @@ from pathlib import Path
 import numpy as np
 
 from motionc import fsio
+from motionc.errors import MotioncError
 from motionc.so3 import euler
 
 # name, parent, offset (cm, Y-up, facing +Z, left = +X), channel order ("" = End Site only)
@@ -243,16 +244,18 @@ def generate(motion: str, fps: float = 60.0, duration: float | None = None) -> s
     return "\n".join(lines) + "\n"
 
 
-def write_samples(folder: str | Path, fps: float = 60.0) -> list[Path]:
-    """Write every sample motion as `<folder>/<motion>.bvh`."""
+def write_samples(folder: str | Path, fps: float = 60.0, force: bool = False) -> list[Path]:
+    """Write every sample motion as `<folder>/<motion>.bvh`. An existing file with other content is
+    refused before anything is written, unless `force` (a file that already holds the sample is fine)."""
     folder = Path(folder)
+    texts = {folder / f"{m}.bvh": generate(m, fps).encode() for m in MOTIONS}
+    for p, data in texts.items():
+        if not force and p.is_file() and not p.is_symlink() and p.read_bytes() != data:
+            raise MotioncError("exists and is not this sample (use --force to replace it)", p)
     folder.mkdir(parents=True, exist_ok=True)
-    out = []
-    for m in MOTIONS:
-        p = folder / f"{m}.bvh"
-        fsio.write_bytes(p, generate(m, fps).encode(), force=True)  # atomic; never over a non-regular file
-        out.append(p)
-    return out
+    for p, data in texts.items():
+        fsio.write_bytes(p, data, force=True)  # atomic; never over a non-regular file
+    return list(texts)
 
 
 if __name__ == "__main__":

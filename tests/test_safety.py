@@ -760,3 +760,15 @@ def test_an_output_folder_that_cannot_be_written_is_one_line(tmp_path, argv):
         assert len(p.stderr.strip().splitlines()) == 1 and "internal error" not in p.stderr, p.stderr
         assert str(o.parent) in p.stderr, p.stderr
         assert "compiled" not in p.stderr, p.stderr
+
+
+def test_samples_never_overwrite_a_user_file_without_force(tmp_path):
+    s = tmp_path / "s"
+    assert _cli("samples", "-o", s).returncode == 0
+    assert _cli("samples", "-o", s).returncode == 0  # the same samples again: nothing to protect
+    (s / "ellipse.bvh").write_text("mine")
+    r = _cli("samples", "-o", s)
+    assert r.returncode == 2 and (s / "ellipse.bvh").read_text() == "mine"
+    _one_line(r.stderr, "ellipse.bvh", "--force")
+    assert _cli("samples", "-o", s, "--force").returncode == 0
+    assert (s / "ellipse.bvh").read_text().startswith("HIERARCHY")
