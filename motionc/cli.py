@@ -114,6 +114,9 @@ def compile(paths, robot_spec, output, solver, qpsol, frames, units, joint_map, 
               and not (output is not None and output.is_dir() and output.suffix.lower() != ".h5")
               and not corpus_opts)  # -o NAME.h5 always names one file (an existing folder there is refused)
     if not single:
+        if output is not None and output.suffix.lower() == ".h5":
+            raise MotioncError("names one output file, but this is a corpus run (several clips, a folder, a "
+                               "manifest, or --jobs/--shard/--executor): give -o a folder", output)
         from motionc.corpus import compile_corpus
 
         if exports:

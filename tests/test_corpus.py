@@ -307,3 +307,12 @@ def test_corpus_exports_beside_each_output_and_on_resume(tmp_path):
     r = run("compile", str(src), "-o", str(tmp_path / "o2"), "--export", "nosuch")
     assert r.returncode == 2 and "nosuch" in r.stderr and len(r.stderr.strip().splitlines()) == 1
     assert not (tmp_path / "o2").exists()
+
+
+def test_a_corpus_run_given_a_file_name_is_refused(tmp_path):
+    """`-o NAME.h5` names one file: a corpus run (here one clip with --jobs 1) is refused, no folder made."""
+    out = tmp_path / "d2.h5"
+    p = subprocess.run([sys.executable, "-m", "motionc.cli", "compile", str(ROOT / "mocap" / "ellipse.bvh"),
+                        "-o", str(out), "--jobs", "1"], capture_output=True, text=True, cwd=ROOT)
+    assert p.returncode == 2 and len(p.stderr.strip().splitlines()) == 1 and "give -o a folder" in p.stderr
+    assert not out.exists()
