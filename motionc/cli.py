@@ -174,7 +174,15 @@ def compile(paths, robot_spec, output, solver, qpsol, frames, units, joint_map, 
         ("clip", f"{c.clip.path.name} ({c.joint_map.name}, {c.units}, {c.clip.fps:.4g} fps)"),
         ("robot / solver", f"{robot.name} / {opts.solver} ({opts.qpsol}, {backend})"),
         ("frames", f"{s['frames']}"),
-        ("wrist error mean / max", f"{s['wrist_pos_err_mean'] * 1e3:.2f} / {s['wrist_pos_err_max'] * 1e3:.2f} mm"),
+        ("wrist error mean / max", f"{s['wrist_pos_err_mean'] * 1e3:.2f} / {s['wrist_pos_err_max'] * 1e3:.2f} mm "
+                                   "(to the tracked target: solver accuracy)"),
+    ]
+    if "wrist_pos_err_mapped_mean" in s:
+        rows.append(("  to the mapped target", f"{s['wrist_pos_err_mapped_mean'] * 1e3:.2f} / "
+                                               f"{s['wrist_pos_err_mapped_max'] * 1e3:.2f} mm (eq. 2, before any "
+                                               f"clamp: what the robot could not do; "
+                                               f"{s['frames_far_from_mapped']} frames over 50 mm)"))
+    rows += [
         ("wrist orientation mean / max",
          f"{s['wrist_rot_err_mean'] * 57.29578:.2f} / {s['wrist_rot_err_max'] * 57.29578:.2f} deg"),
         ("elbow error mean / max", f"{s['elbow_pos_err_mean'] * 1e3:.1f} / {s['elbow_pos_err_max'] * 1e3:.1f} mm"),
