@@ -197,7 +197,7 @@ def _tips(full: pin.Model) -> list[int]:
     return tips
 
 
-def _root_frame(full: pin.Model) -> str:
+def _root_frame(full: pin.Model, model_file: Path) -> str:
     bodies = [f for f in full.frames if f.type == pin.FrameType.BODY and f.name not in ("universe", "world")]
     for f in bodies:
         if words(f.name) & PELVIS_WORDS:
@@ -205,7 +205,8 @@ def _root_frame(full: pin.Model) -> str:
     for f in bodies:  # the body of the root joint (a free joint), or a fixed base's root link
         if f.parentJoint == 0 or full.parents[f.parentJoint] == 0 and not _revolute(full, f.parentJoint):
             return f.name
-    raise MotioncError("cannot find a root (pelvis) body; add root_frame to robot.toml", None)
+    raise MotioncError("cannot find the root (pelvis) body: no body named like a pelvis, and none hangs from the "
+                       "world by a free or fixed joint (a humanoid model with two arms is needed)", model_file)
 
 
 def find_arms(full: pin.Model, q: np.ndarray, root_frame: str, source: Path) -> dict[str, list[int]]:
@@ -276,7 +277,7 @@ def onboard(model_file: str | Path) -> Onboarding:
     model_file = Path(model_file).resolve()
     full = _load_model(model_file)
     q_ref, effort, notes = _reference_q(full, model_file)
-    root = _root_frame(full)
+    root = _root_frame(full, model_file)
     chains = find_arms(full, q_ref, root, model_file)
     arms, limits, sources, plim = {}, {}, {}, {}
     lo, hi = full.lowerPositionLimit, full.upperPositionLimit
