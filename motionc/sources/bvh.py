@@ -36,6 +36,10 @@ MAX_JOINTS = 10_000
 _TOKEN = re.compile(r"\S+")
 
 
+MIN_FRAME_TIME = 1e-4  # s: 10 kHz, beyond any motion capture system
+MAX_FRAME_TIME = 1.0  # s: 1 Hz; a slower "clip" is a file with a wrong Frame Time
+
+
 @dataclass(frozen=True)
 class Skeleton:
     """Joint tree. Joints are in file order, so a parent always precedes its children."""
@@ -252,8 +256,9 @@ def read_bvh(path: str | Path) -> Clip:
     if len(hdr) < 5 or [t[0].upper() for t in hdr[2:4]] != ["FRAME", "TIME:"]:
         raise MotioncError("expected 'Frame Time: t' after 'Frames:'", path, hdr[1][1] + 1)
     frame_time = _float(hdr[4][0], path, hdr[4][1], "Frame Time")
-    if frame_time <= 0:
-        raise MotioncError(f"Frame Time must be positive, found {frame_time}", path, hdr[4][1])
+    if not MIN_FRAME_TIME <= frame_time <= MAX_FRAME_TIME:
+        raise MotioncError(f"Frame Time {frame_time:g} s is not a motion capture rate (between {1 / MAX_FRAME_TIME:g} "
+                           f"and {1 / MIN_FRAME_TIME:g} frames per second)", path, hdr[4][1])
     if n_frames < 0 or n_frames > MAX_FRAMES:
         raise MotioncError(f"frame count {n_frames} out of range", path, hdr[1][1])
     data_ln = hdr[4][1]  # 1-based line of the Frame Time value; the numbers follow it
