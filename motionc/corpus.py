@@ -452,7 +452,6 @@ def compile_corpus(paths, outdir, robot_spec, solver, backend, smoothing, units,
         raise MotioncError("a corpus needs an output folder (-o OUTDIR)", "-o")
     if outdir.exists() and not outdir.is_dir():
         raise MotioncError("output exists and is not a folder", outdir)
-    _check_writable(outdir)
     from motionc.sources.keypoints import UNITS
 
     if units is not None and units not in UNITS:  # bad options are refused once here, not on every clip
@@ -476,6 +475,7 @@ def compile_corpus(paths, outdir, robot_spec, solver, backend, smoothing, units,
     cfg = corpus.CorpusConfig(robot=robot_spec, solver=solver, backend=backend, smoothing=smoothing, units=units,
                               joint_map=str(joint_map) if joint_map else None, frames=frames, validate=do_validate,
                               exports=tuple(exports))
+    _check_writable(outdir)  # after every input check: a refused run leaves no output folder
     n_jobs = jobs or corpus.default_jobs()
     bar: dict = {}
 
