@@ -227,6 +227,27 @@ def compile_job(cfg: CorpusConfig, job: Job) -> dict:
                     seconds=time.perf_counter() - t0)
 
 
+def options_differ(cfg: CorpusConfig, attrs: dict) -> str:
+    """What an existing output's attributes say was compiled differently from the options given
+    (only options given explicitly; robot defaults are not known without loading the robot); ''."""
+    want = {"solver": cfg.solver.get("solver"), "qp_solver": cfg.solver.get("qpsol"), "backend": cfg.backend,
+            "smoothed": cfg.smoothing is not None}
+    if cfg.smoothing:
+        want["control_rate"] = cfg.smoothing.get("rate")
+        want["limits_policy"] = cfg.smoothing.get("policy")
+    out = []
+    for k, v in want.items():
+        if v is None or k not in attrs:
+            continue
+        have = attrs[k]
+        have = have.item() if hasattr(have, "item") else have
+        same = (float(have) == float(v)) if isinstance(v, float | int) and not isinstance(v, bool) else \
+            (bool(have) == v if isinstance(v, bool) else str(have) == str(v))
+        if not same:
+            out.append(f"{k} {have} here, {v} asked")
+    return ", ".join(out)
+
+
 def done_row(cfg: CorpusConfig, job: Job) -> dict | None:
     """The row of a job whose output exists already (read from the file's summary), else None."""
     if not job.output.is_file():
@@ -237,8 +258,12 @@ def done_row(cfg: CorpusConfig, job: Job) -> dict | None:
         with h5py.File(job.output, "r") as f:
             s = {k: (v.item() if hasattr(v, "item") else v) for k, v in f["summary"].attrs.items()}
             s["clip_fps"] = float(f.attrs.get("clip_fps", 0) or 0)
+            differs = options_differ(cfg, dict(f.attrs))
     except (OSError, KeyError):
         return None  # not a complete trajectory file: compile it again
+    if differs:  # never skipped as done, never overwritten without --force
+        return _row(job, "failed", error=f"{job.output}: compiled with other options ({differs}); "
+                                         "--force recompiles it")
     if cfg.exports:
         from motionc.export.formats import default_output, get_format
 

@@ -316,3 +316,30 @@ def test_a_corpus_run_given_a_file_name_is_refused(tmp_path):
                         "-o", str(out), "--jobs", "1"], capture_output=True, text=True, cwd=ROOT)
     assert p.returncode == 2 and len(p.stderr.strip().splitlines()) == 1 and "give -o a folder" in p.stderr
     assert not out.exists()
+
+
+def test_a_rerun_with_other_options_is_not_skipped_as_done(tmp_path):
+    """Outputs compiled with other options (here --rate, --solver) are neither skipped as done nor
+    overwritten: one failure line each, exit 1; --force recompiles them."""
+    src = tmp_path / "in"
+    src.mkdir()
+    (src / "e.bvh").write_text((ROOT / "mocap" / "ellipse.bvh").read_text())
+    out = tmp_path / "out"
+
+    def run(*extra):
+        return subprocess.run([sys.executable, "-m", "motionc.cli", "compile", str(src), "-o", str(out),
+                               "--jobs", "1", "--frames", "0:60", *extra], capture_output=True, text=True, cwd=ROOT)
+
+    assert run().returncode == 0
+    h5 = next(out.rglob("*.h5"))
+    before = h5.read_bytes()
+    assert "1 skipped" in run().stdout
+    p = run("--rate", "1000", "--solver", "qp")
+    assert p.returncode == 1 and "compiled with other options" in p.stderr and "--force" in p.stderr, p.stderr
+    assert "control_rate 500" in p.stderr and "solver hqp-nullspace here, qp asked" in p.stderr, p.stderr
+    assert h5.read_bytes() == before
+    assert run("--rate", "1000", "--solver", "qp", "--force").returncode == 0
+    import h5py
+
+    with h5py.File(h5, "r") as f:
+        assert f.attrs["solver"] == "qp" and float(f.attrs["control_rate"]) == 1000.0
