@@ -239,11 +239,8 @@ def options_differ(cfg: CorpusConfig, attrs: dict) -> str:
     for k, v in want.items():
         if v is None or k not in attrs:
             continue
-        have = attrs[k]
-        have = have.item() if hasattr(have, "item") else have
-        same = (float(have) == float(v)) if isinstance(v, float | int) and not isinstance(v, bool) else \
-            (bool(have) == v if isinstance(v, bool) else str(have) == str(v))
-        if not same:
+        have = attrs[k].item() if hasattr(attrs[k], "item") else attrs[k]
+        if type(v)(have) != v:  # bool, float or str: the attribute read as the option's type
             out.append(f"{k} {have} here, {v} asked")
     return ", ".join(out)
 

@@ -256,7 +256,7 @@ def load_robot(spec: str | Path = "ruina") -> Robot:
         raise with_key_line(exc, cfg_file, text) from None
 
 
-def _commandable(model_file: Path, joint_names, lower: np.ndarray, upper: np.ndarray):
+def commandable_range(model_file: Path, joint_names, lower: np.ndarray, upper: np.ndarray):
     """The joint range narrowed to what the joint's position servo can be commanded to (MJCF
     `ctrlrange`; `effort.command_limits`); a servo range outside the joint's range is refused."""
     from motionc.robot.effort import command_limits
@@ -298,7 +298,7 @@ def _load(cfg: RobotConfig, cfg_file: Path) -> Robot:
     upper = model.upperPositionLimit.copy()
     if not (np.all(np.isfinite(lower)) and np.all(np.isfinite(upper)) and np.all(lower < upper)):
         raise MotioncError("every arm joint needs finite position limits in the model", model_file)
-    lower, upper = _commandable(model_file, joint_names, lower, upper)
+    lower, upper = commandable_range(model_file, joint_names, lower, upper)
     model.lowerPositionLimit[:], model.upperPositionLimit[:] = lower, upper
 
     q_cal = np.zeros(n)

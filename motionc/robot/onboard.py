@@ -41,7 +41,7 @@ import pinocchio as pin
 
 from motionc.errors import MotioncError
 from motionc.layout import SIDES
-from motionc.robot.model import _commandable, _load_model
+from motionc.robot.model import _load_model, commandable_range
 
 DEFAULT_VELOCITY = 10.0  # rad/s, where the model has no velocity limit (MJCF never has one)
 DEFAULT_ACCELERATION = 100.0  # rad/s^2
@@ -303,7 +303,7 @@ def onboard(model_file: str | Path) -> Onboarding:
                 (", effort from the model" if "effort" in limits[name] else ", no effort limit in the model")
     names = list(plim)
     plo, phi = (np.array([plim[j][k] for j in names]) for k in (0, 1))
-    nlo, nhi = _commandable(model_file, names, plo, phi)
+    nlo, nhi = commandable_range(model_file, names, plo, phi)
     narrowed = [j for i, j in enumerate(names) if (nlo[i], nhi[i]) != (plo[i], phi[i])]
     plim.update({j: (float(nlo[i]), float(nhi[i])) for i, j in enumerate(names)})
     if narrowed:
