@@ -204,3 +204,18 @@ def test_a_truncated_c3d_is_refused_not_cut_short(truth, tmp_path):
     cut.write_bytes(raw[: len(raw) - len(raw) // 4])
     with pytest.raises(MotioncError, match=r"cut\.c3d.*truncated: the header says 40 frames, the file holds"):
         read_c3d(cut)
+
+
+def test_left_and_right_arm_markers_swapped_are_refused(truth, tmp_path):
+    """A file whose arm markers carry the other side's labels (L* on the right arm): each shoulder lies
+    on the other side of the thorax frame - one line naming the file and the map, exit 2, no output."""
+    d, _, m = truth
+    swap = {k: ("R" + k[1:] if k.startswith("L") else "L" + k[1:]) if k[:1] in "LR" and k[1:] != "" else k for k in m}
+    assert swap["LSHO"] == "RSHO" and swap["C7"] == "C7"
+    p = write_c3d(tmp_path / "swapped.c3d", {swap[k]: v for k, v in m.items()})
+    out = tmp_path / "x.h5"
+    r = subprocess.run([sys.executable, "-m", "motionc.cli", "compile", str(p), "-o", str(out)],
+                       capture_output=True, text=True)
+    assert r.returncode == 2 and len(r.stderr.strip().splitlines()) == 1, r.stderr
+    assert "swapped.c3d" in r.stderr and "left shoulder (LSHO) is on the right side" in r.stderr, r.stderr
+    assert not out.exists()

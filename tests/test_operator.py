@@ -266,3 +266,32 @@ def test_a_joint_map_with_a_typo_or_roles_out_of_order_is_one_line(tmp_path, edi
                         "--joint-map", str(jm), "-o", str(out)], capture_output=True, text=True, cwd=ROOT)
     assert p.returncode == 2 and len(p.stderr.strip().splitlines()) == 1 and "box_lift.bvh" in p.stderr, p.stderr
     assert not out.exists()
+
+
+@pytest.mark.parametrize("swap", ["arms", "hips"])
+def test_a_joint_map_with_left_and_right_swapped_is_one_line(tmp_path, swap):
+    """Left and right roles swapped for the arms only (or the hips only) put each shoulder on the other
+    hip's side: refused in one line naming the clip, exit 2, no output (it used to retarget the left arm
+    onto the robot's right from behind)."""
+    src = (ROOT / "motionc" / "sources" / "skeletons" / "motionc.toml").read_text()
+    lines = []
+    for line in src.splitlines():
+        key = line.split("=")[0].strip()
+        is_arm = key.startswith(("left_", "right_")) and not key.endswith("_hip")
+        if (swap == "arms" and is_arm) or (swap == "hips" and key.endswith("_hip")):
+            a, b = line.split("=")
+            b = b.replace('"l_', '"X_').replace('"r_', '"l_').replace('"X_', '"r_')
+            line = f"{a}={b}"
+        lines.append(line)
+    jm = tmp_path / "map.toml"
+    jm.write_text("\n".join(lines).replace("detect", "# detect"))
+    assert jm.read_text() != src.replace("detect", "# detect")
+    c = read_bvh(ROOT / "mocap" / "box_lift.bvh")
+    m = load_joint_map(jm)
+    with pytest.raises(MotioncError, match="left_shoulder=.* right side of the pelvis .*swapped"):
+        operator_keypoints(c, m, infer_scale(c, m)[0])
+    out = tmp_path / "x.h5"
+    p = subprocess.run([sys.executable, "-m", "motionc.cli", "compile", str(ROOT / "mocap" / "box_lift.bvh"),
+                        "--joint-map", str(jm), "-o", str(out)], capture_output=True, text=True, cwd=ROOT)
+    assert p.returncode == 2 and len(p.stderr.strip().splitlines()) == 1 and "box_lift.bvh" in p.stderr, p.stderr
+    assert "swapped" in p.stderr and not out.exists()

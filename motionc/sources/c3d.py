@@ -24,7 +24,7 @@ from pathlib import Path
 import numpy as np
 
 from motionc.errors import MotioncError, read_toml
-from motionc.sources.keypoints import SIDES, UNITS, OperatorKeypoints, _frame_from_axes
+from motionc.sources.keypoints import SIDES, UNITS, OperatorKeypoints, _frame_from_axes, check_sides
 
 MARKER_DIR = Path(str(files("motionc.sources").joinpath("markers")))  # package data
 C3D_UNITS = {"mm": 0.001, "cm": 0.01, "m": 1.0, "dm": 0.1, "in": 0.0254, "inch": 0.0254}
@@ -310,6 +310,8 @@ def marker_keypoints(clip: MarkerClip, mmap: MarkerMap, scale: float, frames: sl
         if not (0.1 <= upper[s] + fore[s] <= 1.5):
             raise MotioncError(f"{s} arm would be {upper[s] + fore[s]:.3g} m long: wrong units? (pass --units)",
                                clip.path)
+    check_sides(kp["shoulder_pos"], {s: f"marker map '{mmap.name}': {s} shoulder "
+                                     f"({', '.join(mmap.arms[s]['shoulder']['markers'])})" for s in live}, clip.path)
     N = len(origin)
     for s in SIDES:
         if s in live:

@@ -254,6 +254,17 @@ def pelvis_rest_axes(clip: Clip, jmap: JointMap) -> np.ndarray:
     return _pelvis_axes(rest_positions(clip.skeleton), {r: j(jmap.joints[r]) for r in REQUIRED[:4]}, clip.path)
 
 
+def check_sides(shoulder_pos: dict[str, np.ndarray], names: dict[str, str], source) -> None:
+    """Each shoulder (pelvis frame, m) sits on its own side of the pelvis (+y: the left) in most frames;
+    a map whose left and right roles are swapped for the arms, or for the body frame, puts it on the
+    other side. `names[side]` says which map entry to blame."""
+    for s, sign in (("left", 1.0), ("right", -1.0)):
+        if s in shoulder_pos and sign * float(np.median(shoulder_pos[s][:, 1])) <= 0:
+            other = SIDES[1 - SIDES.index(s)]
+            raise MotioncError(f"{names[s]} is on the {other} side of the pelvis (left and right roles "
+                               "swapped for the arms or for the hips?)", source)
+
+
 def _local(R_ref: np.ndarray | None, j: int, A: np.ndarray) -> np.ndarray:
     """Axes A (world, reference pose) expressed in joint j's frame (the rest pose: world = local)."""
     return A if R_ref is None else R_ref[j].T @ A
@@ -331,6 +342,8 @@ def operator_keypoints(clip: Clip, jmap: JointMap, scale: float, drop_rest_frame
         fore[s] = float(np.linalg.norm(rest[J[f"{s}_wrist"]] - rest[J[f"{s}_elbow"]]))
         if upper[s] < 1e-6 or fore[s] < 1e-6:
             raise MotioncError(f"{s} arm has a zero-length segment in the rest pose", clip.path)
+    check_sides(shoulder_pos, {s: f"joint map '{jmap.name}': {s}_shoulder={jmap.joints[f'{s}_shoulder']}"
+                               for s in SIDES}, clip.path)
     clip = sub
 
     frames = np.arange(clip.n_frames)
