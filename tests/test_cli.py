@@ -102,6 +102,7 @@ def test_bad_options(tmp_path):
     _one_line_error(run("compile", str(BOX), "--frames", "9:x", "-o", o), "--frames")
     _one_line_error(run("compile", str(BOX), "--frames", "5000:6000", "-o", o), "--frames")
     _one_line_error(run("compile", str(BOX), "--units", "parsec", "-o", o), "--units")
+    _one_line_error(run("compile", str(BOX), "--units", "3", "-o", o), "--units", "m long (a human")  # a 1.7 m arm
     _one_line_error(run("compile", str(BOX), "--joint-map", str(tmp_path / "nomap.toml"), "-o", o), "nomap.toml")
     _one_line_error(run("compile", str(BOX), "-o", str(tmp_path / "no" / "dir" / "o.h5")), "does not exist")
     _one_line_error(run("inspect", str(BOX)), "box_lift.bvh")

@@ -24,7 +24,7 @@ from pathlib import Path
 import numpy as np
 
 from motionc.errors import MotioncError, read_toml
-from motionc.sources.keypoints import SIDES, UNITS, OperatorKeypoints, _frame_from_axes, check_sides
+from motionc.sources.keypoints import ARM_RANGE_M, SIDES, UNITS, OperatorKeypoints, _frame_from_axes, check_sides
 
 MARKER_DIR = Path(str(files("motionc.sources").joinpath("markers")))  # package data
 C3D_UNITS = {"mm": 0.001, "cm": 0.01, "m": 1.0, "dm": 0.1, "in": 0.0254, "inch": 0.0254}
@@ -307,7 +307,7 @@ def marker_keypoints(clip: MarkerClip, mmap: MarkerMap, scale: float, frames: sl
             kp[k][s] = to_root(pt[role])
         upper[s] = float(np.median(np.linalg.norm(pt["elbow"] - pt["shoulder"], axis=1)))
         fore[s] = float(np.median(np.linalg.norm(pt["wrist"] - pt["elbow"], axis=1)))
-        if not (0.1 <= upper[s] + fore[s] <= 1.5):
+        if not (ARM_RANGE_M[0] <= upper[s] + fore[s] <= ARM_RANGE_M[1]):
             raise MotioncError(f"{s} arm would be {upper[s] + fore[s]:.3g} m long: wrong units? (pass --units)",
                                clip.path)
     check_sides(kp["shoulder_pos"], {s: f"marker map '{mmap.name}': {s} shoulder "

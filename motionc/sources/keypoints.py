@@ -38,6 +38,7 @@ OPTIONAL = [f"{s}_{k}" for s in SIDES for k in ("hand_tip", "hand_radial", "hand
 # Length units, metres per file unit. CMU's unit: (1/0.45) inch.
 UNITS = {"m": 1.0, "cm": 0.01, "mm": 0.001, "inch": 0.0254, "cmu": 0.0254 / 0.45}
 TYPICAL_ARM_M = 0.55  # shoulder-to-wrist length of an adult arm, for unit inference
+ARM_RANGE_M = (0.2, 1.2)  # a human shoulder-to-wrist length (a small child to beyond any adult), metres
 
 
 @dataclass(frozen=True)
@@ -200,12 +201,13 @@ def infer_scale(clip: Clip, jmap: JointMap, units: str | float | None = None) ->
     if not (np.isfinite(arm) and arm > 0):
         raise MotioncError("arm length is zero in the rest pose: cannot infer units (pass --units)", clip.path)
     if v is not None:
-        if not 0.1 <= arm * v <= 3.0:
-            raise MotioncError(f"with {name} per unit the arm would be {arm * v:.3g} m long: wrong units?", "--units")
+        if not ARM_RANGE_M[0] <= arm * v <= ARM_RANGE_M[1]:
+            raise MotioncError(f"with {name} per unit the arm would be {arm * v:.3g} m long (a human's is "
+                               f"{ARM_RANGE_M[0]:g}-{ARM_RANGE_M[1]:g} m): wrong units?", "--units")
         return v, name
     name = min(UNITS, key=lambda u: abs(np.log(arm * UNITS[u] / TYPICAL_ARM_M)))
     implied = arm * UNITS[name]
-    if not 0.25 <= implied <= 1.2:
+    if not max(0.25, ARM_RANGE_M[0]) <= implied <= ARM_RANGE_M[1]:
         raise MotioncError(f"cannot infer units: arm length {arm:g} file units fits no unit (pass --units)",
                            clip.path)
     return UNITS[name], name
