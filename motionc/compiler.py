@@ -11,7 +11,7 @@ from __future__ import annotations
 import hashlib
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -25,7 +25,7 @@ from motionc.retarget import RobotTargets, retarget, robot_workspace, swivel_pro
 from motionc.robot import Robot
 from motionc.robot.effort import Dynamics, robot_dynamics
 from motionc.smooth import Smoothed, peak_ratios, smooth
-from motionc.solver import global_ik, passes
+from motionc.solver import global_ik, passes, reach_orientation
 from motionc.solver.backends import InterpretedStepper, stepper
 from motionc.solver.options import SolverOptions
 from motionc.solver.tracking import IKSolution
@@ -38,7 +38,8 @@ if TYPE_CHECKING:
 
 # /ik/status flags (a frame may carry several)
 STATUS_CLAMPED = 1  # a wrist target was clamped into the workspace / reach
-STATUS_REPAIRED = 2  # a hand orientation glitch was repaired (bend or rate limit)
+STATUS_REPAIRED = 2  # a hand orientation glitch was repaired (bend or rate limit), or the orientation
+# target projected onto one reachable at the wrist position (solver.reach_orientation)
 STATUS_UNREACHABLE = 4  # the robot could not reach the targets: replaced by the nearest pose reached
 STATUS_STEP_FAILED = 8  # the HQP step failed (QP setup, non-finite result): the configuration was held
 STATUS_AT_LIMIT = 16  # a joint is at its position limit
@@ -109,6 +110,7 @@ class Compiler:
         self._workspace: dict | None = None
         self._stepper: InterpretedStepper | None = None
         self._wrist_only: InterpretedStepper | None = None
+        self._position_first: InterpretedStepper | None = None
         self._dynamics: Dynamics | None = None
         self._clearance = None
 
@@ -148,6 +150,15 @@ class Compiler:
         if self._wrist_only is None:
             self._wrist_only = stepper(self.robot, self.options.wrist_only(), self.backend)
         return self._wrist_only
+
+    def position_first(self) -> InterpretedStepper | None:
+        """The stepper of `reach_orientation.position_first` of the levels (hqp-nullspace), built on
+        first use; None where level 1 does not hold the whole wrist pose."""
+        lv = reach_orientation.position_first(self.options.levels)
+        if lv is not None and self._position_first is None:
+            self._position_first = stepper(self.robot, replace(self.options, solver="hqp-nullspace", levels=lv),
+                                           self.backend)
+        return None if lv is None else self._position_first
 
     def compile(self, clip_path: str | Path, frames: str | None = None, units: str | None = None,
                 joint_map: str | Path | None = None, progress: Callable[[int], None] | None = None,
@@ -195,7 +206,15 @@ class Compiler:
         # frames where a wrist lags: solved globally (motionc.solver.global_ik), last, so that no later
         # pass re-tracks through the frames it repaired; with collision avoidance (or a scene) only
         # through configurations the HQP's collision pairs allow
+        tr_before = tr
         tr, rep = global_ik.reachability(st, tr, clip.frame_time, reach_tol, elbow_for, self.clearance)
+        projected = np.zeros(N, dtype=bool)
+        if rcfg.project_orientation and rep.unreachable.any() and self.position_first() is not None:
+            tr, rep, projected = reach_orientation.reproject(st, self.position_first(), tr_before, tr, rep,
+                                                             clip.frame_time, reach_tol, elbow_for, self.clearance)
+            if projected.any():
+                notes.append(f"{int(projected.sum())} frame(s): wrist orientation targets no configuration reaches at "
+                             "the wrist position projected onto the orientation reached with the position first")
         unreachable_mask, solved_globally = rep.unreachable, rep.repaired
         n_blocked = 0 if rep.blocked is None else int(rep.blocked.sum())
         n_unreachable = int(unreachable_mask.sum())
@@ -214,7 +233,7 @@ class Compiler:
         lim_tol = 1e-6
         at_limit = np.any((sol.q <= robot.limits.lower + lim_tol) | (sol.q >= robot.limits.upper - lim_tol), axis=1)
         status = ((targets.clamped & ~unreachable_mask) * STATUS_CLAMPED
-                  + (targets.rate_limited | targets.bend_limited) * STATUS_REPAIRED
+                  + (targets.rate_limited | targets.bend_limited | projected) * STATUS_REPAIRED
                   + unreachable_mask * STATUS_UNREACHABLE + sol.failed * STATUS_STEP_FAILED
                   + at_limit * STATUS_AT_LIMIT + (sol.slack > 1e-6) * STATUS_SLACK
                   + eased * STATUS_ELBOW_EASED
@@ -226,6 +245,7 @@ class Compiler:
             "frames": n, "frames_clamped": int(targets.clamped.sum()),
             "frames_rate_limited": int(targets.rate_limited.sum()),
             "frames_bend_limited": int(targets.bend_limited.sum()),
+            "frames_orientation_projected": int(projected.sum()),
             "frames_unreachable": n_unreachable, "frames_unreachable_collision": n_blocked,
             "frames_solved_globally": int(solved_globally.sum()),
             "frames_step_failed": int(sol.failed.sum()),

@@ -329,6 +329,9 @@ class RetargetConfig:
     reach_tol: float = key(1e-3, "frames tracked worse than this are solved globally (reachability pass)", "m",
                            POSITIVE)
     reachable_volume: bool = key(True, "map into the sampled reachable volume (false: clamp to the shrunk box)")
+    project_orientation: bool = key(False, "where the wrist pose level leaves a wrist short of a position it can "
+                                    "reach, project the orientation target onto the one reached with the position "
+                                    "first (robot init writes true)")
     fit_scales: bool = key(True, "fit eq. 3's scales to the sampled reachable volume (max_outside), also with "
                            "reachable_volume = false (then the wrists are clamped to the shrunk box)")
     max_outside: float = key(0.02, "eq. 3's scales shrink until at most this fraction of mapped wrists lies "

@@ -1,0 +1,115 @@
+"""Wrist orientation targets projected into what the arm reaches at the wrist position (issue 18).
+
+With the wrist pose on one level (the paper's [wrist pose] > [elbow]), an orientation target the
+arm cannot reach at that wrist position costs the position: the level trades metres for radians
+(`orientation_weight`), and every multi-start candidate of the reachability pass trades the same
+way, so the frame ends "unreachable" far from a position some configuration inside the limits does
+reach (RB-Y1, cmu_iclone_006_15: 36 % of the frames over 50 mm from the mapped wrist, every mapped
+wrist inside the sampled reachable volume). This pass, run after the first tracking:
+1. lagging wrists: a side's wrist farther than `tol` (m) from its position target;
+1. frames the reachability pass (`global_ik`) left unreachable: a side's wrist farther than `tol`
+   (m) from its position target;
+2. the reachable orientation: the clip tracked once more with the wrist position first and the
+   orientation below it (`position_first`: every other level after them; hqp-nullspace, the same
+   collision rows), from the same start - a continuous motion inside the limits whose orientation
+   is the nearest this tracker reaches with the wrist on its position target;
+3. where that tracking reaches the position (within `tol`) on a lagging side, the orientation
+   target is replaced by the one it reached, blended in and out along the geodesic over `RAMP`
+   frames (no step in the targets), and the frame counted as projected (`project`);
+4. the reachability pass again on those targets, from the position-first configurations where
+   the targets changed; kept only if fewer frames stay unreachable (`reproject`).
+Without unreachable frames nothing runs. The orientation the operator's hand asked for (eq. 4)
+is what the targets were before; `/ik/status` flags projected frames as repaired (2).
+"""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+
+from motionc import so3
+from motionc.metrics import achieved_poses, tracking_errors
+from motionc.retarget import RobotTargets
+from motionc.robot import SIDES
+from motionc.solver import global_ik
+from motionc.solver.backends import InterpretedStepper
+from motionc.solver.passes import Tracked
+
+RAMP = 10  # frames over which a projected orientation is blended in and out
+
+
+def position_first(levels: tuple[tuple[str, ...], ...]) -> tuple[tuple[str, ...], ...] | None:
+    """The levels with the wrist position alone first and the wrist orientation second, the others
+    after them in their order; None when level 1 does not hold both (nothing to project)."""
+    if not {"wrist_position", "wrist_orientation"} <= set(levels[0]):
+        return None
+    rest = tuple(r for r in (tuple(t for t in lv if t not in ("wrist_position", "wrist_orientation"))
+                             for lv in levels) if r)
+    return (("wrist_position",), ("wrist_orientation",), *rest)
+
+
+def blend_weights(mask: np.ndarray, ramp: int) -> np.ndarray:
+    """(N,) 1 on the frames of `mask` (N,), falling to 0 over `ramp` frames either side (cosine)."""
+    N = len(mask)
+    idx = np.flatnonzero(mask)
+    if idx.size == 0:
+        return np.zeros(N)
+    j = np.arange(N)
+    d = np.abs(j[:, None] - idx[None, :]).min(axis=1)  # frames to the nearest masked frame
+    return np.where(d == 0, 1.0, np.where(d < ramp, 0.5 * (1.0 + np.cos(np.pi * d / max(ramp, 1))), 0.0))
+
+
+def slerp_towards(Ra: np.ndarray, Rb: np.ndarray, w: np.ndarray) -> np.ndarray:
+    """Rotations (N, 3, 3) a fraction w (N,) of the geodesic from Ra to Rb (N, 3, 3)."""
+    return Ra @ so3.exp(w[:, None] * so3.log(np.swapaxes(Ra, -1, -2) @ Rb))
+
+
+def project(st_pos: InterpretedStepper, targets: RobotTargets, q_start: np.ndarray, achieved: dict,
+            frame_time: float, tol: float, ramp: int = RAMP) -> tuple[RobotTargets, np.ndarray, np.ndarray, np.ndarray]:
+    """Steps 1-3 of the module docstring. `st_pos`: a stepper whose levels are `position_first` of
+    the compile's; `achieved`: the poses the compile reached against `targets` (metrics.achieved_poses).
+    Returns the targets, the (N,) mask of frames whose orientation target was projected, the (N, n)
+    configurations of the position-first tracking and the (N,) mask of frames whose targets changed."""
+    N = len(targets.clamped)
+    lag = {s: np.linalg.norm(achieved[f"{s}_wrist_pos"] - targets.wrist_pos[s], axis=1) > tol for s in SIDES}
+    projected = np.zeros(N, dtype=bool)
+    changed = np.zeros(N, dtype=bool)
+    if not any(m.any() for m in lag.values()):
+        return targets, projected, None, changed
+    Qp = st_pos.run(q_start, targets.packed(), frame_time)
+    reach = achieved_poses(st_pos, Qp)
+    wr = {s: targets.wrist_rot[s].copy() for s in SIDES}
+    for s in SIDES:
+        use = lag[s] & (np.linalg.norm(reach[f"{s}_wrist_pos"] - targets.wrist_pos[s], axis=1) <= tol)
+        if not use.any():
+            continue
+        w = blend_weights(use, ramp)
+        k = w > 0
+        wr[s][k] = slerp_towards(targets.wrist_rot[s][k], reach[f"{s}_wrist_rot"][k], w[k])
+        projected |= use
+        changed |= k
+    return replace(targets, wrist_rot=wr), projected, Qp, changed
+
+
+def reproject(st: InterpretedStepper, st_pos: InterpretedStepper, before: Tracked, after: Tracked,
+              rep: global_ik.GlobalRepair, frame_time: float, tol: float, elbow_for=None, clearance=None
+              ) -> tuple[Tracked, global_ik.GlobalRepair, np.ndarray]:
+    """Steps 1-4 of the module docstring: `before` / `after` the compile's reachability pass (`rep`,
+    its repair) with stepper `st`; `elbow_for`, `clearance` as for `global_ik.reachability`. Returns
+    the clip, the repair and the (N,) mask of projected frames (all False where nothing was kept)."""
+    none = np.zeros(len(rep.q), dtype=bool)
+    if not rep.unreachable.any():
+        return after, rep, none
+    ach = achieved_poses(st, rep.q)
+    targets, projected, Qp, changed = project(st_pos, before.targets, before.solution.q_start, ach, frame_time, tol)
+    if not projected.any():
+        return after, rep, none
+    Q = rep.q.copy()
+    Q[changed] = Qp[changed]
+    ach = achieved_poses(st, Q)
+    mid = Tracked(targets, replace(before.solution, q=Q), ach, tracking_errors(ach, targets))
+    tr2, rep2 = global_ik.reachability(st, mid, frame_time, tol, elbow_for, clearance)
+    if rep2.unreachable.sum() >= rep.unreachable.sum():
+        return after, rep, none
+    return tr2, replace(rep2, repaired=rep.repaired | rep2.repaired), projected
