@@ -153,8 +153,10 @@ class Compiler:
 
     def position_first(self) -> InterpretedStepper | None:
         """The stepper of `reach_orientation.position_first` of the levels (hqp-nullspace), built on
-        first use; None where level 1 does not hold the whole wrist pose."""
-        lv = reach_orientation.position_first(self.options.levels)
+        first use; None where level 1 does not hold the whole wrist pose, or the solver keeps no strict
+        priority (qp, wqp: the paper's single-QP baselines stay as they are)."""
+        hqp = self.options.solver.startswith("hqp")
+        lv = reach_orientation.position_first(self.options.levels) if hqp else None
         if lv is not None and self._position_first is None:
             self._position_first = stepper(self.robot, replace(self.options, solver="hqp-nullspace", levels=lv),
                                            self.backend)

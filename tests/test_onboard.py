@@ -100,6 +100,7 @@ def test_init_shared_models(shared, tmp_path, rel):
     names = set(r.full_model.names[1:])
     assert names == set(r.joint_names) | set(cfg["locked"])
     # H1-2's wrist pitch ranges over 0.93 rad: wrist position first; RB-Y1's wrists: the paper's order
+    assert cfg["retarget"]["project_orientation"] is True and r.config.retarget.project_orientation
     levels = cfg.get("solver", {}).get("levels")
     assert levels == ([["wrist_position"], ["wrist_orientation"], ["elbow_position"]] if "h1_2" in rel else None)
     if rel.endswith(".urdf"):  # URDF velocity/effort limits are taken from the file

@@ -18,7 +18,8 @@ wrist inside the sampled reachable volume). This pass, run after the first track
    frames (no step in the targets), and the frame counted as projected (`project`);
 4. the reachability pass again on those targets, from the position-first configurations where
    the targets changed; kept only if fewer frames stay unreachable (`reproject`).
-Without unreachable frames nothing runs. The orientation the operator's hand asked for (eq. 4)
+Without unreachable frames nothing runs; compiles with the single-QP solvers (qp, wqp: the paper's
+baselines) never run it (`Compiler.position_first`). The orientation the operator's hand asked for (eq. 4)
 is what the targets were before; `/ik/status` flags projected frames as repaired (2).
 """
 

@@ -1,0 +1,69 @@
+"""Orientation targets projected into the reachable set (motionc.solver.reach_orientation, issue 18)."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from motionc import so3
+from motionc.solver.reach_orientation import blend_weights, position_first, slerp_towards
+
+
+def test_position_first_splits_the_pose_level_only():
+    assert position_first((("wrist_position", "wrist_orientation"), ("elbow_position",))) == \
+        (("wrist_position",), ("wrist_orientation",), ("elbow_position",))
+    assert position_first((("wrist_orientation", "wrist_position", "elbow_position"),)) == \
+        (("wrist_position",), ("wrist_orientation",), ("elbow_position",))
+    assert position_first((("wrist_position",), ("wrist_orientation",), ("elbow_position",))) is None
+    assert position_first((("wrist_position",), ("wrist_orientation", "elbow_position"))) is None
+
+
+def test_blend_weights_and_geodesic_blend():
+    mask = np.zeros(40, dtype=bool)
+    mask[15:18] = True
+    w = blend_weights(mask, 5)
+    assert np.all(w[mask] == 1.0) and np.all(w[:11] == 0.0) and np.all(w[23:] == 0.0)
+    assert np.all(np.diff(w[10:16]) > 0) and np.all(np.diff(w[17:23]) < 0)  # ramps, no step
+    assert not blend_weights(np.zeros(5, dtype=bool), 5).any()
+    rng = np.random.default_rng(0)
+    Ra, Rb = so3.exp(rng.normal(size=(6, 3))), so3.exp(rng.normal(size=(6, 3)))
+    ang = so3.angle_between(Ra, Rb)
+    assert np.allclose(slerp_towards(Ra, Rb, np.zeros(6)), Ra)
+    assert np.allclose(slerp_towards(Ra, Rb, np.ones(6)), Rb, atol=1e-9)
+    half = slerp_towards(Ra, Rb, np.full(6, 0.5))
+    assert np.allclose(so3.angle_between(Ra, half), ang / 2) and np.allclose(so3.angle_between(half, Rb), ang / 2)
+
+
+@pytest.mark.slow
+def test_rby1_iclone_reaches_its_mapped_wrists_with_projection(shared, tmp_path):
+    """RB-Y1 (robot init, unedited) on cmu_iclone_006_15: with the pose on level 1 its hand orientations
+    cost the wrist positions (over a fifth of the frames more than 50 mm from the mapped target); with
+    the orientation projected, at most 10 %, the tracked wrists reached (file re-checked with Pinocchio
+    alone), no joint limit violated, the projected frames flagged in /ik/status."""
+    from motionc.compiler import compile_clip, to_trajectory
+    from motionc.export.trajectory import write_trajectory
+    from motionc.robot import load_robot
+    from motionc.robot.onboard import init_robot
+    from motionc.solver.options import SolverOptions
+    from tests.recompute import recompute
+
+    init_robot(shared / "robots" / "rainbow_rby1" / "rby1a_1.2_nomesh.xml", tmp_path / "rby1")
+    robot = load_robot(tmp_path / "rby1")
+    assert robot.config.retarget.project_orientation
+    clip = shared / "mocap" / "cmu_iclone_006_15.bvh"
+    opts = SolverOptions.from_robot(robot)
+    off_cfg = dataclasses.replace(robot.config, retarget=dataclasses.replace(robot.config.retarget,
+                                                                             project_orientation=False))
+    off = compile_clip(clip, dataclasses.replace(robot, config=off_cfg), opts).summary
+    c = compile_clip(clip, robot, opts)
+    on = c.summary
+    assert off["frames_orientation_projected"] == 0 and off["fraction_far_from_mapped"] > 0.2, off
+    assert on["frames_orientation_projected"] > 0 and on["fraction_far_from_mapped"] <= 0.10, on
+    assert on["frames_unreachable"] < off["frames_unreachable"]
+    r = recompute(write_trajectory(tmp_path / "on.h5", to_trajectory(c)))
+    for s in ("left", "right"):
+        assert r[f"{s}_wrist_pos"].max() < 2e-3
+    assert r["limit_violation"] <= 1e-9
+    assert ((c.status & 2) > 0).sum() >= on["frames_orientation_projected"]
