@@ -17,7 +17,9 @@ wrist inside the sampled reachable volume). This pass, run after the first track
    target is replaced by the one it reached, blended in and out along the geodesic over `RAMP`
    frames (no step in the targets), and the frame counted as projected (`project`);
 4. the reachability pass again on those targets, from the position-first configurations where
-   the targets changed; kept only if fewer frames stay unreachable (`reproject`).
+   the targets changed (or, a second try, on the projected frames only); the result whose wrists
+   end nearest their position targets is kept, if nearer than after the first pass (distances
+   summed over the clip, `position_miss`; `reproject`).
 Without unreachable frames nothing runs; compiles with the single-QP solvers (qp, wqp: the paper's
 baselines) never run it (`Compiler.position_first`). The orientation the operator's hand asked for (eq. 4)
 is what the targets were before; `/ik/status` flags projected frames as repaired (2).
@@ -93,6 +95,12 @@ def project(st_pos: InterpretedStepper, targets: RobotTargets, q_start: np.ndarr
     return replace(targets, wrist_rot=wr), projected, Qp, changed
 
 
+def position_miss(st: InterpretedStepper, Q: np.ndarray, targets: RobotTargets) -> float:
+    """Both wrists' distances (m) from their position targets, summed over the frames of Q (N, n)."""
+    ach = achieved_poses(st, Q)
+    return float(sum(np.linalg.norm(ach[f"{s}_wrist_pos"] - targets.wrist_pos[s], axis=1).sum() for s in SIDES))
+
+
 def reproject(st: InterpretedStepper, st_pos: InterpretedStepper, before: Tracked, after: Tracked,
               rep: global_ik.GlobalRepair, frame_time: float, tol: float, elbow_for=None, clearance=None
               ) -> tuple[Tracked, global_ik.GlobalRepair, np.ndarray]:
@@ -106,11 +114,14 @@ def reproject(st: InterpretedStepper, st_pos: InterpretedStepper, before: Tracke
     targets, projected, Qp, changed = project(st_pos, before.targets, before.solution.q_start, ach, frame_time, tol)
     if not projected.any():
         return after, rep, none
-    Q = rep.q.copy()
-    Q[changed] = Qp[changed]
-    ach = achieved_poses(st, Q)
-    mid = Tracked(targets, replace(before.solution, q=Q), ach, tracking_errors(ach, targets))
-    tr2, rep2 = global_ik.reachability(st, mid, frame_time, tol, elbow_for, clearance)
-    if rep2.unreachable.sum() >= rep.unreachable.sum():
-        return after, rep, none
-    return tr2, replace(rep2, repaired=rep.repaired | rep2.repaired), projected
+    best = (position_miss(st, rep.q, before.targets), after, rep)
+    for start in (changed, projected):  # two starts: the position-first configurations on every frame whose
+        Q = rep.q.copy()                # targets changed, or on the projected frames only
+        Q[start] = Qp[start]
+        ach = achieved_poses(st, Q)
+        mid = Tracked(targets, replace(before.solution, q=Q), ach, tracking_errors(ach, targets))
+        tr2, rep2 = global_ik.reachability(st, mid, frame_time, tol, elbow_for, clearance)
+        miss = position_miss(st, rep2.q, before.targets)
+        if miss < best[0]:
+            best = (miss, tr2, replace(rep2, repaired=rep.repaired | rep2.repaired))
+    return (best[1], best[2], projected) if best[2] is not rep else (after, rep, none)
