@@ -67,3 +67,17 @@ def test_rby1_iclone_reaches_its_mapped_wrists_with_projection(shared, tmp_path)
         assert r[f"{s}_wrist_pos"].max() < 2e-3
     assert r["limit_violation"] <= 1e-9
     assert ((c.status & 2) > 0).sum() >= on["frames_orientation_projected"]
+
+
+def test_projection_runs_with_hierarchical_solvers_and_a_pose_level_only(ruina):
+    """`Compiler.position_first`: the stepper of the split levels for hqp-* on the paper's levels; none
+    for the single-QP baselines (qp, wqp) nor for levels that already put the position first."""
+    from motionc.compiler import Compiler
+    from motionc.solver.options import SolverOptions
+
+    three = (("wrist_position",), ("wrist_orientation",), ("elbow_position",))
+    for solver in ("qp", "wqp"):
+        assert Compiler(ruina, SolverOptions.from_robot(ruina, solver=solver), "interpreted").position_first() is None
+    assert Compiler(ruina, SolverOptions.from_robot(ruina, levels=three), "interpreted").position_first() is None
+    st = Compiler(ruina, SolverOptions.from_robot(ruina, solver="hqp-original"), "interpreted").position_first()
+    assert st is not None and st.opts.levels == three and st.opts.solver == "hqp-nullspace"
