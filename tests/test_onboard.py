@@ -101,6 +101,7 @@ def test_init_shared_models(shared, tmp_path, rel):
     assert names == set(r.joint_names) | set(cfg["locked"])
     # H1-2's wrist pitch ranges over 0.93 rad: wrist position first; RB-Y1's wrists: the paper's order
     assert cfg["retarget"]["project_orientation"] is True and r.config.retarget.project_orientation
+    assert cfg["retarget"]["wrist_first"] is False and r.config.retarget.wrist_first is False
     levels = cfg.get("solver", {}).get("levels")
     assert levels == ([["wrist_position"], ["wrist_orientation"], ["elbow_position"]] if "h1_2" in rel else None)
     if rel.endswith(".urdf"):  # URDF velocity/effort limits are taken from the file

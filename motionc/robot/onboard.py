@@ -24,6 +24,9 @@ Every choice comes from the model's topology and geometry; names only break ties
 - `[retarget] project_orientation = true`: where the paper's pose level leaves a wrist short of a
   position some configuration reaches, because of an orientation none reaches there, the orientation
   target is projected onto the one reached with the position first (`solver/reach_orientation.py`).
+- `[retarget] wrist_first = false`: the collision-aware reachability pass repairs lagging wrists with
+  avoidance on too, and easing the elbow targets towards the wrist-only QP's cost the HQP its elbow
+  (docs/benchmarks.md, third session: RB-Y1, tiny_humanoid and Ruina, elbow lower on every clip).
 Where the model cannot decide, a MotioncError says in one line what to add.
 Over 400 lines for one reason: the rules above read best beside each other (model facts, the
 choices, the calibration, the file), and each piece is small.
@@ -405,8 +408,10 @@ def render_toml(ob: Onboarding, folder: Path) -> str:
               f"wrist_frame = {json.dumps(a.wrist_frame)}"]
     L += ["", "[calibration]   # arms hanging, palms to the thighs (optimised inside the limits), rad"]
     L += [f"{json.dumps(j)} = {_fmt(v)}" for j, v in ob.calibration.items()]
-    L += ["", "[retarget]   # an orientation no configuration reaches at the wrist position gives way to the "
-          "position (docs/robots.md)", "project_orientation = true"]
+    L += ["", "[retarget]   # docs/robots.md", "project_orientation = true   # an orientation no configuration reaches "
+          "at the wrist position gives way to the position",
+          "wrist_first = false   # the reachability pass repairs lagging wrists, with avoidance too; easing the "
+          "elbows towards the wrist-only QP's costs the HQP its elbow"]
     if ob.levels:
         L += ["", f"[solver]   # wrist position first: {ob.levels_reason}",
               "levels = [" + ", ".join("[" + ", ".join(json.dumps(t) for t in lv) + "]" for lv in ob.levels) + "]"]
