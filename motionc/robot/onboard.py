@@ -495,6 +495,8 @@ def describe(ob: Onboarding) -> list[str]:
     lines.append("limits       position from the model; " + "; ".join(srcs))
     lines.append("levels       " + (" > ".join("[" + ", ".join(lv) + "]" for lv in ob.levels) +
                                     f" ({ob.levels_reason})" if ob.levels else "the paper's [wrist pose] > [elbow]"))
+    lines.append("retarget     orientations no configuration reaches give way to the position "
+                 "(project_orientation); wrist first off")
     pc = ob.collision
     lines.append("collision    " + (f"avoidance on: {len(pc.pairs)} pairs of {len(pc.geoms)} capsules/spheres "
                                     "from the model" if pc is not None else "avoidance off (see the notes)"))
