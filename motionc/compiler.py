@@ -133,8 +133,11 @@ class Compiler:
 
     @property
     def clearance(self):
-        """`robot.collision.clearance_function` of the pairs the stepper keeps apart, or None."""
+        """`robot.collision.clearance_function` of the pairs the stepper keeps apart, or None; the
+        compiled stepper's generated one when it has it (same pairs, no symbolic set-up)."""
         o = self.options
+        if self._clearance is None and (o.collision or o.scene) and getattr(self.stepper, "has_clearance", False):
+            self._clearance = self.stepper.clearance
         if self._clearance is None and (o.collision or o.scene):
             from motionc.robot.collision import clearance_function, load_collision
             from motionc.robot.scene import load_scene

@@ -263,3 +263,29 @@ def test_a_qp_ending_without_success_fails_the_frame_in_both_backends(ruina):
     held = np.flatnonzero(cb.last_failed)
     held = held[held > 0]
     np.testing.assert_array_equal(b[held], b[held - 1])  # a failed frame keeps the configuration
+
+
+def test_generated_clearance_and_batch_runs_match_the_interpreter(ruina):
+    """The library's search helpers (runtime/motionc_search.c): the generated clearance equals
+    `robot.collision.clearance_function` (CasADi's VM) over random configurations, colliding ones
+    included; a batch of short runs (`run_last`, one C call) equals the interpreter's run by run;
+    a library built without collision pairs has no clearance."""
+    from motionc.robot.collision import clearance_function, load_collision
+
+    opts = SolverOptions.from_robot(ruina, collision=True)
+    c = CompiledStepper(ruina, opts)
+    assert c.has_clearance
+    rng = np.random.default_rng(5)
+    Q = rng.uniform(ruina.limits.lower, ruina.limits.upper, (600, ruina.nq))
+    ref = clearance_function(ruina, load_collision(ruina))(Q)
+    assert (ref < 0).sum() > 50 and (ref > 0).sum() > 50  # both sides of d_safe are exercised
+    assert np.abs(c.clearance(Q) - ref).max() < 1e-12
+    assert c.clearance(Q[:0]).shape == (0,)
+    i = InterpretedStepper(ruina, opts)
+    T = np.empty((6, 30))  # reachable targets: the poses of 6 configurations, in the target layout
+    assert c.lib.motionc_fk_frames(6, np.ascontiguousarray(Q[:6]).ctypes.data, T.ctypes.data) == 0
+    Tm = np.repeat(T[:, None], 5, axis=1)
+    Q0 = Q[6:12]
+    a, b = i.run_last(Q0, Tm, 1.0, 1e6), c.run_last(Q0, Tm, 1.0, 1e6)
+    assert np.abs(a - b).max() < 1e-9 and np.abs(a - Q0).max() > 1e-3  # the runs moved
+    assert not CompiledStepper(ruina, SolverOptions.from_robot(ruina, collision=False)).has_clearance

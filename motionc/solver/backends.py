@@ -148,6 +148,27 @@ class CompiledStepper(InterpretedStepper):
         self.failed_steps = 0  # frames whose step failed (held their configuration), over all runs
         self.lib.motionc_fk_frames.argtypes = [ctypes.c_int, ctypes.c_void_p, ctypes.c_void_p]
         self.lib.motionc_fk_frames.restype = ctypes.c_int
+        self.lib.motionc_run_batch.argtypes = [ctypes.c_int, ctypes.c_int, ctypes.c_double, ctypes.c_double,
+                                               ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p]
+        self.lib.motionc_run_batch.restype = ctypes.c_int
+        self._clearance_c = getattr(self.lib, "motionc_clearance_frames", None)  # with collision pairs only
+        if self._clearance_c is not None:
+            self._clearance_c.argtypes = [ctypes.c_int, ctypes.c_void_p, ctypes.c_void_p]
+            self._clearance_c.restype = ctypes.c_int
+
+    @property
+    def has_clearance(self) -> bool:
+        """Whether the library carries the generated clearance (built with collision pairs)."""
+        return self._clearance_c is not None
+
+    def clearance(self, Q: np.ndarray) -> np.ndarray:
+        """(M, n) configurations -> (M,) m: the smallest margin d - d_safe over the step's collision
+        pairs (`robot.collision.clearance_function`, generated C), in one call."""
+        Q = np.ascontiguousarray(np.atleast_2d(Q), dtype=np.float64)
+        out = np.empty(Q.shape[0])
+        if self._clearance_c is None or self._clearance_c(Q.shape[0], Q.ctypes.data, out.ctypes.data) != 0:
+            raise MotioncError("clearance evaluation failed in the compiled library", self.build.library)
+        return out
 
     @cached_property
     def step(self) -> ca.Function:
@@ -199,7 +220,22 @@ class CompiledStepper(InterpretedStepper):
         return Q
 
     def run_last(self, Q0: np.ndarray, targets: np.ndarray, dt: float, vscale: float) -> np.ndarray:
-        return np.stack([self.run(Q0[b], targets[b], dt, vscale)[-1] for b in range(Q0.shape[0])])
+        """As `run` per start (a failed step holds the configuration), all starts in one C call."""
+        B, M = targets.shape[0], targets.shape[1]
+        Q0 = np.ascontiguousarray(Q0, dtype=np.float64)
+        T = np.ascontiguousarray(targets, dtype=np.float64)
+        out = np.empty((B, self.n))
+        if B == 0:
+            return out
+        failed = self.lib.motionc_run_batch(B, M, float(dt), float(vscale), Q0.ctypes.data, T.ctypes.data,
+                                            out.ctypes.data)
+        if failed == -2:
+            raise MotioncError(f"motionc_run_batch refused its arguments (dt {dt!r}, vscale {vscale!r}, "
+                               f"{B} x {M} frames, or a non-finite start configuration)", self.build.library)
+        if failed < 0:
+            raise MemoryError("motionc_run_batch: out of memory")
+        self.failed_steps += failed
+        return out
 
 
 def _hqp(robot: Robot, opts: SolverOptions, **kw) -> HQP:

@@ -1,7 +1,9 @@
 """Generated code: the HQP step as C (CasADi `Function.generate`), built once and cached.
 
 `build(hqp)` writes `motionc_step.c/.h` for the configured robot and solver options, adds the
-runtime (`runtime/motionc_clip.c`: the frame loop), compiles them with the system C compiler
+runtime (`runtime/motionc_clip.c`: the frame loop; `runtime/motionc_search.c`: batched runs and,
+with collision pairs, the generated clearance `motionc_clearance.c` over many configurations, for
+the global IK), compiles them with the system C compiler
 (`-O3 -fPIC -shared`) and caches the library under the user cache directory, keyed by a hash of
 everything that changes the code; build.json records the library's sha256 and size, checked before
 the library is loaded (a damaged entry is rebuilt). Concurrent builds of one key are safe: each builds in its own
@@ -40,7 +42,7 @@ if TYPE_CHECKING:
     from motionc.solver.hqp import HQP
 
 CFLAGS = ("-O3", "-fPIC", "-shared", "-Wl,-Bsymbolic")  # -Bsymbolic: calls bind inside the library
-CODEGEN_VERSION = "2"
+CODEGEN_VERSION = "3"
 LIB_NAME = "libmotionc.so"
 # motionc's own modules that shape the generated code: a change to any of them is a new build
 _PKG = Path(__file__).resolve().parent.parent
@@ -90,6 +92,7 @@ def build_key(robot: Robot, opts: SolverOptions) -> str:
     for part in (r.model_file.read_bytes(), r.config_file.read_bytes(), opts.key().encode(),
                  casadi_version().encode(), " ".join(CFLAGS).encode(), compiler_id(compiler()).encode(),
                  (RUNTIME_DIR / "motionc_clip.c").read_bytes(), (RUNTIME_DIR / "motionc_clip.h").read_bytes(),
+                 (RUNTIME_DIR / "motionc_search.c").read_bytes(),
                  *[p.read_bytes() for p in _CODE_SOURCES], CODEGEN_VERSION.encode(),
                  Path(opts.scene).read_bytes() if opts.scene else b""):
         h.update(hashlib.sha256(part).digest())
@@ -110,6 +113,34 @@ def write_sources(hqp: HQP, folder: Path) -> list[Path]:
     (folder / "motionc_layout.h").write_text(layout.c_header())
     return [folder / n for n in ("motionc_step.c", "motionc_step.h", "motionc_clip.c", "motionc_clip.h",
                                  "motionc_layout.h")]
+
+
+def clearance_function_sx(hqp: HQP):
+    """`motionc_clearance(q) -> min over the pairs of d - d_safe` (m), SX, of the HQP's collision
+    pairs (the same capsules and minimum distances as its rows; `robot.collision.clearance_function`
+    computes the same in CasADi's VM), or None without collision pairs."""
+    import casadi as ca
+
+    if hqp.collision is None:
+        return None
+    q = ca.SX.sym("q", hqp.n)
+    ds = ca.DM([p[2] for p in hqp.collision.pairs])
+    return ca.Function("motionc_clearance", [q], [ca.mmin(hqp.distance_fun(q) - ds)]).expand()
+
+
+def write_search_sources(hqp: HQP, folder: Path) -> tuple[list[Path], list[str]]:
+    """The search helpers (`runtime/motionc_search.c`) and, with collision pairs, the generated
+    clearance (`motionc_clearance.c/.h`) into `folder`: (C files to compile, extra flags)."""
+    import casadi as ca
+
+    shutil.copyfile(RUNTIME_DIR / "motionc_search.c", folder / "motionc_search.c")
+    f = clearance_function_sx(hqp)
+    if f is None:
+        return [folder / "motionc_search.c"], []
+    cg = ca.CodeGenerator("motionc_clearance.c", {"with_header": True})
+    cg.add(f)
+    cg.generate(f"{folder}{os.sep}")
+    return [folder / "motionc_search.c", folder / "motionc_clearance.c"], ["-DMOTIONC_WITH_CLEARANCE"]
 
 
 @dataclass(frozen=True)
@@ -152,9 +183,10 @@ def build(hqp: HQP) -> Build:
 
     def make(tmp: Path) -> None:
         write_sources(hqp, tmp)
+        search, flags = write_search_sources(hqp, tmp)
         inc, libs = qp_build_inputs(hqp.opts.qpsol)
-        cmd = [compiler(), *CFLAGS, *inc, "-o", str(tmp / LIB_NAME), str(tmp / "motionc_step.c"),
-               str(tmp / "motionc_clip.c"), *map(str, libs), "-lm"]
+        cmd = [compiler(), *CFLAGS, *flags, *inc, "-o", str(tmp / LIB_NAME), str(tmp / "motionc_step.c"),
+               str(tmp / "motionc_clip.c"), *map(str, search), *map(str, libs), "-lm"]
         run_compiler(cmd, "the generated step")
         (tmp / "build.json").write_text(json.dumps({"key": key, "command": cmd, "casadi": casadi_version(),
                                                     "robot": hqp.robot.name, "options": hqp.opts.key()}))
