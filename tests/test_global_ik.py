@@ -142,3 +142,66 @@ def test_mapped_targets_in_the_file(ruina, tmp_path):
     assert "to the tracked target (solver accuracy)" in out.stdout
     line = next(x for x in out.stdout.splitlines() if "to the mapped target" in x)
     assert f"max {1e3 * t.summary['wrist_pos_err_mapped_max']:.2f} mm" in line
+
+
+class _Counting:
+    """A stepper that counts the starts `run_last` iterates and the runs `run` makes."""
+
+    def __init__(self, st):
+        self.st, self.starts, self.runs = st, 0, 0
+
+    def __getattr__(self, k):
+        return getattr(self.st, k)
+
+    def run_last(self, Q0, T, dt, vscale):
+        self.starts += len(Q0)
+        return self.st.run_last(Q0, T, dt, vscale)
+
+    def run(self, *a, **k):
+        self.runs += 1
+        return self.st.run(*a, **k)
+
+
+def test_candidates_merge_starts_that_meet_without_changing_the_result(ruina, st):
+    """Seeds of a frame that reach one IK solution are iterated once from where they meet: the
+    candidates equal the unmerged multi-start's (every start iterated to the end) to the static IK's
+    accuracy, with fewer starts iterated; starts that do not meet are all kept."""
+    from motionc.solver.global_ik import ITERATIONS, SAME_START, candidates
+
+    rng = np.random.default_rng(7)
+    lo, hi = ruina.limits.lower, ruina.limits.upper
+    M, K = 8, 5
+    Qt = rng.uniform(lo + 0.2 * (hi - lo), hi - 0.2 * (hi - lo), (M, ruina.nq))
+    ach = achieved_poses(st, Qt)
+    T = layout.pack({s: ach[f"{s}_wrist_pos"] for s in ("left", "right")},
+                    {s: ach[f"{s}_wrist_rot"] for s in ("left", "right")},
+                    {s: ach[f"{s}_elbow_pos"] for s in ("left", "right")})
+    seeds = np.empty((M, K, ruina.nq))
+    seeds[:, 0] = Qt + 0.05  # near the solution
+    seeds[:, 1] = Qt + 0.05 + 1e-9  # the same start, to the IK's accuracy: merged after the first stage
+    seeds[:, 2] = Qt - 0.05  # converges to the same solution from the other side
+    seeds[:, 3:] = rng.uniform(lo, hi, (M, K - 3, ruina.nq))
+    ref, e_ref = candidates(st, T, seeds, stages=1)
+    c = _Counting(st)
+    got, e = candidates(c, T, seeds)
+    assert c.starts < M * K * 3  # three stages, some starts left out of the later ones
+    assert np.abs(got - ref).max() < 100 * SAME_START, np.abs(got - ref).max()
+    assert np.abs(e - e_ref).max() < 1e-6
+    assert e[:, 0].max() < 1e-3 and ITERATIONS >= 3  # the multi-start reaches these reachable targets
+    assert np.abs(got[:, 3:] - got[:, :1]).max() > 1e-3  # random starts found other solutions: kept
+
+
+def test_sweeps_run_once_per_distinct_start(ruina, st):
+    """Equal sweep starts (to SAME_START) share one run; the result equals running each."""
+    from motionc.solver.global_ik import SAME_START, _distinct_runs
+
+    T = np.repeat(layout.pack(*[{s: v[f"{s}_{k}"] for s in ("left", "right")} for v in
+                                [achieved_poses(st, ruina.q_calibration[None] + 0.1)]
+                                for k in ("wrist_pos", "wrist_rot", "elbow_pos")]), 6, axis=0)
+    q = ruina.q_calibration
+    starts = [q, q + 0.3 * SAME_START, q + 0.2, q + 0.2]
+    c = _Counting(st)
+    out = _distinct_runs(lambda x: c.run(x, T, 1.0, 1e6), starts)
+    assert c.runs == 2 and out.shape == (6, 4, ruina.nq)
+    for j, x in enumerate(starts):
+        assert np.abs(out[:, j] - st.run(x, T, 1.0, 1e6)).max() < 100 * SAME_START

@@ -50,6 +50,9 @@ ROUNDS = 4  # repair passes (tracking again can lag somewhere new; the last pass
 ELBOW_SCALE = 0.05  # m: in the DP, an elbow this far off its target costs as much as a full-speed step
 VELOCITY_PENALTY = 100.0  # DP cost per unit of |dq| / (v_max dt) above 1: about what spreading that
 # jump over one more frame costs (`spread_jumps`: a frame MISS_WEIGHT x 100 tol off its target)
+SAME_START = 1e-6  # rad: sweep starts this close on every joint are one start (the static IK converges
+# to about this: 12 iterations leave up to ~1e-6 rad of motion)
+MERGE_STAGES = 3  # `candidates` checks for starts that met after each third of its iterations
 MISS_WEIGHT = 1.0  # DP cost per reach_tol by which a candidate misses its frame's target beyond the best one
 CLEARANCE_TOL = 1e-3  # m: a candidate this far inside a pair's d_safe still counts as clear (the
 # HQP's dampers approach d_safe asymptotically; validation checks contact, d_safe below the surface)
@@ -90,14 +93,36 @@ def stretches(mask: np.ndarray) -> list[tuple[int, int]]:
     return list(zip(np.flatnonzero(d == 1).tolist(), np.flatnonzero(d == -1).tolist(), strict=True))
 
 
-def candidates(stepper, T: np.ndarray, seeds: np.ndarray,
-               iterations: int = ITERATIONS) -> tuple[np.ndarray, np.ndarray]:
-    """Static IK of M frames (M, 30) from K seeds each (M, K, n) -> configurations (M, K, n), wrist errors (M, K)."""
+def candidates(stepper, T: np.ndarray, seeds: np.ndarray, iterations: int = ITERATIONS,
+               stages: int = MERGE_STAGES) -> tuple[np.ndarray, np.ndarray]:
+    """Static IK of M frames (M, 30) from K seeds each (M, K, n) -> configurations (M, K, n), wrist errors (M, K).
+    In `stages` equal parts of the iterations: after each, a start within SAME_START of an earlier
+    start of its frame follows that one (seeds of a frame often converge to one solution)."""
     M, K, n = seeds.shape
-    Tm = np.repeat(np.repeat(T[:, None, :], K, axis=1).reshape(M * K, 1, -1), iterations, axis=1)
-    Q = stepper.run_last(seeds.reshape(M * K, n), np.ascontiguousarray(Tm), 1.0, 1e6)
-    e = wrist_errors(stepper, Q, np.repeat(T, K, axis=0))
-    return Q.reshape(M, K, n), e.reshape(M, K)
+    Q = seeds.copy()
+    alive = np.ones((M, K), dtype=bool)  # starts still iterated; the others copy `follow`
+    follow = np.tile(np.arange(K), (M, 1))
+    cuts = np.linspace(0, iterations, stages + 1).round().astype(int)
+    for s, (i0, i1) in enumerate(zip(cuts[:-1], cuts[1:], strict=True)):
+        if i1 == i0:
+            continue
+        m, k = np.nonzero(alive)
+        Tm = np.ascontiguousarray(np.repeat(T[m][:, None, :], i1 - i0, axis=1))
+        Q[m, k] = stepper.run_last(np.ascontiguousarray(Q[m, k]), Tm, 1.0, 1e6)
+        if s < stages - 1:
+            for mi in np.flatnonzero(alive.sum(axis=1) > 1):
+                ks = np.flatnonzero(alive[mi])
+                for j, kj in enumerate(ks[1:], 1):
+                    same = ks[:j][np.abs(Q[mi, ks[:j]] - Q[mi, kj]).max(axis=1) <= SAME_START]
+                    same = same[alive[mi, same]]
+                    if same.size:
+                        alive[mi, kj], follow[mi, kj] = False, same[0]
+    rows = np.arange(M)[:, None]
+    while np.any(follow[rows, follow] != follow):  # a leader that met an earlier start later: its root
+        follow = follow[rows, follow]
+    Q = Q[rows, follow]  # every start takes its root's result (a root stayed alive to the end)
+    e = wrist_errors(stepper, Q.reshape(M * K, n), np.repeat(T, K, axis=0))
+    return Q, e.reshape(M, K)
 
 
 def travel_cost(r: np.ndarray) -> np.ndarray:
@@ -160,12 +185,24 @@ def sweeps(stepper, T: np.ndarray, C: np.ndarray, E: np.ndarray, q_before: np.nd
     Tb = np.ascontiguousarray(np.repeat(T[::-1], iterations, axis=0))
     fw_from = [q_before if q_before is not None else C[0, np.argmin(E[0])]] + list(C[0, np.argsort(E[0])[:K]])
     bw_from = [q_after if q_after is not None else C[-1, np.argmin(E[-1])]] + list(C[-1, np.argsort(E[-1])[:K]])
-    fw = np.stack([stepper.run(q, Tf, 1.0, 1e6)[iterations - 1::iterations] for q in fw_from], axis=1)
-    bw = np.stack([stepper.run(q, Tb, 1.0, 1e6)[iterations - 1::iterations][::-1] for q in bw_from], axis=1)
+    fw = _distinct_runs(lambda q: stepper.run(q, Tf, 1.0, 1e6)[iterations - 1::iterations], fw_from)
+    bw = _distinct_runs(lambda q: stepper.run(q, Tb, 1.0, 1e6)[iterations - 1::iterations][::-1], bw_from)
     K += 1
     out = np.concatenate([fw, bw], axis=1)
     e = wrist_errors(stepper, out.reshape(-1, n), np.repeat(T, 2 * K, axis=0)).reshape(M, 2 * K)
     return np.concatenate([C, out], axis=1), np.concatenate([E, e], axis=1)
+
+
+def _distinct_runs(run, starts: list[np.ndarray], tol: float = SAME_START) -> np.ndarray:
+    """`run(q) -> (M, n)` from each start -> (M, len(starts), n), run once per distinct start: a start
+    within `tol` (rad, every joint) of an earlier one takes that one's run. The best candidates of a
+    frame are often one IK solution reached from several seeds (equal to the static IK's accuracy),
+    and without a configuration before or after the stretch the sweep's first start is one of them."""
+    reps: list[int] = []  # per start, the index of the start whose run it takes
+    for j, q in enumerate(starts):
+        reps.append(next((i for i in sorted(set(reps)) if np.abs(starts[i] - q).max() <= tol), j))
+    runs = {i: run(starts[i]) for i in sorted(set(reps))}
+    return np.stack([runs[i] for i in reps], axis=1)
 
 
 def spread_jumps(Q: np.ndarray, step_max: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
