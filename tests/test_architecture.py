@@ -116,15 +116,15 @@ def test_compile_module_loads_no_mujoco_or_casadi():
     assert r.stdout.strip() == "[]", f"motionc.compiler loads {r.stdout.strip()}"
 
 
-def test_compile_with_warm_caches_loads_only_what_it_needs(tmp_path):
-    """A compile of a clip for a robot seen before (compiled step, workspace and effort limits cached)
-    without collision avoidance loads neither MuJoCo (effort limits are cached) nor CasADi (the step
-    is the cached C library): the import set of the compile path is pinned. (With avoidance, the
-    global pass's clearance check reads the MJCF's capsules with MuJoCo and evaluates CasADi
-    distances: robot/collision.py.) The first run fills the caches."""
+@pytest.mark.parametrize("avoid", [["--no-avoid-collisions"], []])
+def test_compile_with_warm_caches_loads_only_what_it_needs(tmp_path, avoid):
+    """A compile of a clip for a robot seen before (compiled step, workspace and effort limits cached),
+    with or without collision avoidance (Ruina's default: on), loads neither MuJoCo (effort limits are
+    cached) nor CasADi (the step is the cached C library, and so is the global pass's clearance
+    check: runtime/motionc_search.c): the import set of the compile path is pinned. The first run
+    fills the caches."""
     env = {"MOTIONC_CACHE": os.environ.get("MOTIONC_CACHE", str(tmp_path / "cache"))}
-    argv = ["compile", str(ROOT / "mocap" / "box_lift.bvh"), "-o", str(tmp_path / "a.h5"), "--force",
-            "--no-avoid-collisions"]
+    argv = ["compile", str(ROOT / "mocap" / "box_lift.bvh"), "-o", str(tmp_path / "a.h5"), "--force", *avoid]
     rc, _, out = _loaded_after(argv, env)
     assert rc == 0, out
     rc, mods, out = _loaded_after(argv, env)
