@@ -96,27 +96,27 @@ def stretches(mask: np.ndarray) -> list[tuple[int, int]]:
 def candidates(stepper, T: np.ndarray, seeds: np.ndarray, iterations: int = ITERATIONS,
                stages: int = MERGE_STAGES) -> tuple[np.ndarray, np.ndarray]:
     """Static IK of M frames (M, 30) from K seeds each (M, K, n) -> configurations (M, K, n), wrist errors (M, K).
-    In `stages` equal parts of the iterations: after each, a start within SAME_START of an earlier
-    start of its frame follows that one (seeds of a frame often converge to one solution)."""
+    In `stages` equal parts of the iterations: before each, a start within SAME_START of an earlier
+    start of its frame follows that one (seeds of a frame often converge to one solution, and at a
+    clip's ends a neighbour's seed is the frame's own)."""
     M, K, n = seeds.shape
     Q = seeds.copy()
     alive = np.ones((M, K), dtype=bool)  # starts still iterated; the others copy `follow`
     follow = np.tile(np.arange(K), (M, 1))
     cuts = np.linspace(0, iterations, stages + 1).round().astype(int)
-    for s, (i0, i1) in enumerate(zip(cuts[:-1], cuts[1:], strict=True)):
+    for i0, i1 in zip(cuts[:-1], cuts[1:], strict=True):
         if i1 == i0:
             continue
+        for mi in np.flatnonzero(alive.sum(axis=1) > 1):
+            ks = np.flatnonzero(alive[mi])
+            for j, kj in enumerate(ks[1:], 1):
+                same = ks[:j][np.abs(Q[mi, ks[:j]] - Q[mi, kj]).max(axis=1) <= SAME_START]
+                same = same[alive[mi, same]]
+                if same.size:
+                    alive[mi, kj], follow[mi, kj] = False, same[0]
         m, k = np.nonzero(alive)
         Tm = np.ascontiguousarray(np.repeat(T[m][:, None, :], i1 - i0, axis=1))
         Q[m, k] = stepper.run_last(np.ascontiguousarray(Q[m, k]), Tm, 1.0, 1e6)
-        if s < stages - 1:
-            for mi in np.flatnonzero(alive.sum(axis=1) > 1):
-                ks = np.flatnonzero(alive[mi])
-                for j, kj in enumerate(ks[1:], 1):
-                    same = ks[:j][np.abs(Q[mi, ks[:j]] - Q[mi, kj]).max(axis=1) <= SAME_START]
-                    same = same[alive[mi, same]]
-                    if same.size:
-                        alive[mi, kj], follow[mi, kj] = False, same[0]
     rows = np.arange(M)[:, None]
     while np.any(follow[rows, follow] != follow):  # a leader that met an earlier start later: its root
         follow = follow[rows, follow]
