@@ -25,7 +25,8 @@ BOX = ROOT / "mocap" / "box_lift.bvh"
 
 
 def _plain_write(path: Path, t: Trajectory) -> None:
-    """An independent reference writer: every dataset whole, contiguous, no filter."""
+    """An independent reference writer: every dataset whole, contiguous, no filter; float32 where
+    docs/trajectory-format.md says (format_version 2: /qd /qdd /tau /operator/*)."""
     with h5py.File(path, "w") as f:
         f.attrs["format"] = tr.FORMAT
         for k, v in t.datasets.items():
@@ -33,7 +34,8 @@ def _plain_write(path: Path, t: Trajectory) -> None:
             if v.dtype.kind in "UO":
                 f.create_dataset(k, data=np.asarray(v, dtype=object), dtype=h5py.string_dtype("utf-8"))
             else:
-                f.create_dataset(k, data=v)
+                f32 = v.dtype.kind == "f" and (k in ("qd", "qdd", "tau") or k.startswith("operator/"))
+                f.create_dataset(k, data=v.astype(np.float32) if f32 else v)
 
 
 @pytest.fixture(scope="module")
@@ -57,6 +59,8 @@ def test_streamed_file_has_the_content_of_the_whole_arrays(box, ruina, tmp_path,
     tau = robot_dynamics(ruina).inverse(sm.q, sm.qd, sm.qdd)
     whole = (("q", sm.q), ("qd", sm.qd), ("qdd", sm.qdd), ("tau", tau), ("time", np.arange(len(sm.q)) / sm.rate))
     for k, want in whole:
+        if k in ("qd", "qdd", "tau"):  # stored as float32 (format_version 2): the nearest float32, exactly
+            want = want.astype(np.float32).astype(np.float64)
         assert np.array_equal(a[k], want) if k != "time" else np.allclose(a[k], want, rtol=0, atol=1e-12), k
     with h5py.File(out) as f:  # really chunked along time
         assert f["q"].chunks is not None and f["q"].chunks[0] < f["q"].shape[0]

@@ -72,3 +72,41 @@ def test_not_a_trajectory(tmp_path):
     with pytest.raises(MotioncError, match="not found"):
         read_trajectory(tmp_path / "z.h5")
     assert isinstance(Trajectory(), Trajectory)
+
+
+def test_storage_precision_float32_derived_float64_trajectory(ruina, tmp_path, monkeypatch):
+    """format_version 2: /qd /qdd /tau and /operator/* are stored as float32 (each value the nearest
+    float32, relative error <= 2**-24), /q /time /ik/* /targets/* as float64 bit for bit; readers get
+    float64; a format_version 1 file (all float64) still reads and checks."""
+    from motionc.export import trajectory as tr
+
+    c = compile_clip(ROOT / "mocap" / "ellipse.bvh", ruina, SolverOptions.from_robot(ruina), frames="0:150",
+                     smoothing={})
+    img = to_trajectory(c)
+    p = write_trajectory(tmp_path / "v2.h5", img)
+    with h5py.File(p) as f:
+        assert f.attrs["format_version"] == 2
+        f32 = {k for k in ("qd", "qdd", "tau", "operator/left_wrist_pos", "operator/right_wrist_rot")}
+        for k in ("q", "time", "ik/q", "ik/time", "targets/left_wrist_pos", "targets/right_wrist_rot",
+                  "ik/errors/left_wrist_pos", *f32):
+            assert f[k].dtype == (np.float32 if k in f32 else np.float64), k
+        assert f["q"].chunks == f["qd"].chunks == f["tau"].chunks  # one chunking for the streamed columns
+        assert f["qd"].compression is None and f["tau"].compression is None  # raw (UNFILTERED)
+    t = read_trajectory(p)
+    assert all(t.datasets[k].dtype == np.float64 for k in ("q", "qd", "qdd", "tau", "operator/left_wrist_pos"))
+    for k in ("q", "time", "ik/q", "targets/left_wrist_pos", "targets/left_wrist_rot"):
+        assert np.array_equal(t[k], img[k]), k  # lossless
+    for k in ("qd", "qdd", "tau", "operator/left_elbow_pos", "operator/left_wrist_rot"):
+        want = img[k]
+        assert np.array_equal(t[k], want.astype(np.float32).astype(np.float64)), k  # round to nearest
+        assert np.all(np.abs(t[k] - want) <= 2.0**-24 * np.abs(want) + 1e-45), k
+        assert not np.array_equal(t[k], want), k  # the rounding is real (not float64 stored)
+    assert tr.check_trajectory(t, p) == []
+
+    monkeypatch.setattr(tr, "FLOAT32", ())  # a format_version 1 file: every float dataset float64
+    img.attrs["format_version"] = 1
+    p1 = write_trajectory(tmp_path / "v1.h5", img)
+    with h5py.File(p1) as f:
+        assert f["qd"].dtype == np.float64 and f.attrs["format_version"] == 1
+    t1 = read_trajectory(p1)
+    assert tr.check_trajectory(t1, p1) == [] and np.array_equal(t1["qd"], img["qd"])

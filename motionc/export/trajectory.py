@@ -3,6 +3,10 @@
 `write_trajectory(path, data)` writes HDF5 straight into a temporary file beside `path` (long datasets
 as `Stream`s, computed and written chunk by chunk: memory stays bounded), fsyncs it and links or
 renames it to `path` (`motionc.fsio`), so a reader never sees a partial file under the final name.
+Storage precision (`FLOAT32`, docs/trajectory-format.md): the derived control-rate datasets (/qd,
+/qdd, /tau) and the operator's keypoints (/operator/*) are stored as float32 since format_version 2;
+everything else (/q, /time, /ik/*, /targets/*) stays float64, bit for bit. `read_trajectory`
+returns float64 arrays whatever the file stores (a float32 value widens exactly).
 `read_trajectory` decodes a file; `check_trajectory` is the entry check of `validate` and `inspect`
 (format, version, datasets and shapes, finiteness, increasing time, the model's hash).
 """
@@ -23,7 +27,14 @@ from motionc.errors import MotioncError
 from motionc.native import file_sha256
 
 FORMAT = "motionc.trajectory"
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2  # 2: /qd /qdd /tau /operator/* stored as float32 (1: all float64; still read)
+# Datasets (names, or group prefixes ending in "/") stored as float32: relative rounding error at most
+# 2**-24 = 6e-8 of the value (e.g. under 3e-6 N m on a 50 N m joint force, 6e-8 m on a 1 m keypoint),
+# far below any actuator's or mocap system's resolution. /q stays float64: it is the trajectory.
+FLOAT32 = ("qd", "qdd", "tau", "operator/")
+# Stored without a filter whatever `_pays` estimates: lzf saves only 10-14 % of these float32 samples
+# (deflate, which `_pays` runs, 17-19 %) at about 10x the write time of the raw bytes (docs/trajectory-format.md)
+UNFILTERED = ("qd", "qdd", "tau")
 MAX_READ_BYTES = 4 * 2**30  # a file declaring more data than this is refused before reading
 _STR = h5py.string_dtype("utf-8")
 
@@ -85,6 +96,15 @@ def _attr(v):
     return v
 
 
+def stored_dtype(name: str, dtype) -> np.dtype:
+    """The dtype dataset `name` is stored with: float32 for a float dataset named in `FLOAT32`."""
+    dtype = np.dtype(dtype)
+    if dtype.kind == "f" and dtype.itemsize > 4 and any(name == k or (k.endswith("/") and name.startswith(k))
+                                                        for k in FLOAT32):
+        return np.dtype(np.float32)
+    return dtype
+
+
 # Per-frame and per-sample datasets are chunked and compressed losslessly (byte shuffle + a filter
 # h5py always ships; docs/corpus.md has the size/speed measurements); small ones stay contiguous.
 COMPRESSION = os.environ.get("MOTIONC_H5_COMPRESSION", "lzf")  # lzf | gzip | none
@@ -105,15 +125,18 @@ def _pays(chunk: np.ndarray) -> bool:
     return len(zlib.compress(b, 1)) <= (1 - MIN_SAVING) * len(b)
 
 
-def _storage(shape: tuple, dtype: np.dtype, sample: np.ndarray) -> dict:
-    """create_dataset keyword arguments for a numeric dataset of `shape`: chunked rows, shuffle +
-    compression where it pays (`_pays`, decided on `sample`, its first rows)."""
+def _storage(shape: tuple, dtype: np.dtype, sample: np.ndarray, name: str = "") -> dict:
+    """create_dataset keyword arguments for a numeric dataset `name` of `shape`: chunked rows, shuffle +
+    compression where it pays (`_pays`, decided on `sample`, its first rows) and `name` is not `UNFILTERED`."""
     dtype = np.dtype(dtype)
     row = int(np.prod(shape[1:], dtype=np.int64)) * dtype.itemsize
     if COMPRESSION == "none" or len(shape) == 0 or shape[0] * row < MIN_COMPRESSED or dtype.kind not in "fiub":
         return {}
-    rows = max(1, min(shape[0], CHUNK_BYTES // max(1, row)))
-    if not _pays(sample[:max(1, min(rows, (1 << 16) // max(1, row)))]):  # a 64 kB sample decides
+    # chunk rows as if 8 bytes per value: datasets of one shape (a Stream's float64 /q, float32 /qd)
+    # share their chunking, so a block of whole chunks of one is whole chunks of all
+    row8 = int(np.prod(shape[1:], dtype=np.int64)) * max(8, dtype.itemsize)
+    rows = max(1, min(shape[0], CHUNK_BYTES // max(1, row8)))
+    if name in UNFILTERED or not _pays(sample[:max(1, min(rows, (1 << 16) // max(1, row)))]):  # 64 kB decide
         return {"chunks": (rows,) + tuple(shape[1:])}
     opts = {"chunks": (rows,) + tuple(shape[1:]), "shuffle": dtype.itemsize > 1, "compression": COMPRESSION}
     if COMPRESSION == "gzip":
@@ -184,15 +207,16 @@ def _fill(f: h5py.File, traj: Trajectory, tmp: Path, fo: fsio.ReservedFile) -> N
                 st = arr.stream
                 if id(st) not in streams:
                     streams[id(st)] = (st, st.rows(0, min(st.length, STREAM_ROWS)))
-                sample = np.asarray(streams[id(st)][1][arr.name])
-                dsets[name] = f.create_dataset(name, shape=arr.shape, dtype=arr.dtype,
-                                               **_storage(arr.shape, arr.dtype, sample))
+                dt = stored_dtype(name, arr.dtype)
+                sample = np.asarray(streams[id(st)][1][arr.name], dtype=dt)
+                dsets[name] = f.create_dataset(name, shape=arr.shape, dtype=dt, **_storage(arr.shape, dt, sample, name))
             else:
                 arr = np.asarray(arr)
                 if arr.dtype.kind in "UO":
                     f.create_dataset(name, data=np.asarray(arr, dtype=object), dtype=_STR)
                 else:
-                    f.create_dataset(name, data=arr, **_storage(arr.shape, arr.dtype, arr))
+                    arr = arr.astype(stored_dtype(name, arr.dtype), copy=False)  # numpy rounds to nearest
+                    f.create_dataset(name, data=arr, **_storage(arr.shape, arr.dtype, arr, name))
             if i == len(traj.datasets) // 2:
                 fsio.pause_point("image", tmp)  # test-only (MOTIONC_TEST_PAUSE_IN_IMAGE), signals held
     with fsio.deferred_signals():
@@ -211,7 +235,7 @@ def _fill(f: h5py.File, traj: Trajectory, tmp: Path, fo: fsio.ReservedFile) -> N
             block = {c: first[c][a:b] for _, c in cols} if b <= n0 else st.rows(a, b)
             with fsio.deferred_signals():
                 for n, c in cols:
-                    dsets[n][a:b] = block[c]
+                    dsets[n][a:b] = np.asarray(block[c], dtype=dsets[n].dtype)
             fo.check()
             if b > n0:
                 first = None
@@ -250,6 +274,8 @@ def read_trajectory(path: str | Path) -> Trajectory:
                         raise MotioncError(f"dataset /{name} of shape {obj.shape} takes the file's data over the "
                                            f"bound of {MAX_READ_BYTES / 2**30:g} GiB", path)
                     v = obj[()]
+                    if obj.dtype.kind == "f" and obj.dtype.itemsize < 8:  # float32 storage: widened exactly
+                        v = np.asarray(v, dtype=np.float64)
                     if obj.dtype.kind == "O" or h5py.check_string_dtype(obj.dtype):
                         v = np.array([x.decode() if isinstance(x, bytes) else x for x in np.atleast_1d(v)])
                     data[name] = v
