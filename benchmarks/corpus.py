@@ -144,10 +144,10 @@ def bench_long(shared: Path, work: Path, sizes=(2752, 50_000, 200_000), ic_sizes
                              "us_per_frame": r["wall_s"] / n * 1e6}
                 m = re.search(r"(\d+) frame\(s\): elbow targets eased", r["stdout"])
                 row["eased_frames"] = int(m.group(1)) if m else 0
-                if mode == "default":  # the same file with today's writer (contiguous, uncompressed)
+                if mode == "default":  # the same file with today's writer (contiguous, uncompressed, float64)
                     t0 = time.perf_counter()
                     subprocess.run([sys.executable, "-c", "import sys; from motionc.export import trajectory as t; "
-                                    "t.COMPRESSION = 'none'; t.write_trajectory(sys.argv[2], "
+                                    "t.COMPRESSION = 'none'; t.FLOAT32 = (); t.write_trajectory(sys.argv[2], "
                                     "t.read_trajectory(sys.argv[1]))", str(out), str(work / "plain.h5")],
                                    check=True, env={**os.environ, "PYTHONPATH": str(ROOT)})
                     row[mode]["uncompressed_mb"] = (work / "plain.h5").stat().st_size / 1e6
