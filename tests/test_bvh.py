@@ -202,3 +202,37 @@ def test_six_channel_joints_with_the_offset_in_their_positions(tmp_path):
         g3, g6 = forward_kinematics(c3, 1.0, use_c=use_c), forward_kinematics(c6, 1.0, use_c=use_c)
         np.testing.assert_allclose(g6.p, g3.p, atol=1e-12)
         np.testing.assert_allclose(g6.R, g3.R, atol=1e-12)
+
+
+def _outcome(path: Path):
+    """What read_bvh makes of a file: (skeleton names, motion, frame time) or the error's message and line."""
+    try:
+        c = read_bvh(path)
+        return ("clip", c.skeleton.names, c.motion.tobytes(), c.motion.shape, c.frame_time, c.motion_line)
+    except MotioncError as exc:
+        return ("error", str(exc).replace(str(path), "P"))
+
+
+def test_ascii_files_decode_only_their_header_and_read_as_before(tmp_path):
+    """An ASCII file without CR is parsed from its bytes (only the header decoded, no copy of a long
+    body); the same content with CRLF line ends goes the whole-text path. Both give the same clip, or
+    the same error and line, on the sample clip cut, or with junk (NUL, \\x1c, a word, nan) planted
+    anywhere: the header's end, the first numbers, deep in the body."""
+    base = (Path(__file__).resolve().parent.parent / "mocap" / "box_lift.bvh").read_bytes().replace(b"\r\n", b"\n")
+    assert b"\r" not in base and base.isascii()
+    m = base.index(b"MOTION")
+    rng = np.random.default_rng(3)
+    cases = [base, base[:m + 12], base[:m + 30], base[: len(base) - 7], base.replace(b"Frame Time", b"Frame  Time", 1)]
+    for junk in (b"\x00", b"\x1c", b" x ", b" nan ", b"\x1c\x1c", b"\n\n"):
+        for at in [m - 3, m + 8, m + 20, m + 40, m + 200, *rng.integers(m, len(base), 4)]:
+            cases.append(base[:at] + junk + base[at:])
+    cases.append(base[:m + 7] + b"\x1c" * 5000 + base[m + 7:])  # the header beyond the prefix searched
+    seen = set()
+    for i, data in enumerate(cases):
+        a, b = tmp_path / f"lf{i}.bvh", tmp_path / f"crlf{i}.bvh"
+        a.write_bytes(data)
+        b.write_bytes(data.replace(b"\n", b"\r\n"))
+        oa, ob = _outcome(a), _outcome(b)
+        assert oa == ob, (i, oa[:2], ob[:2])
+        seen.add(oa[0])
+    assert seen == {"clip", "error"}  # both kinds of outcome were compared

@@ -295,3 +295,29 @@ def test_a_joint_map_with_left_and_right_swapped_is_one_line(tmp_path, swap):
                         "--joint-map", str(jm), "-o", str(out)], capture_output=True, text=True, cwd=ROOT)
     assert p.returncode == 2 and len(p.stderr.strip().splitlines()) == 1 and "box_lift.bvh" in p.stderr, p.stderr
     assert "swapped" in p.stderr and not out.exists()
+
+
+@pytest.mark.parametrize("name", ["box_lift.bvh", *SHARED_CLIPS])
+def test_keypoints_in_frame_chunks_equal_the_whole_clip(request, monkeypatch, name):
+    """`operator_keypoints` computes joint poses a chunk of frames at a time (memory O(chunk)): every
+    keypoint is bit for bit what one chunk covering the whole clip gives, with a dropped rest frame
+    (cmu_mb_01_01)."""
+    from motionc.sources import keypoints as kpm
+
+    root = Path(__file__).resolve().parent.parent
+    path = root / "mocap" / name if name == "box_lift.bvh" else request.getfixturevalue("shared") / "mocap" / name
+    c = read_bvh(path)
+    m = detect_joint_map(c)
+    scale = infer_scale(c, m)[0]
+    monkeypatch.setattr(kpm, "KEYPOINT_CHUNK", 1 << 30)
+    whole, n_whole = operator_keypoints(c, m, scale)
+    monkeypatch.setattr(kpm, "KEYPOINT_CHUNK", 61)  # not a divisor of anything
+    assert c.n_frames > 3 * 61
+    part, n_part = operator_keypoints(c, m, scale)
+    assert n_whole == n_part and np.array_equal(whole.frames, part.frames) and np.array_equal(whole.time, part.time)
+    for k in ("wrist_pos", "wrist_rot", "elbow_pos", "shoulder_pos"):
+        for s in SIDES:
+            a, b = getattr(whole, k)[s], getattr(part, k)[s]
+            assert a.shape == b.shape == (len(whole.frames),) + a.shape[1:] and np.array_equal(a, b), (k, s)
+    if name == "cmu_mb_01_01.bvh":
+        assert whole.frames[0] == 1

@@ -34,6 +34,7 @@ _CHANNELS = {f"{a}{kind}" for a in "XYZ" for kind in ("position", "rotation")}
 MAX_FRAMES = 10_000_000
 MAX_JOINTS = 10_000
 _TOKEN = re.compile(r"\S+")
+_NON_SPACE = re.compile(rb"[^ \t\n\r\f\v\x1c-\x1f]")  # a byte str.split() does not split at (ASCII)
 
 
 MIN_FRAME_TIME = 1e-4  # s: 10 kHz, beyond any motion capture system
@@ -120,13 +121,16 @@ def read_bvh(path: str | Path) -> Clip:
     except OSError as exc:
         raise MotioncError(f"cannot read: {exc.strerror}", path) from None
     sha = hashlib.sha256(raw).hexdigest()
-    try:
-        text = raw.decode("utf-8")
-    except UnicodeDecodeError:
-        text = raw.decode("latin-1")
-    if "\x00" in text[:65536]:
+    text_is_raw = b"\r" not in raw and raw.isascii()  # then offsets into text are offsets into raw
+    if text_is_raw:  # the usual case: only the header is decoded (a long clip's body is read from `raw`)
+        text = raw[:_header_end(raw)].decode("ascii")
+    else:
+        try:
+            text = raw.decode("utf-8")
+        except UnicodeDecodeError:
+            text = raw.decode("latin-1")
+    if "\x00" in text[:65536] or (text_is_raw and b"\x00" in raw[:65536]):
         raise MotioncError("not a text file (NUL bytes)", path)
-    text_is_raw = "\r" not in text and raw.isascii()  # then offsets into text are offsets into raw
     text = text.replace("\r\n", "\n").replace("\r", "\n")
     mm = re.search(r"(?im)^[ \t]*MOTION\b", text)
     if mm is None:
@@ -265,11 +269,16 @@ def read_bvh(path: str | Path) -> Clip:
     off = hdr[4][2]  # the motion body is text[off:]
     n_ch = sum(len(c) for c in channels)
     expected = n_frames * n_ch
-    if expected > (len(text) - off + 1) // 2:  # every number takes at least 2 characters with its separator
-        _motion_error(path, text[off:], data_ln, n_frames, n_ch)  # truncated: raises before allocating
-    motion = _fast_numbers(text, off, expected, raw if text_is_raw else None)
+    size = len(raw) if text_is_raw else len(text)
+
+    def body() -> str:  # the motion section as text (an error's slow path, or numpy's parser)
+        return raw[off:].decode("ascii") if text_is_raw else text[off:]
+
+    if expected > (size - off + 1) // 2:  # every number takes at least 2 characters with its separator
+        _motion_error(path, body(), data_ln, n_frames, n_ch)  # truncated: raises before allocating
+    motion = _fast_numbers(body, off, expected, raw if text_is_raw else None)
     if motion is None or motion.size != expected or not np.all(np.isfinite(motion)):
-        _motion_error(path, text[off:], data_ln, n_frames, n_ch)  # raises with file and line
+        _motion_error(path, body(), data_ln, n_frames, n_ch)  # raises with file and line
     motion = motion.reshape(n_frames, n_ch)
 
     starts = np.cumsum([0] + [len(c) for c in channels])[:-1]
@@ -303,20 +312,40 @@ def _c_parser():
     return _PARSER or None
 
 
-def _fast_numbers(text: str, off: int, expected: int, raw: bytes | None = None) -> np.ndarray | None:
-    """All whitespace-separated numbers of the motion section text[off:]; None if any token is not a
-    number or the count is not `expected` (the slow path then finds the fault and reports its line).
-    With `raw` (the file's bytes, when they equal the text) the C parser reads them in place."""
+def _header_end(raw: bytes) -> int:
+    """For an ASCII file without CR: a byte offset past the MOTION line's 'Frames: N' and 'Frame Time: t'
+    (the 5th token after MOTION, plus one byte) or the file's end. `raw[:it]` decoded tokenises as the
+    whole file does up to there (str whitespace is a superset of the bytes one, so no str token of the
+    prefix runs past its end)."""
+    mm = re.search(rb"(?im)^[ \t]*MOTION\b", raw)
+    if mm is None:
+        return len(raw)
+    end = mm.end()
+    for i, t in enumerate(re.finditer(rb"\S+", raw[mm.end():mm.end() + 4096])):
+        end = mm.end() + t.end()
+        if i == 4:
+            return min(len(raw), end + 1)
+    return len(raw)  # no complete header in reach: the whole file (the parser reports what is wrong)
+
+
+def _fast_numbers(body, off: int, expected: int, raw: bytes | None = None) -> np.ndarray | None:
+    """All whitespace-separated numbers of the motion section (`body()`: its text, made only when
+    needed); None if any token is not a number or the count is not `expected` (the slow path then
+    finds the fault and reports its line). With `raw` (the file's bytes, when they equal the text,
+    the body at `off`) the C parser reads them in place and the body's text is never made."""
     import warnings
 
-    if _TOKEN.search(text, off) is None:
+    if raw is not None:
+        if _NON_SPACE.search(raw, off) is None:  # str whitespace (\x1c-\x1f too), as _TOKEN sees it
+            return np.empty(0)
+    elif _TOKEN.search(body()) is None:
         return np.empty(0)
     parse = _c_parser()
     if parse is not None:
         import ctypes
 
         # the body is the end of the file: parse the file's own bytes when they are plain ASCII
-        data = raw if raw is not None else text[off:].encode("ascii", errors="replace")
+        data = raw if raw is not None else body().encode("ascii", errors="replace")
         start = off if raw is not None else 0
         out = np.empty(expected)
         n = parse(ctypes.cast(ctypes.c_char_p(data), ctypes.c_void_p).value + start, len(data) - start,
@@ -325,7 +354,7 @@ def _fast_numbers(text: str, off: int, expected: int, raw: bytes | None = None) 
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         try:
-            return np.fromstring(text[off:], dtype=np.float64, sep=" ")
+            return np.fromstring(body(), dtype=np.float64, sep=" ")
         except (ValueError, DeprecationWarning):
             return None
 
@@ -353,8 +382,15 @@ def _motion_error(path: Path, body: str, data_ln: int, n_frames: int, n_ch: int)
         raise MotioncError(
             f"motion section truncated: header says {n_frames} frames of {n_ch} channels, "
             f"found {len(toks)} values ({have} complete frames)", path, data_ln + 1)
-    raise MotioncError(f"motion section has values beyond {n_frames} frames x {n_ch} channels", path,
-                       tok_lines[expected])
+    if len(toks) > expected:
+        raise MotioncError(f"motion section has values beyond {n_frames} frames x {n_ch} channels", path,
+                           tok_lines[expected])
+    # every token a number and the count right: a separator the number parser refuses (\x1c-\x1f,
+    # which str.split takes for whitespace)
+    bad = re.search(r"[^0-9eE+\-. \t\n\r\f\v]", body)
+    at = bad.start() if bad else 0
+    raise MotioncError(f"unexpected character {body[at:at + 1]!r} in the motion section (numbers are separated by "
+                       "spaces, tabs or line ends)", path, data_ln + body.count("\n", 0, at))
 
 
 def _is_float(t: str) -> bool:
@@ -421,15 +457,23 @@ def forward_kinematics(clip: Clip, scale: float = 1.0, joints=None, use_c: bool 
 FK_CHUNK = 8192  # frames per chunk in `joint_poses`
 
 
-def joint_poses(clip: Clip, scale: float, joints) -> GlobalPoses:
+def position_channels_absolute(clip: Clip, scale: float) -> list[bool]:
+    """Per joint, whether its position channels replace the OFFSET, decided on the clip's first frame
+    (`forward_kinematics`'s default; pass it when computing poses of the clip in pieces)."""
+    return [_absolute(clip.skeleton, clip.motion, j, scale) for j in range(len(clip.skeleton.names))]
+
+
+def joint_poses(clip: Clip, scale: float, joints, absolute: list[bool] | None = None) -> GlobalPoses:
     """World poses of `joints` only (indices): a GlobalPoses whose row i is joints[i] (not the joint
     index). Frames are processed in chunks of FK_CHUNK, so the ancestors' poses and every other joint
-    never take memory proportional to the clip: O(len(joints) x frames) instead of O(J x frames)."""
+    never take memory proportional to the clip: O(len(joints) x frames) instead of O(J x frames).
+    `absolute`: see `position_channels_absolute` [default: decided on this clip's first frame]."""
     sk, m = clip.skeleton, clip.motion
     F, joints = m.shape[0], [int(j) for j in joints]
     R = np.empty((len(joints), F, 3, 3))
     p = np.empty((len(joints), F, 3))
-    absolute = [_absolute(sk, m, j, scale) for j in range(len(sk.names))]  # from the clip's first frame
+    if absolute is None:
+        absolute = position_channels_absolute(clip, scale)
     for a in range(0, F, FK_CHUNK):
         g = forward_kinematics(Clip(clip.path, clip.sha256, sk, m[a:a + FK_CHUNK], clip.frame_time, clip.motion_line),
                                scale, joints, absolute=absolute)

@@ -27,7 +27,7 @@ from pathlib import Path
 import numpy as np
 
 from motionc.errors import MotioncError, read_toml
-from motionc.sources.bvh import Clip, forward_kinematics, joint_poses, rest_positions
+from motionc.sources.bvh import Clip, forward_kinematics, joint_poses, position_channels_absolute, rest_positions
 
 SKELETON_DIR = Path(str(files("motionc.sources").joinpath("skeletons")))  # package data
 SIDES = ("left", "right")
@@ -299,6 +299,9 @@ def _hand_axes(clip: Clip, J: dict[str, int], s: str, ref: tuple, nat: tuple, no
     return R_ref[J[f"{s}_elbow"]].T @ A  # the hand's frame if it and any twist joints below the elbow were zero
 
 
+KEYPOINT_CHUNK = 1 << 15  # frames whose joint poses are held at a time in `operator_keypoints`
+
+
 def operator_keypoints(clip: Clip, jmap: JointMap, scale: float, drop_rest_frame: bool = True,
                        frames: slice | None = None) -> tuple[OperatorKeypoints, list[str]]:
     """Keypoints of every frame (of `frames`, default all) in the pelvis frame, and notes on what was
@@ -324,22 +327,25 @@ def operator_keypoints(clip: Clip, jmap: JointMap, scale: float, drop_rest_frame
     hand_axes = {s: _hand_axes(clip, J, s, ref, nat, notes) for s in SIDES}
     sub = clip if frames is None else replace(clip, motion=clip.motion[frames])
     uniq = list(dict.fromkeys(J.values()))
-    g = joint_poses(sub, scale, uniq)  # only these joints' poses are kept, computed in frame chunks
-    Jg = {role: uniq.index(v) for role, v in J.items()}  # role -> row of g
-    R_wp = g.R_joint[Jg["pelvis"]] @ A_pel  # (F, 3, 3) world <- pelvis
-    p_wp = g.p_joint[Jg["pelvis"]]
-
-    def to_root(p_world: np.ndarray) -> np.ndarray:
-        return np.einsum("fba,fb->fa", R_wp, p_world - p_wp)
-
-    wrist_pos, wrist_rot, elbow_pos, shoulder_pos, upper, fore = {}, {}, {}, {}, {}, {}
+    Jg = {role: uniq.index(v) for role, v in J.items()}  # role -> row of the poses
+    F = sub.n_frames
+    wrist_pos, elbow_pos, shoulder_pos = ({s: np.empty((F, 3)) for s in SIDES} for _ in range(3))
+    wrist_rot = {s: np.empty((F, 3, 3)) for s in SIDES}
+    absolute = position_channels_absolute(sub, scale)  # from the first frame, for every chunk
+    for a in range(0, F, KEYPOINT_CHUNK):  # poses of a chunk of frames at a time: memory O(chunk), not O(F)
+        b = min(F, a + KEYPOINT_CHUNK)
+        g = joint_poses(replace(sub, motion=sub.motion[a:b]), scale, uniq, absolute)
+        R_wp = g.R_joint[Jg["pelvis"]] @ A_pel  # (F, 3, 3) world <- pelvis
+        p_wp = g.p_joint[Jg["pelvis"]]
+        for s in SIDES:
+            R_wh = g.R_joint[Jg[f"{s}_hand"]] @ hand_axes[s]
+            wrist_rot[s][a:b] = np.einsum("fba,fbc->fac", R_wp, R_wh)
+            for k, out in (("wrist", wrist_pos), ("elbow", elbow_pos), ("shoulder", shoulder_pos)):
+                out[s][a:b] = np.einsum("fba,fb->fa", R_wp, g.p_joint[Jg[f"{s}_{k}"]] - p_wp)
+        del g
+    upper, fore = {}, {}
     rest = rest_positions(clip.skeleton, scale)
     for s in SIDES:
-        R_wh = g.R_joint[Jg[f"{s}_hand"]] @ hand_axes[s]
-        wrist_rot[s] = np.einsum("fba,fbc->fac", R_wp, R_wh)
-        wrist_pos[s] = to_root(g.p_joint[Jg[f"{s}_wrist"]])
-        elbow_pos[s] = to_root(g.p_joint[Jg[f"{s}_elbow"]])
-        shoulder_pos[s] = to_root(g.p_joint[Jg[f"{s}_shoulder"]])
         upper[s] = float(np.linalg.norm(rest[J[f"{s}_elbow"]] - rest[J[f"{s}_shoulder"]]))
         fore[s] = float(np.linalg.norm(rest[J[f"{s}_wrist"]] - rest[J[f"{s}_elbow"]]))
         if upper[s] < 1e-6 or fore[s] < 1e-6:
@@ -355,7 +361,8 @@ def operator_keypoints(clip: Clip, jmap: JointMap, scale: float, drop_rest_frame
         if steps[0] > 0.05 and steps[0] > 10 * steps[1:].max():
             frames = frames[1:]
             notes.append(f"dropped frame 0: a rest pose added by the converter (arms jump {steps[0]*100:.0f} cm)")
-    sel = lambda d: {s: d[s][frames] for s in SIDES}  # noqa: E731
+    keep = slice(int(frames[0]), None) if len(frames) else slice(0, 0)  # frames are consecutive: views, no copy
+    sel = lambda d: {s: d[s][keep] for s in SIDES}  # noqa: E731
     kp = OperatorKeypoints(
         frames=frames, time=(frames - frames[0]) * clip.frame_time,
         wrist_pos=sel(wrist_pos), wrist_rot=sel(wrist_rot), elbow_pos=sel(elbow_pos),
