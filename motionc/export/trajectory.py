@@ -3,12 +3,9 @@
 `write_trajectory(path, data)` writes HDF5 straight into a temporary file beside `path` (long datasets
 as `Stream`s, computed and written chunk by chunk: memory stays bounded), fsyncs it and links or
 renames it to `path` (`motionc.fsio`), so a reader never sees a partial file under the final name.
-Storage precision (`FLOAT32`, docs/trajectory-format.md): the derived control-rate datasets (/qd,
-/qdd, /tau) and the operator's keypoints (/operator/*) are stored as float32 since format_version 2;
-everything else (/q, /time, /ik/*, /targets/*) stays float64, bit for bit. `read_trajectory`
-returns float64 arrays whatever the file stores (a float32 value widens exactly).
-`read_trajectory` decodes a file; `check_trajectory` is the entry check of `validate` and `inspect`
-(format, version, datasets and shapes, finiteness, increasing time, the model's hash).
+Since format_version 2, /qd /qdd /tau /operator/* are stored as float32 (`FLOAT32`), the rest float64.
+`read_trajectory` decodes a file (float64 arrays whatever it stores); `check_trajectory` is the entry
+check of `validate` and `inspect` (format, version, datasets, shapes, finiteness, time, model hash).
 """
 
 from __future__ import annotations
@@ -28,13 +25,10 @@ from motionc.native import file_sha256
 
 FORMAT = "motionc.trajectory"
 FORMAT_VERSION = 2  # 2: /qd /qdd /tau /operator/* stored as float32 (1: all float64; still read)
-# Datasets (names, or group prefixes ending in "/") stored as float32: relative rounding error at most
-# 2**-24 = 6e-8 of the value (e.g. under 3e-6 N m on a 50 N m joint force, 6e-8 m on a 1 m keypoint),
-# far below any actuator's or mocap system's resolution. /q stays float64: it is the trajectory.
+# Datasets (names, or group prefixes ending in "/") stored as float32: relative rounding error <= 2**-24
+# = 6e-8 (under 3e-6 N m on a 50 N m force): far below any actuator's resolution (docs/trajectory-format.md)
 FLOAT32 = ("qd", "qdd", "tau", "operator/")
-# Stored without a filter whatever `_pays` estimates: lzf saves only 10-14 % of these float32 samples
-# (deflate, which `_pays` runs, 17-19 %) at about 10x the write time of the raw bytes (docs/trajectory-format.md)
-UNFILTERED = ("qd", "qdd", "tau")
+UNFILTERED = ("qd", "qdd", "tau")  # lzf saves 10-14 % of these float32 samples at 10x the raw write time
 MAX_READ_BYTES = 4 * 2**30  # a file declaring more data than this is refused before reading
 _STR = h5py.string_dtype("utf-8")
 
@@ -99,10 +93,9 @@ def _attr(v):
 def stored_dtype(name: str, dtype) -> np.dtype:
     """The dtype dataset `name` is stored with: float32 for a float dataset named in `FLOAT32`."""
     dtype = np.dtype(dtype)
-    if dtype.kind == "f" and dtype.itemsize > 4 and any(name == k or (k.endswith("/") and name.startswith(k))
-                                                        for k in FLOAT32):
-        return np.dtype(np.float32)
-    return dtype
+    f32 = dtype.kind == "f" and dtype.itemsize > 4 and any(name == k or (k.endswith("/") and name.startswith(k))
+                                                           for k in FLOAT32)
+    return np.dtype(np.float32) if f32 else dtype
 
 
 # Per-frame and per-sample datasets are chunked and compressed losslessly (byte shuffle + a filter
@@ -111,8 +104,6 @@ COMPRESSION = os.environ.get("MOTIONC_H5_COMPRESSION", "lzf")  # lzf | gzip | no
 GZIP_LEVEL = 1
 CHUNK_BYTES = 1 << 18  # ~256 kB of rows per chunk
 MIN_COMPRESSED = 4096  # bytes: smaller datasets are stored as they are
-
-
 MIN_SAVING = 0.15  # compress only datasets whose first chunk deflates by at least this fraction
 
 
@@ -132,9 +123,7 @@ def _storage(shape: tuple, dtype: np.dtype, sample: np.ndarray, name: str = "") 
     row = int(np.prod(shape[1:], dtype=np.int64)) * dtype.itemsize
     if COMPRESSION == "none" or len(shape) == 0 or shape[0] * row < MIN_COMPRESSED or dtype.kind not in "fiub":
         return {}
-    # chunk rows as if 8 bytes per value: datasets of one shape (a Stream's float64 /q, float32 /qd)
-    # share their chunking, so a block of whole chunks of one is whole chunks of all
-    row8 = int(np.prod(shape[1:], dtype=np.int64)) * max(8, dtype.itemsize)
+    row8 = int(np.prod(shape[1:], dtype=np.int64)) * max(8, dtype.itemsize)  # one chunking for /q and /qd
     rows = max(1, min(shape[0], CHUNK_BYTES // max(1, row8)))
     if name in UNFILTERED or not _pays(sample[:max(1, min(rows, (1 << 16) // max(1, row)))]):  # 64 kB decide
         return {"chunks": (rows,) + tuple(shape[1:])}
