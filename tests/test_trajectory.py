@@ -110,3 +110,19 @@ def test_storage_precision_float32_derived_float64_trajectory(ruina, tmp_path, m
         assert f["qd"].dtype == np.float64 and f.attrs["format_version"] == 1
     t1 = read_trajectory(p1)
     assert tr.check_trajectory(t1, p1) == [] and np.array_equal(t1["qd"], img["qd"])
+
+
+def test_read_bound_counts_float32_as_read(tmp_path, monkeypatch):
+    """The read bound counts a float32 dataset at 8 bytes a value (read_trajectory widens it)."""
+    from motionc.errors import MotioncError
+    from motionc.export import trajectory as tr
+
+    p = tmp_path / "f.h5"
+    with h5py.File(p, "w") as f:
+        f.attrs["format"] = tr.FORMAT
+        f.create_dataset("qd", data=np.zeros((1000, 10), dtype=np.float32))  # 40 kB stored, 80 kB read
+    monkeypatch.setattr(tr, "MAX_READ_BYTES", 60_000)
+    with pytest.raises(MotioncError, match="qd"):
+        read_trajectory(p)
+    monkeypatch.setattr(tr, "MAX_READ_BYTES", 90_000)
+    assert read_trajectory(p)["qd"].dtype == np.float64

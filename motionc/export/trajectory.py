@@ -258,7 +258,7 @@ def read_trajectory(path: str | Path) -> Trajectory:
 
             def visit(name, obj):
                 if isinstance(obj, h5py.Dataset):
-                    total[0] += obj.size * obj.dtype.itemsize
+                    total[0] += obj.size * (8 if obj.dtype.kind == "f" else obj.dtype.itemsize)  # as read
                     if total[0] > MAX_READ_BYTES:  # declared sizes, checked before anything is read
                         raise MotioncError(f"dataset /{name} of shape {obj.shape} takes the file's data over the "
                                            f"bound of {MAX_READ_BYTES / 2**30:g} GiB", path)
