@@ -24,7 +24,7 @@ from motionc.metrics import mapped_errors, summarise, summarise_mapped
 from motionc.retarget import RobotTargets, retarget, robot_workspace, swivel_project
 from motionc.robot import Robot
 from motionc.robot.effort import Dynamics, robot_dynamics
-from motionc.smooth import Smoothed, peak_ratios, smooth
+from motionc.smooth import TORQUE_SHARE, Smoothed, peak_ratios, smooth
 from motionc.solver import global_ik, passes, reach_orientation
 from motionc.solver.backends import InterpretedStepper, stepper
 from motionc.solver.options import SolverOptions
@@ -283,12 +283,24 @@ class Compiler:
                 "ruckig_fraction": sm.ruckig_fraction,
                 "peak_velocity_ratio": pv, "peak_acceleration_ratio": pa, "peak_jerk_ratio": pj,
                 "peak_torque_ratio": sm.peak_torque_ratio, "samples_static_overload": sm.static_overload,
+                "force_limits_met": bool(not np.isfinite(sm.peak_torque_ratio) or sm.peak_torque_ratio <= 1.0),
+                "time_stretch": sm.time_stretch, "samples_over_effort_limit": sm.samples_force_over,
+                "samples_gravity_over_effort_limit": sm.samples_gravity_over,
             })
             if sm.static_overload:
-                notes.append(f"{sm.static_overload} sample(s) where gravity alone exceeds a joint's effort limit")
+                notes.append(f"{sm.static_overload} reference sample(s) where gravity alone exceeds "
+                             f"{TORQUE_SHARE:.0%} of a joint's effort limit (the share the timing plans for)")
+            if sm.time_stretch > 1.0:
+                notes.append(f"joint forces: the whole clip was slowed down by {sm.time_stretch:.3f}x after the local "
+                             "time scaling left forces over the effort limits")
             if np.isfinite(sm.peak_torque_ratio) and sm.peak_torque_ratio > 1.0:
-                notes.append(f"joint forces reach {sm.peak_torque_ratio:.2f} of the effort limits "
-                             f"({sm.policy} policy{': timing cannot slow it down' if sm.policy == 'track' else ''})")
+                why = (": timing cannot slow it down" if sm.policy == "track" else
+                       f": {sm.samples_gravity_over} of the {sm.samples_force_over} sample(s) over are where gravity "
+                       "alone exceeds the limit, which no timing can help" if sm.samples_gravity_over else
+                       f": {sm.samples_force_over} sample(s) over; a uniform slow-down would need more than "
+                       f"{STRETCH_MAX:.0f}x" if sm.samples_force_over else "")
+                notes.append(f"joint forces reach {sm.peak_torque_ratio:.2f} of the effort limits, over them: the "
+                             f"robot cannot execute this trajectory ({sm.policy} policy{why})")
         summ["total_time_s"] = timings["total_s"]
         return Compiled(clip, robot, options, jmap, scale, unit_name, kp, targets, sol, ach, err, summ, notes,
                         timings, sm, codegen_info, status)
@@ -369,6 +381,9 @@ def to_trajectory(c: Compiled) -> Trajectory:
         attrs.update({"scene": str(c.options.scene), "scene_sha256": load_scene(c.options.scene).sha256})
     if c.smoothed is not None:
         attrs.update({"control_rate": c.smoothed.rate, "limits_policy": c.smoothed.policy})
+        if "force_limits_met" in c.summary:  # False: a force over its effort limit (the notes say where and why)
+            attrs.update({k: c.summary[k] for k in ("force_limits_met", "time_stretch", "samples_over_effort_limit",
+                                                     "samples_gravity_over_effort_limit")})
     for s in SIDES:
         a = r.arms[s]
         attrs[f"{s}_wrist_frame"] = a.wrist_frame

@@ -50,6 +50,7 @@ from motionc.robot.effort import Dynamics
 POLICIES = ("time-scale", "track")
 RUCKIG_SHARE = 0.999999  # of each limit, given to Ruckig (less would let a reference at the limit run away)
 TORQUE_SHARE = 0.9  # of each effort limit, planned for: the rest is the controller's feedback and friction
+HOT_SHARE = (1.0 + TORQUE_SHARE) / 2  # forces above this share of a limit are slowed for ("hot"): half the room
 SCALE_MIN = 0.1  # smallest scale of Ruckig's acceleration limits in a segment whose forces were over
 ROUNDS_TAU, STALL_ROUNDS = 30, 6  # verification rounds with dynamics; stop after this many without a lower peak
 
@@ -183,6 +184,8 @@ def _c_quintic():
             lib.motionc_quintic_eval.restype = None
             lib.motionc_quintic_ratio.argtypes = [L, L, P, P, L, P, P, P, ctypes.c_int, P]
             lib.motionc_quintic_ratio.restype = None
+            lib.motionc_quintic_coeffs.argtypes = [L, L, P, P, P, P, P]
+            lib.motionc_quintic_coeffs.restype = None
             _QUINTIC = lib
         except Exception:  # no compiler, or a build failure: numpy evaluates
             _QUINTIC = False
@@ -205,7 +208,7 @@ def _basis(s: np.ndarray, orders) -> np.ndarray:
 def spline_knots(t: np.ndarray, q: np.ndarray, window: float, rest_ends: bool
                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Position, velocity and acceleration at each knot t (N,) of q (N, n) from one cubic smoothing
-    spline (scipy `make_smoothing_spline`, penalty lam * integral of q''^2) whose half-power cutoff is
+    spline (`smoothing_spline`, penalty lam * integral of q''^2) whose half-power cutoff is
     1 / `window` Hz: lam = (window / 2 pi)^4 / h for frame spacing h. One curve for all knots, so the
     knot states are consistent: the quintic through them is that cubic spline, and its jerk is the
     motion's, not the interpolation's (local fits per knot, e.g. Savitzky-Golay, disagree between
@@ -215,14 +218,47 @@ def spline_knots(t: np.ndarray, q: np.ndarray, window: float, rest_ends: bool
     if N < 5:  # the spline needs 5 points: finite differences of the frames themselves
         v, a = knot_derivatives(t, q, rest_ends)
         return q.copy(), v, a
-    from scipy.interpolate import make_smoothing_spline
-
     h = float(np.median(np.diff(t)))
-    sp = make_smoothing_spline(t, q, lam=(window / (2 * np.pi)) ** 4 / h)
-    p, v, a = sp(t), sp(t, 1), sp(t, 2)
+    p, v, a = smoothing_spline(t, q, lam=(window / (2 * np.pi)) ** 4 / h)
     if rest_ends:
         v[0] = v[-1] = a[0] = a[-1] = 0.0
     return p, v, a
+
+
+def smoothing_spline(x: np.ndarray, y: np.ndarray, lam: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The natural cubic smoothing spline f minimising sum |y_i - f(x_i)|^2 + lam integral f''^2 (the
+    problem of scipy's `make_smoothing_spline` with that `lam` and unit weights, tests/test_smooth.py
+    checks they agree): its value, first and second derivative at the knots x (N >= 3,
+    ascending), each (N, n) for y (N, n). Reinsch's form (Green & Silverman, Nonparametric
+    Regression and GLMs, 1994, ch. 2): with Q (N, N-2) the second-difference matrix and R (N-2, N-2)
+    tridiagonal, (R + lam Q^T Q) gamma = Q^T y gives the interior second derivatives gamma (zero at
+    the ends) and f(x) = y - lam Q gamma; one banded Cholesky solve for every column (vectorised:
+    scipy's builds its penalty in a Python loop over the knots, 2 s of a 200k-frame clip)."""
+    from scipy.linalg import solveh_banded
+
+    x = np.asarray(x, dtype=float)
+    y = np.asarray(y, dtype=float)
+    h = np.diff(x)  # (N-1,)
+    qa, qc = 1.0 / h[:-1], 1.0 / h[1:]  # column m of Q: rows m, m+1, m+2 = qa, qb, qc
+    qb = -qa - qc
+    m = len(qa)  # N - 2
+    ab = np.zeros((3, m))  # upper form: ab[2 + i - j, j] = A[i, j]
+    ab[2] = (h[:-1] + h[1:]) / 3 + lam * (qa**2 + qb**2 + qc**2)
+    ab[1, 1:] = h[1:-1] / 6 + lam * (qb[:-1] * qa[1:] + qc[:-1] * qb[1:])
+    ab[0, 2:] = lam * (qc[:-2] * qa[2:])
+    rhs = qa[:, None] * y[:-2] + qb[:, None] * y[1:-1] + qc[:, None] * y[2:]
+    gamma = np.zeros_like(y)
+    gamma[1:-1] = solveh_banded(ab, rhs, check_finite=False)
+    g = y.copy()  # y - lam Q gamma
+    gi = gamma[1:-1]
+    g[:-2] -= lam * qa[:, None] * gi
+    g[1:-1] -= lam * qb[:, None] * gi
+    g[2:] -= lam * qc[:, None] * gi
+    hh = h[:, None]
+    d = np.empty_like(y)
+    d[:-1] = (g[1:] - g[:-1]) / hh - hh * (2 * gamma[:-1] + gamma[1:]) / 6
+    d[-1] = (g[-1] - g[-2]) / hh[-1] + hh[-1] * (gamma[-2] + 2 * gamma[-1]) / 6
+    return g, d, gamma
 
 
 def knot_derivatives(t: np.ndarray, q: np.ndarray, rest_ends: bool) -> tuple[np.ndarray, np.ndarray]:
@@ -246,9 +282,16 @@ def knot_derivatives(t: np.ndarray, q: np.ndarray, rest_ends: bool) -> tuple[np.
 
 
 def quintic(t: np.ndarray, q: np.ndarray, v: np.ndarray, a: np.ndarray) -> Quintic:
-    """Quintic Hermite segments through (q, v, a) at the knots t."""
+    """Quintic Hermite segments through (q, v, a) at the knots t (in C when a compiler is available,
+    runtime/motionc_quintic.c, else numpy: the same formulas)."""
     K = len(t) - 1
     c = np.empty((K, 6, q.shape[1]))  # filled in place (no stacking copy), segments in chunks: the
+    lib = _c_quintic()
+    if lib is not None and K > 0:
+        t, q, v, a = (np.ascontiguousarray(x, dtype=float) for x in (t, q, v, a))
+        lib.motionc_quintic_coeffs(K, q.shape[1], t.ctypes.data, q.ctypes.data, v.ctypes.data, a.ctypes.data,
+                                   c.ctypes.data)
+        return Quintic(t=t, c=c)
     for i in range(0, K, CHUNK):  # expression temporaries are O(chunk), not O(K)
         j = min(K, i + CHUNK)
         T = (t[i + 1:j + 1] - t[i:j])[:, None]
@@ -260,20 +303,26 @@ def quintic(t: np.ndarray, q: np.ndarray, v: np.ndarray, a: np.ndarray) -> Quint
     return Quintic(t=t, c=c)
 
 
-def _segment_ratio(Q: Quintic, lim: JointLimits, samples: int = 12, jerk: bool = True) -> np.ndarray:
-    """Per segment, the factor by which its duration must grow for v, a (and j) to fit the limits
-    (each checked at `samples` points of the segment; segments in chunks: memory O(chunk))."""
-    K = len(Q.t) - 1
+def _segment_ratio(Q: Quintic, lim: JointLimits, samples: int = 12, jerk: bool = True,
+                   segs: np.ndarray | None = None) -> np.ndarray:
+    """Per segment (or for the segments `segs` only: an array of their factors), the factor by which
+    its duration must grow for v, a (and j) to fit the limits (each checked at `samples` points of
+    the segment; segments in chunks: memory O(chunk))."""
+    T = Q.t[1:] - Q.t[:-1]
+    C = Q.c
+    if segs is not None:
+        segs = np.asarray(segs, dtype=np.int64)
+        T, C = T[segs], C[segs]
+    K = len(T)
     lib = _c_quintic()
     if lib is not None and K > 0:
         r = np.empty(K)
-        c, t = np.ascontiguousarray(Q.c, dtype=float), np.ascontiguousarray(Q.t, dtype=float)
+        c, T = np.ascontiguousarray(C, dtype=float), np.ascontiguousarray(T, dtype=float)
         lims = [np.ascontiguousarray(x, dtype=float) for x in (lim.velocity, lim.acceleration, lim.jerk)]
-        lib.motionc_quintic_ratio(K, c.shape[2], t.ctypes.data, c.ctypes.data, samples, *(x.ctypes.data for x in lims),
+        lib.motionc_quintic_ratio(K, c.shape[2], T.ctypes.data, c.ctypes.data, samples, *(x.ctypes.data for x in lims),
                                   int(jerk), r.ctypes.data)
         return r
     u = np.linspace(0.0, 1.0, samples)
-    T = Q.t[1:] - Q.t[:-1]
     checks = [(1, lim.velocity, 1.0), (2, lim.acceleration, 0.5)] + ([(3, lim.jerk, 1.0 / 3.0)] if jerk else [])
     orders = tuple(o for o, _, _ in checks)
     r = np.zeros(K)
@@ -284,7 +333,7 @@ def _segment_ratio(Q: Quintic, lim: JointLimits, samples: int = 12, jerk: bool =
     for a in range(0, K, step):
         b = min(K, a + step)
         Tk = T[a:b]
-        cu = Q.c[a:b] * (Tk[:, None] ** np.arange(6.0))[:, :, None]  # (k, 6, n)
+        cu = C[a:b] * (Tk[:, None] ** np.arange(6.0))[:, :, None]  # (k, 6, n)
         d = np.abs(np.matmul(B, cu)).reshape(b - a, samples, len(orders), -1).max(axis=1)  # (k, orders, n)
         for j, (o, lim_k, power) in enumerate(checks):
             r[a:b] = np.maximum(r[a:b], (d[:, j] / (lim_k * Tk[:, None] ** o)).max(axis=1) ** power)
@@ -305,6 +354,10 @@ class Smoothed:
     peak_torque_ratio: float = float("nan")  # largest |tau| / effort limit (nan: no dynamics or no limits)
     static_overload: int = 0  # samples where gravity alone exceeds an effort limit (timing cannot help)
     repairs: int = 0  # verification rounds that had to re-plan segments or slow them further
+    time_stretch: float = 1.0  # uniform slow-down applied after the bounded search left a force over (1: none)
+    samples_force_over: int = 0  # output samples with a force over its effort limit (0 when stretched or
+    # within; counted only when the search left some over)
+    samples_gravity_over: int = 0  # of those, samples where gravity alone exceeds the limit (no timing helps)
 
     def rows(self, a: int, b: int, dynamics: Dynamics | None = None) -> dict[str, np.ndarray]:
         """Samples a..b-1: time (s), q (rad), qd (rad/s), qdd (rad/s^2) and, with dynamics (these or
@@ -390,7 +443,8 @@ def _feasible_target(p, v, acc, lim: JointLimits):
 
 def _follow(Q: Quintic, ts: np.ndarray, lim: JointLimits, rest_end: bool, margin: np.ndarray,
             force: np.ndarray | None = None, jerk_share: np.ndarray | float = 1.0,
-            acc_share: np.ndarray | float = 1.0, seg_scale: np.ndarray | None = None):
+            acc_share: np.ndarray | float = 1.0, seg_scale: np.ndarray | None = None,
+            ratio: np.ndarray | None = None):
     """Samples of the reference Q at times ts, within the limits: a segment whose continuous velocity,
     acceleration and jerk are within the limits, that stays `margin` inside the position limits up
     to and including its end knot, and that is entered on the reference, is copied; any other (and
@@ -400,12 +454,12 @@ def _follow(Q: Quintic, ts: np.ndarray, lim: JointLimits, rest_end: bool, margin
     margin, or a target velocity Ruckig cannot reach, keeps it off until a later knot is reached).
     `seg_scale` (K,) in (0, 1]: segment k is planned with every joint's acceleration limit times x
     (its inertial forces scale with it; velocity and jerk limits unchanged, so a joint moving fast
-    can still brake before its position limit)."""
+    can still brake before its position limit). `ratio`: `_segment_ratio(Q, lim)`, if known."""
     from ruckig import InputParameter, Result, Ruckig, Trajectory
 
     n = Q.c.shape[2]
     K = len(Q.t) - 1
-    ok = _segment_ratio(Q, lim) <= 0.995
+    ok = (_segment_ratio(Q, lim) if ratio is None else ratio) <= 0.995
     if force is not None:
         ok &= ~force
     # samples of segment k: bounds[k]:bounds[k+1] (a sample's segment is the last k with t[k] <= its
@@ -590,12 +644,35 @@ def _knot_profile(need: np.ndarray, t: np.ndarray, v: np.ndarray, acc_limit: np.
     return np.maximum(1.0, sliding_window_view(np.pad(prof, width, mode="edge"), 2 * width + 1) @ (w / w.sum()))
 
 
+def first_root(g: np.ndarray, b: np.ndarray, c: np.ndarray, upper, lower) -> np.ndarray:
+    """The largest x in (0, 1] with lower <= g + b x + c x^2 <= upper on all of (0, x] (the first
+    positive root of either bound, else 1), elementwise over (M, n) arrays; bounds (n,) (inf: none).
+    Elements that cannot reach a bound on (0, 1] (|b| and |c| too small: most of them) are skipped.
+    Where g itself is outside, the first root beyond g's side is returned (the caller decides)."""
+    x = np.ones(g.shape)
+    up, lo = np.broadcast_to(upper, g.shape), np.broadcast_to(lower, g.shape)
+    m = ((g + np.maximum(b, 0.0) + np.maximum(c, 0.0) >= up) | (g + np.minimum(b, 0.0) + np.minimum(c, 0.0) <= lo))
+    if not m.any():
+        return x
+    gm, bm, cm, xm = g[m], b[m], c[m], np.ones(int(m.sum()))
+    for L in (up[m], lo[m]):  # first x in (0, 1] with tau(x) = L
+        d = gm - L
+        with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+            disc = bm * bm - 4 * cm * d
+            h = -(bm + np.where(bm >= 0, 1.0, -1.0) * np.sqrt(np.maximum(disc, 0.0))) / 2  # stable roots
+            roots = np.stack([h / cm, d / h])  # c = 0: d / h = -d / b, the linear case
+        roots = np.where((disc >= 0) & np.isfinite(roots) & (roots > 0), roots, np.inf)
+        xm = np.minimum(xm, roots.min(axis=0))
+    x[m] = xm
+    return x
+
+
 def _torque_sigma(Q: Quintic, dyn: Dynamics, samples: int = 3, segs: np.ndarray | None = None
                   ) -> tuple[np.ndarray, int]:
     """Per segment, the smallest slow-down factor that brings the joint forces within TORQUE_SHARE of
     the effort limits. A local time scaling by sigma divides velocities by sigma and accelerations
-    by sigma^2, so with x = 1 / sigma: tau(x) = g(q) + b x + c x^2, b = the part odd in qd (viscous
-    damping) and c = the rest (inertia, Coriolis); the largest x in (0, 1] keeping tau(x) within
+    by sigma^2, so with x = 1 / sigma: tau(x) = g(q) + b x + c x^2, b = the viscous damping and c =
+    the rest (inertia, Coriolis; `Dynamics.split`, one RNEA pass); the largest x in (0, 1] keeping tau(x) within
     the limits is the first positive root of tau(x) = limit (exact per sample, no iteration). Where
     gravity alone exceeds a limit, no timing helps: those samples are counted and left at 1.
     Each segment is sampled at `samples` points from its start (its end is the next one's start).
@@ -614,22 +691,11 @@ def _torque_sigma(Q: Quintic, dyn: Dynamics, samples: int = 3, segs: np.ndarray 
         t_a, t_b = Q.t[ix], Q.t[ix + 1]
         tq = np.minimum((t_a[:, None] + (t_b - t_a)[:, None] * s[None, :]).ravel(), np.repeat(t_b, samples) - 1e-12)
         q, qd, qdd = Q.evaluate_orders(tq, (0, 1, 2))
-        z = np.zeros_like(q)
-        g = dyn.inverse(q, z, z)
-        t1 = dyn.inverse(q, qd, qdd) - g  # b + c: at the current timing (x = 1)
-        th = dyn.inverse(q, qd / 2, qdd / 4) - g  # b / 2 + c / 4: twice as slow (x = 1/2)
-        c = 2 * (t1 - 2 * th)  # inertia and Coriolis (quadratic in x)
-        b = t1 - c  # viscous (linear in x)
-        x = np.ones_like(q)
-        for L in (TORQUE_SHARE * lim.upper, TORQUE_SHARE * lim.lower):  # first x in (0, 1] with tau(x) = L
-            d = g - L
-            with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
-                disc = b * b - 4 * c * d
-                h = -(b + np.where(b >= 0, 1.0, -1.0) * np.sqrt(np.maximum(disc, 0.0))) / 2  # stable roots
-                roots = np.stack([h / c, d / h])  # c = 0: d / h = -d / b, the linear case
-            roots = np.where((disc >= 0) & np.isfinite(roots) & (roots > 0), roots, np.inf)
-            x = np.minimum(x, roots.min(axis=0))
-        static = (g > TORQUE_SHARE * lim.upper) | (g < TORQUE_SHARE * lim.lower)
+        g, b, c = dyn.split(q, qd, qdd)
+        x = first_root(g, b, c, TORQUE_SHARE * lim.upper, TORQUE_SHARE * lim.lower)
+        # gravity beyond the planned share, or so close to it that more than STRETCH_MAX would be needed:
+        # no timing helps (left, counted; slowing for them would only add time)
+        static = (g > TORQUE_SHARE * lim.upper) | (g < TORQUE_SHARE * lim.lower) | (x < 1.0 / STRETCH_MAX)
         x = np.where(static, 1.0, x)
         out[ix] = 1.0 / x.reshape(len(ix), samples, -1).min(axis=(1, 2))
         static_n += int(static.any(axis=1).sum())
@@ -637,14 +703,18 @@ def _torque_sigma(Q: Quintic, dyn: Dynamics, samples: int = 3, segs: np.ndarray 
 
 
 def _warp(t_ik, q_k, v, a, sigma_min, lim, window, h_ik, dyn: Dynamics | None = None,
-          tau0: np.ndarray | None = None) -> tuple[np.ndarray, Quintic, np.ndarray]:
-    """Knot times, reference and each interval's slow-down need, after slowing the clip down locally
-    by what brings each interval's velocity, acceleration and jerk (and with `dyn`, joint forces:
-    `_torque_sigma` of the warped reference; `tau0`: that of the unwarped one, if known) within the
-    limits, and at least `sigma_min`. The
+          tau0: np.ndarray | None = None, Q0: Quintic | None = None, r0: np.ndarray | None = None
+          ) -> tuple[np.ndarray, Quintic, np.ndarray, np.ndarray]:
+    """Knot times, reference, each interval's slow-down need and its kinematic ratio
+    (`_segment_ratio` of the returned reference), after slowing the clip down locally by what brings
+    each interval's velocity, acceleration and jerk (and with `dyn`, joint forces: `_torque_sigma` of
+    the warped reference; `tau0`: that of the unwarped one, if known) within the limits, and at least
+    `sigma_min`. `Q0`, `r0`: the unwarped reference and its ratios, if known. The
     warp t' = integral of sigma(t) dt has a smooth factor sigma at the knots (`_knot_profile`), and
     the knot states follow the chain rule (v' = v / sigma, a' = a / sigma^2 - v sigma_t / sigma^3,
-    sigma_t = d sigma / dt), so the reference stays consistent: a warped spline, not new noise."""
+    sigma_t = d sigma / dt), so the reference stays consistent: a warped spline, not new noise.
+    A segment depends on its two knots only, so after each warp only the segments whose knots moved
+    are re-evaluated (ratios and forces)."""
     t0 = t_ik - t_ik[0]
     need = np.maximum(np.asarray(sigma_min, dtype=float), 1.0)
     width = max(1, int(round(0.25 * window / h_ik)))
@@ -659,27 +729,34 @@ def _warp(t_ik, q_k, v, a, sigma_min, lim, window, h_ik, dyn: Dynamics | None = 
         t = np.concatenate([[0.0], np.cumsum(np.diff(t0) * (sk[:-1] + sk[1:]) / 2)])
         return quintic(t, q_k, v / sk[:, None], a / sk[:, None] ** 2 - v * (dsk / sk**3)[:, None])
 
-    Q = quintic(t0, q_k, v, a)
+    Q = Q0 if Q0 is not None else quintic(t0, q_k, v, a)
+    r_kin = np.array(r0, dtype=float) if r0 is not None else _segment_ratio(Q, lim)
     r_tau = None
     if dyn is not None:  # of the unwarped reference
         r_tau = np.array(tau0, dtype=float) if tau0 is not None else _torque_sigma(Q, dyn)[0]
+
+    def rewarp(need):
+        Q = warped(need)
+        segs = state["segs"]  # a segment's factors relative to its own (warped) timing; unmoved ones keep theirs
+        r_kin[segs] = _segment_ratio(Q, lim, segs=segs)
+        if dyn is not None:
+            r_tau[segs] = _torque_sigma(Q, dyn, segs=segs)[0][segs]
+        return Q
+
     if np.any(need > 1.0):
         Q = None  # the previous reference goes before the next is built
-        Q = warped(need)
-        if dyn is not None:  # a segment's factor relative to its own (warped) timing; unwarped ones keep theirs
-            r_tau[state["segs"]] = _torque_sigma(Q, dyn, segs=state["segs"])[0][state["segs"]]
+        Q = rewarp(need)
     for _ in range(8):
-        r = _segment_ratio(Q, lim)
-        if dyn is not None:
-            r = np.maximum(r, r_tau)
+        r = r_kin if dyn is None else np.maximum(r_kin, r_tau)
         if np.all(r <= 1.0):
             break
-        need = np.where(r > 1.0, need * r * 1.01, need)  # each segment's need, from its own ratio
+        grown = need * r * 1.01  # each segment's need, from its own ratio; for forces at most STRETCH_MAX
+        if dyn is not None:  # (gravity near a limit: the rest of the force shrinks slower than predicted)
+            grown = np.where(r_tau > r_kin, np.minimum(grown, np.maximum(need, STRETCH_MAX)), grown)
+        need = np.where(r > 1.0, grown, need)
         Q = None  # the previous reference goes before the next is built
-        Q = warped(need)
-        if dyn is not None:  # forces re-evaluated where the reference changed only
-            r_tau[state["segs"]] = _torque_sigma(Q, dyn, segs=state["segs"])[0][state["segs"]]
-    return Q.t, Q, need
+        Q = rewarp(need)
+    return Q.t, Q, need, r_kin
 
 
 def _scale_planned(seg_scale: np.ndarray, k: np.ndarray, S: Samples, hot: np.ndarray, dyn: Dynamics
@@ -706,6 +783,85 @@ def _scale_planned(seg_scale: np.ndarray, k: np.ndarray, S: Samples, hot: np.nda
         np.minimum.at(f, kk, x)
         out = out * f
     return np.maximum(out, SCALE_MIN)
+
+
+STRETCH_ROUNDS = 4  # uniform slow-downs tried after the bounded search (the first is exact at the old samples)
+STRETCH_MAX = 10.0  # a larger uniform slow-down is not applied (reported: forces near gravity's own limit)
+
+
+def _force_need(S: Samples, dyn: Dynamics) -> tuple[float, int, int]:
+    """Over the samples (in blocks): the largest x in (0, 1] such that slowing the whole trajectory
+    down by 1 / x (velocities times x, accelerations times x^2) brings every sample's forces within
+    HOT_SHARE of the effort limits (halfway from gravity to the limit where gravity is already beyond
+    that share): exact per sample, `first_root` of g + b x + c x^2 (`Dynamics.split`); samples whose
+    gravity alone exceeds a limit are left out (no timing helps there). Also the number of samples
+    with a force over its limit, and of those the ones whose gravity exceeds it."""
+    U, L = dyn.limits.upper, dyn.limits.lower
+    x_min, n_over, n_grav = 1.0, 0, 0
+    for _, _, (q, qd, qdd) in S.blocks():
+        g, b, c = dyn.split(q, qd, qdd)
+        tau = g + b + c
+        over, grav = (tau > U) | (tau < L), (g > U) | (g < L)
+        n_over += int(over.any(axis=1).sum())
+        n_grav += int((over & grav).any(axis=1).sum())
+        with np.errstate(invalid="ignore"):  # inf limits: no bound
+            hi, lo = np.maximum(HOT_SHARE * U, (g + U) / 2), np.minimum(HOT_SHARE * L, (g + L) / 2)
+        x = np.where(grav, 1.0, first_root(g, b, c, hi, lo))
+        x_min = min(x_min, float(x.min()))
+    return x_min, n_over, n_grav
+
+
+def _stretch(S: Samples, planned: np.ndarray, tratio: np.ndarray, cfg: tuple, dyn: Dynamics, lim: JointLimits,
+             rate: float, rest_ends: bool):
+    """The guarantee after the bounded search: the whole trajectory slowed down uniformly by the
+    factor s that `_force_need` computes (t' = s t: velocities / s, accelerations / s^2, jerks / s^3,
+    positions unchanged, so every kinematic limit still holds, with room). It is re-planned as the
+    same problem at that scale (reference q(t / s), Ruckig's limits v / s, a / s^2, j / s^3: time-
+    optimal plans scale with it) and verified sample by sample; the new samples lie between the old
+    ones, so while one is still over, s grows by that sample's exact need (at most STRETCH_ROUNDS).
+    Where gravity alone exceeds a limit somewhere no timing can make the trajectory executable: it
+    is left as it is (and counted), as it is when s would exceed STRETCH_MAX (gravity within a few
+    per cent of a limit where the motion adds to it). Returns (samples, planned, torque ratios, s,
+    samples over a limit, of those the ones whose gravity alone exceeds it)."""
+    margin, force, jerk_share, acc_share, seg_scale = cfg
+    Q, dt = S.Q, S.dt
+    s = 1.0
+    x, n_over, n_grav = _force_need(S, dyn)
+    for _ in range(STRETCH_ROUNDS):
+        if x >= 1.0 or n_over == 0 or n_grav > 0 or s / x * 1.001 > STRETCH_MAX:
+            break
+        s_new = s / x * 1.001
+        Qs = Quintic(t=Q.t * s_new, c=Q.c / (s_new ** np.arange(6.0))[None, :, None])
+        ls = JointLimits(lim.lower, lim.upper, lim.velocity / s_new, lim.acceleration / s_new**2,
+                         lim.jerk / s_new**3)
+        ts = np.arange(int(np.floor(Qs.t[-1] * rate + 1e-9)) + 1) * dt
+        Sn, pl = _follow(Qs, ts, ls, rest_ends, margin, force, jerk_share, acc_share, seg_scale)
+        Qs = None
+        bad, tr, _, pos_over = _violations(Sn, dt, lim, dyn)
+        if bad.any() or float(pos_over.max()) > 1e-9:  # not expected (every limit has room): keep the last good
+            break
+        S, planned, tratio, s = Sn, pl, tr, s_new
+        x, n_over, n_grav = _force_need(S, dyn)
+    return S, planned, tratio, s, n_over, n_grav
+
+
+def _fixable(S: Samples, hot: np.ndarray, dyn: Dynamics) -> tuple[np.ndarray, np.ndarray]:
+    """The hot samples (and their force ratios) still hot when the joints whose gravity alone is
+    beyond HOT_SHARE of a limit (or that would need more than STRETCH_MAX) are left out: slowing
+    down lowers only the part of a force beyond gravity, so growing the time there would compound
+    without end (issue 13: an effort limit below an arm's weight drove the warp to overflow)."""
+    g, b, c = dyn.split(*S.at(hot))
+    tau = g + b + c
+    U, L = dyn.limits.upper, dyn.limits.lower
+    bound = np.where(tau >= 0, U, -L)
+    fix = np.abs(g) <= HOT_SHARE * np.where(g >= 0, U, -L)
+    with np.errstate(invalid="ignore"):  # and not so close to it that more than STRETCH_MAX would be needed
+        fix &= first_root(g, b, c, np.maximum(HOT_SHARE * U, (g + U) / 2), np.minimum(HOT_SHARE * L, (g + L) / 2)) \
+            >= 1.0 / STRETCH_MAX
+    with np.errstate(invalid="ignore", divide="ignore"):
+        r = np.where(fix & np.isfinite(bound), np.abs(tau) / np.maximum(bound, 1e-12), 0.0).max(axis=1)
+    keep = r > HOT_SHARE
+    return hot[keep], r[keep]
 
 
 def _violations(S: Samples, dt, lim: JointLimits, dyn: Dynamics | None):
@@ -772,6 +928,8 @@ def smooth(t_ik: np.ndarray, q_ik: np.ndarray, lim: JointLimits, rate: float, po
     if tdyn is not None:
         sigma_tau, static = _torque_sigma(Q, dynamics)
     tau0 = sigma_tau.copy()  # the unwarped reference's force factors (the same every round)
+    ratio = ratio0 = _segment_ratio(Q, lim)  # its kinematic ratios (ditto; the reference itself is rebuilt,
+    # in C, rather than held next to the warped one)
     force = np.zeros(K, dtype=bool)
     margin = np.full(len(lim.lower), 0.002)
     # Ruckig's states at a target are exact to ~1e-8 rad, which the third finite difference at 2 ms
@@ -789,11 +947,11 @@ def smooth(t_ik: np.ndarray, q_ik: np.ndarray, lim: JointLimits, rate: float, po
             break
         if scale:
             Q = S = None  # the previous round's reference and samples go before the next are built
-            t, Q, sigma_tau = _warp(t_ik, q_k, v, a, sigma_tau, lim, window, h_ik, tdyn, tau0)
+            t, Q, sigma_tau, ratio = _warp(t_ik, q_k, v, a, sigma_tau, lim, window, h_ik, tdyn, tau0, None, ratio0)
         M = int(np.floor(t[-1] * rate + 1e-9)) + 1
         ts = np.arange(M) * dt
         for _ in range(4):
-            S, planned = _follow(Q, ts, lim, rest_ends, margin, force, jerk_share, acc_share, seg_scale)
+            S, planned = _follow(Q, ts, lim, rest_ends, margin, force, jerk_share, acc_share, seg_scale, ratio)
             over = _position_over(S, lim)
             if np.all(over <= 1e-9):
                 break
@@ -802,7 +960,8 @@ def smooth(t_ik: np.ndarray, q_ik: np.ndarray, lim: JointLimits, rate: float, po
         bad, tratio, jerk_peak, pos_over = _violations(S, dt, lim, dynamics)
         pos_ok = float(pos_over.max()) <= 1e-9
         if tratio is not None and pos_ok and not bad.any() and (best is None or tratio.max() < best[0]):
-            best = (float(tratio.max()), S, planned, t, tratio)
+            best = (float(tratio.max()), S, planned, t, tratio,
+                    (margin.copy(), force.copy(), jerk_share.copy(), acc_share.copy(), seg_scale.copy()))
             best_round = _round
         n_ts = len(ts)
 
@@ -811,14 +970,17 @@ def smooth(t_ik: np.ndarray, q_ik: np.ndarray, lim: JointLimits, rate: float, po
 
         fix_t = np.zeros(K, dtype=bool)
         if scale and tratio is not None:
-            hot = np.flatnonzero(tratio > (1.0 + TORQUE_SHARE) / 2)  # half the room kept for the controller
+            hot = np.flatnonzero(tratio > HOT_SHARE)  # half the room kept for the controller
             hot = hot[hot < n_ts]
+            if hot.size:  # only the joints whose gravity is within HOT_SHARE: slowing cannot help the others
+                hot, r_hot = _fixable(S, hot, dynamics)
             if hot.size:
                 k = seg_of(hot)
                 grow = np.ones(K)
-                np.maximum.at(grow, k, np.sqrt(tratio[hot] / TORQUE_SHARE) * 1.02)
+                np.maximum.at(grow, k, np.sqrt(r_hot / TORQUE_SHARE) * 1.02)
                 grow = np.maximum(grow, np.maximum(np.roll(grow, 1), np.roll(grow, -1)))  # and neighbours
-                sigma_tau = sigma_tau * grow  # the hot intervals' needs (the warp spreads them)
+                # the hot intervals' needs (the warp spreads them), grown for forces to at most STRETCH_MAX
+                sigma_tau = np.minimum(sigma_tau * grow, np.maximum(sigma_tau, STRETCH_MAX))
                 # Ruckig's segments use the kinematic limits whatever the timing: a hot one (and the one
                 # before it, whose chase it continues) plans with limits scaled as a slow-down would
                 pl = planned[k]
@@ -829,7 +991,7 @@ def smooth(t_ik: np.ndarray, q_ik: np.ndarray, lim: JointLimits, rate: float, po
                     # limits there plan gentler everywhere
                     tau_hot = dynamics.inverse(*S.at(hot[pl]))
                     b = np.where(tau_hot >= 0, dynamics.limits.upper, -dynamics.limits.lower)
-                    hot_j = np.any(np.abs(tau_hot) > (1.0 + TORQUE_SHARE) / 2 * b, axis=0)
+                    hot_j = np.any(np.abs(tau_hot) > HOT_SHARE * b, axis=0)
                     acc_share = np.where(hot_j, acc_share * 0.8, acc_share)
                 fix_t[k] = True
         if bad.any():
@@ -846,9 +1008,15 @@ def smooth(t_ik: np.ndarray, q_ik: np.ndarray, lim: JointLimits, rate: float, po
         if not bad.any() and not fix_t.any():
             break
         repairs += 1
-    if best is not None and (bad.any() or tratio.max() > best[0]):  # a later round made it worse
-        _, S, planned, t, tratio = best
+    stretch, n_over, n_grav = 1.0, 0, 0
+    if best is not None and (bad.any() or tratio.max() > best[0] or (tdyn is not None and best[0] > 1.0)):
+        # a later round made it worse (or forces are still over: the stretch starts from the best round)
+        _, S, planned, t, tratio, cfg = best
         bad = np.zeros(len(S), dtype=bool)
+        if tdyn is not None and best[0] > 1.0:  # the bounded search left a force over: a uniform slow-down
+            S, planned, tratio, stretch, n_over, n_grav = _stretch(S, planned, tratio, cfg, dynamics, lim, rate,
+                                                                   rest_ends)
+            t = S.Q.t
     over = float(_position_over(S, lim).max())
     if over > 1e-9:
         raise MotioncError(f"smoothed trajectory leaves the joint position limits by {over:.3g} rad")
@@ -873,4 +1041,5 @@ def smooth(t_ik: np.ndarray, q_ik: np.ndarray, lim: JointLimits, rate: float, po
     return Smoothed(time=time, samples=S, rate=rate, policy=policy, knot_time=t,
                     time_added=float(time[-1] - duration0), max_deviation=dev,
                     ruckig_fraction=float(planned.mean()) if len(planned) else 0.0,
-                    dynamics=dynamics, peak_torque_ratio=peak_t, static_overload=static, repairs=repairs)
+                    dynamics=dynamics, peak_torque_ratio=peak_t, static_overload=static, repairs=repairs,
+                    time_stretch=stretch, samples_force_over=n_over, samples_gravity_over=n_grav)

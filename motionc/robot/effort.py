@@ -12,6 +12,8 @@ loads no MuJoCo for them once the robot has been seen.
 `robot_dynamics`: Pinocchio's RNEA over many samples in one C call (runtime/motionc_rnea.c, for trees
 of 1-DoF revolute/prismatic joints, checked against `pin.rnea` on the model when it is set up; 1.5x
 Pinocchio's `rneaInParallel` on one thread, 2x `pin.rnea` per sample), else `rneaInParallel`.
+`Dynamics.split` gives the forces and gravity's part of them from one such pass (the time
+parametrisation's `tau(x) = g + b x + c x^2`, with the damping `b` known analytically).
 """
 
 from __future__ import annotations
@@ -187,11 +189,30 @@ class Dynamics:
 
     limits: EffortLimits
     inverse: object  # (q, qd, qdd) each (M, n) -> (M, n) joint forces, N m
+    damping: np.ndarray | None = None  # (n,) viscous damping in `inverse`, N m s/rad (None: not known)
+    with_gravity: object = None  # (q, qd, qdd) -> (inverse, gravity) in one pass; None: two calls
 
     def gravity(self, q: np.ndarray) -> np.ndarray:
         """(M, n) forces holding q at rest."""
         z = np.zeros_like(q)
         return self.inverse(q, z, z)
+
+    def split(self, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray
+              ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(g, b, c), each (M, n) N m, with `inverse(q, x qd, x^2 qdd) = g + b x + c x^2` for every x:
+        g gravity, b = damping * qd (viscous, the only part linear in the velocity scale), c the
+        rest (inertia, armature, Coriolis and centrifugal: quadratic). Exact; one RNEA pass with the C
+        evaluator, two otherwise (three when the damping is not known: b from the forces at x = 1/2)."""
+        q, qd, qdd = (np.atleast_2d(np.asarray(x, dtype=float)) for x in (q, qd, qdd))
+        if self.with_gravity is not None:
+            tau, g = self.with_gravity(q, qd, qdd)
+        else:
+            tau, g = self.inverse(q, qd, qdd), self.gravity(q)
+        if self.damping is not None:
+            b = qd * self.damping
+        else:  # tau(1/2) - g = b / 2 + c / 4
+            b = 4 * (self.inverse(q, qd / 2, qdd / 4) - g) - (tau - g)
+        return g, b, tau - g - b
 
 
 def _tree(model) -> dict | None:
@@ -241,26 +262,32 @@ def _c_rnea(model):
         return None
     f = lib.motionc_rnea
     f.restype = None
-    f.argtypes = [ctypes.c_long] * 3 + [ctypes.c_void_p] * 15
+    f.argtypes = [ctypes.c_long] * 3 + [ctypes.c_void_p] * 16
     nb, nv = len(tree["kind"]), model.nv
     g = np.ascontiguousarray(model.gravity.linear, dtype=float)
     arm = np.asarray(model.armature, dtype=float).copy()
-    work = np.empty(nb * 30)
+    work = np.empty(nb * 42)
     keys = ("parent", "R0", "p0", "kind", "axis", "mass", "com", "inertia", "iv")
 
-    def rnea(Q, Qd, Qdd):
+    def rnea(Q, Qd, Qdd, gravity: bool = False):
+        """RNEA forces (M, nv); with `gravity`, (forces, gravity forces) from the same pass."""
         ptrs = [tree[k].ctypes.data for k in keys]  # `tree` is kept alive by this closure
         Q, Qd, Qdd = (np.ascontiguousarray(x, dtype=float) for x in (Q, Qd, Qdd))
         out = np.empty_like(Q)
+        grav = np.empty_like(Q) if gravity else None
         f(len(Q), nb, nv, *ptrs, g.ctypes.data, Q.ctypes.data, Qd.ctypes.data, Qdd.ctypes.data,
-          out.ctypes.data, work.ctypes.data)
-        return out + arm * Qdd
+          out.ctypes.data, grav.ctypes.data if gravity else None, work.ctypes.data)
+        out += arm * Qdd
+        return (out, grav) if gravity else out
 
     rng = np.random.default_rng(0)
     X = [rng.uniform(-2.0, 2.0, (3, nv)) for _ in range(3)]
     data = model.createData()
     ref = np.array([pin.rnea(model, data, *(x[i] for x in X)) for i in range(3)])
-    return rnea if np.allclose(rnea(*X), ref, rtol=1e-9, atol=1e-9) else None
+    gref = np.array([pin.rnea(model, data, X[0][i], np.zeros(nv), np.zeros(nv)) for i in range(3)])
+    got, grav = rnea(*X, gravity=True)
+    ok = all(np.allclose(a, b, rtol=1e-9, atol=1e-9) for a, b in ((rnea(*X), ref), (got, ref), (grav, gref)))
+    return rnea if ok else None
 
 
 def robot_dynamics(robot, native: bool = True) -> Dynamics:
@@ -280,7 +307,9 @@ def robot_dynamics(robot, native: bool = True) -> Dynamics:
     def inverse(Q, Qd, Qdd):
         Q, Qd, Qdd = (np.atleast_2d(np.asarray(x, dtype=float)) for x in (Q, Qd, Qdd))
         if fast is not None:
-            return fast(Q, Qd, Qdd) + damping * Qd
+            out = fast(Q, Qd, Qdd)
+            out += damping * Qd
+            return out
         if pool is not None and len(Q) > 1:
             tau = np.empty((model.nv, len(Q)), order="F")
             pin.rneaInParallel(1, pool, *(np.asfortranarray(x.T) for x in (Q, Qd, Qdd)), tau)
@@ -291,4 +320,11 @@ def robot_dynamics(robot, native: bool = True) -> Dynamics:
                 out[i] = pin.rnea(model, data, Q[i], Qd[i], Qdd[i])
         return out + damping * Qd
 
-    return Dynamics(effort_limits(robot.model_file, robot.joint_names, robot.config), inverse)
+    def with_gravity(Q, Qd, Qdd):
+        Q, Qd, Qdd = (np.atleast_2d(np.asarray(x, dtype=float)) for x in (Q, Qd, Qdd))
+        out, g = fast(Q, Qd, Qdd, gravity=True)
+        out += damping * Qd
+        return out, g
+
+    return Dynamics(effort_limits(robot.model_file, robot.joint_names, robot.config), inverse, damping,
+                    with_gravity if fast is not None else None)

@@ -6,7 +6,9 @@
  * (R[b*9] row-major, p[b*3]) in the parent's frame, kind[b] (0 revolute, 1 prismatic), axis[b*3], its
  * inertia in the joint frame (mass[b], com c[b*3], rotational inertia about the com I[b*9]) and its
  * velocity index iv[b]. gravity[3]: the root's linear gravity (m/s^2). Per sample, q/qd/qdd are [nv]
- * and tau[nv] receives S^T f (armature and damping are added by the caller). work: nb*30 doubles. */
+ * and tau[nv] receives S^T f (armature and damping are added by the caller); grav[nv], unless NULL,
+ * receives the gravity forces g(q) (= rnea(q, 0, 0)) from the same kinematics pass (the placements
+ * are computed once for both). work: nb*42 doubles. */
 #include <math.h>
 #include <string.h>
 
@@ -43,13 +45,14 @@ static void act_inv(const double* R, const double* p, const double* m, double* o
 void motionc_rnea(long M, long nb, long nv, const long* parent, const double* R0, const double* p0,
                   const long* kind, const double* axis, const double* mass, const double* com,
                   const double* inertia, const long* iv, const double* gravity, const double* Q,
-                  const double* Qd, const double* Qdd, double* tau, double* work) {
+                  const double* Qd, const double* Qdd, double* tau, double* grav, double* work) {
   long s, b, k;
   for (s = 0; s < M; ++s) {
     const double *q = Q + s * nv, *qd = Qd + s * nv, *qdd = Qdd + s * nv;
     double* out = tau + s * nv;
+    double* gout = grav ? grav + s * nv : 0;
     for (b = 0; b < nb; ++b) {
-      double* w = work + b * 24; /* R[9] p[3] v[6] a[6] of body b; its force is in fw below */
+      double* w = work + b * 30; /* R[9] p[3] v[6] a[6] ag[6] of body b; its forces are in fw, fg below */
       const double* ax = axis + b * 3;
       double* R = w;
       double* p = w + 9;
@@ -76,14 +79,17 @@ void motionc_rnea(long M, long nb, long nv, const long* parent, const double* R0
         p[0] = p0[b * 3] + e[0], p[1] = p0[b * 3 + 1] + e[1], p[2] = p0[b * 3 + 2] + e[2];
       }
       {
-        double pv[6], pa[6], S[6] = {0, 0, 0, 0, 0, 0}, t[3];
+        double pv[6], pa[6], pg[6], S[6] = {0, 0, 0, 0, 0, 0}, t[3];
         if (parent[b] < 0) {
           memset(pv, 0, sizeof pv);
           pa[0] = -gravity[0], pa[1] = -gravity[1], pa[2] = -gravity[2], pa[3] = pa[4] = pa[5] = 0;
+          memcpy(pg, pa, sizeof pg);
         } else {
-          memcpy(pv, work + parent[b] * 24 + 12, sizeof pv);
-          memcpy(pa, work + parent[b] * 24 + 18, sizeof pa);
+          memcpy(pv, work + parent[b] * 30 + 12, sizeof pv);
+          memcpy(pa, work + parent[b] * 30 + 18, sizeof pa);
+          memcpy(pg, work + parent[b] * 30 + 24, sizeof pg);
         }
+        if (gout) act_inv(R, p, pg, w + 24); /* at rest: gravity's acceleration only */
         if (kind[b] == 0) S[3] = ax[0], S[4] = ax[1], S[5] = ax[2];
         else S[0] = ax[0], S[1] = ax[1], S[2] = ax[2];
         act_inv(R, p, pv, v);
@@ -102,11 +108,21 @@ void motionc_rnea(long M, long nb, long nv, const long* parent, const double* R0
     }
     /* forces, leaves to root: f = I a + v x* (I v), tau = S^T f, the parent gets X f */
     {
-      double* fw = work + nb * 24; /* nb*6 doubles after the bodies */
-      memset(fw, 0, nb * 6 * sizeof(double));
+      double* fw = work + nb * 30; /* nb*6 doubles after the bodies, then nb*6 for gravity's */
+      double* fg = fw + nb * 6;
+      memset(fw, 0, nb * 12 * sizeof(double));
       for (b = 0; b < nb; ++b) {
-        const double *w = work + b * 24, *v = w + 12, *a = w + 18, *c = com + b * 3, *I = inertia + b * 9;
+        const double *w = work + b * 30, *v = w + 12, *a = w + 18, *c = com + b * 3, *I = inertia + b * 9;
         double m = mass[b], h[6], g[6], t[3], u[3];
+        if (gout) { /* I ag: no velocity product at rest */
+          const double* ag = w + 24;
+          double* e = fg + b * 6;
+          cross(c, ag + 3, t);
+          e[0] = m * (ag[0] - t[0]), e[1] = m * (ag[1] - t[1]), e[2] = m * (ag[2] - t[2]);
+          rx(I, ag + 3, e + 3);
+          cross(c, e, t);
+          e[3] += t[0], e[4] += t[1], e[5] += t[2];
+        }
         /* I m: lin = m (v - c x w), ang = Ic w + c x lin */
         cross(c, a + 3, t);
         g[0] = m * (a[0] - t[0]), g[1] = m * (a[1] - t[1]), g[2] = m * (a[2] - t[2]);
@@ -126,17 +142,22 @@ void motionc_rnea(long M, long nb, long nv, const long* parent, const double* R0
         fw[b * 6 + 3] += g[3] + t[0] + u[0], fw[b * 6 + 4] += g[4] + t[1] + u[1], fw[b * 6 + 5] += g[5] + t[2] + u[2];
       }
       for (b = nb - 1; b >= 0; --b) {
-        const double *w = work + b * 24, *R = w, *p = w + 9, *f = fw + b * 6, *ax = axis + b * 3;
-        out[iv[b]] = kind[b] == 0 ? ax[0] * f[3] + ax[1] * f[4] + ax[2] * f[5]
+        const double *w = work + b * 30, *R = w, *p = w + 9, *ax = axis + b * 3;
+        int pass;
+        for (pass = 0; pass < (gout ? 2 : 1); ++pass) {
+          double *F = pass ? fg : fw, *o = pass ? gout : out;
+          const double* f = F + b * 6;
+          o[iv[b]] = kind[b] == 0 ? ax[0] * f[3] + ax[1] * f[4] + ax[2] * f[5]
                                   : ax[0] * f[0] + ax[1] * f[1] + ax[2] * f[2];
-        if (parent[b] >= 0) {
-          double* fp = fw + parent[b] * 6;
-          double l[3], n[3], t[3];
-          rx(R, f, l);
-          rx(R, f + 3, n);
-          cross(p, l, t);
-          fp[0] += l[0], fp[1] += l[1], fp[2] += l[2];
-          fp[3] += n[0] + t[0], fp[4] += n[1] + t[1], fp[5] += n[2] + t[2];
+          if (parent[b] >= 0) {
+            double* fp = F + parent[b] * 6;
+            double l[3], n[3], t[3];
+            rx(R, f, l);
+            rx(R, f + 3, n);
+            cross(p, l, t);
+            fp[0] += l[0], fp[1] += l[1], fp[2] += l[2];
+            fp[3] += n[0] + t[0], fp[4] += n[1] + t[1], fp[5] += n[2] + t[2];
+          }
         }
       }
     }
