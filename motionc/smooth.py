@@ -695,8 +695,8 @@ def _torque_sigma(Q: Quintic, dyn: Dynamics, samples: int = 3, segs: np.ndarray 
         x = first_root(g, b, c, TORQUE_SHARE * lim.upper, TORQUE_SHARE * lim.lower)
         # gravity beyond the planned share, or so close to it that more than STRETCH_MAX would be needed:
         # no timing helps (left, counted; slowing for them would only add time)
-        static = (g > TORQUE_SHARE * lim.upper) | (g < TORQUE_SHARE * lim.lower) | (x < 1.0 / STRETCH_MAX)
-        x = np.where(static, 1.0, x)
+        static = (g > TORQUE_SHARE * lim.upper) | (g < TORQUE_SHARE * lim.lower)
+        x = np.where(static | (x < 1.0 / STRETCH_MAX), 1.0, x)
         out[ix] = 1.0 / x.reshape(len(ix), samples, -1).min(axis=(1, 2))
         static_n += int(static.any(axis=1).sum())
     return out, static_n

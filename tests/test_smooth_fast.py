@@ -1,0 +1,48 @@
+"""The fast paths of smoothing (issue 17) against their references: the vectorised smoothing spline
+against scipy's `make_smoothing_spline`, the C quintic coefficients against numpy's, and the
+kinematic ratios of a subset of segments against those of the whole reference."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import motionc.smooth as smooth
+
+
+@pytest.mark.parametrize("N,lam", [(5, 1e-3), (60, 7.7e-6), (3000, 7.7e-6), (800, 0.3)])
+def test_smoothing_spline_is_scipys(N, lam):
+    """Value, first and second derivative at the knots (non-uniform, 4 columns) equal to scipy's
+    smoothing spline with the same lam, to 1e-8 of their scale."""
+    from scipy.interpolate import make_smoothing_spline
+
+    rng = np.random.default_rng(N)
+    x = np.cumsum(rng.uniform(0.005, 0.012, N))
+    y = np.cumsum(rng.normal(size=(N, 4)) * 0.05, axis=0)
+    sp = make_smoothing_spline(x, y, lam=lam)
+    got = smooth.smoothing_spline(x, y, lam)
+    for k, g in enumerate(got):
+        ref = sp(x, k)
+        assert np.abs(g - ref).max() <= 1e-8 * np.abs(ref).max(), k
+    assert np.abs(got[2][[0, -1]]).max() == 0.0  # natural: no curvature at the ends
+
+
+def test_c_quintic_coefficients_and_subset_ratios(ruina, monkeypatch):
+    """The C coefficients equal numpy's; `_segment_ratio` of a subset of segments equals those
+    segments' ratios over the whole reference (C and numpy)."""
+    if smooth._c_quintic() is None:
+        pytest.skip("no C compiler: smoothing runs in numpy")
+    rng = np.random.default_rng(4)
+    t = np.concatenate([[0.0], np.cumsum(rng.uniform(0.005, 0.03, 400))])
+    q = np.cumsum(rng.normal(size=(401, ruina.nq)), axis=0) * 0.01
+    v, a = smooth.knot_derivatives(t, q, False)
+    Qc = smooth.quintic(t, q, v, a)
+    segs = np.sort(rng.choice(400, 57, replace=False))
+    full_c = smooth._segment_ratio(Qc, ruina.limits)
+    assert np.array_equal(smooth._segment_ratio(Qc, ruina.limits, segs=segs), full_c[segs])
+    monkeypatch.setattr(smooth, "_c_quintic", lambda: None)
+    Qn = smooth.quintic(t, q, v, a)
+    np.testing.assert_allclose(Qc.c, Qn.c, rtol=1e-12, atol=1e-12 * np.abs(Qn.c).max())
+    full_n = smooth._segment_ratio(Qn, ruina.limits)
+    np.testing.assert_allclose(full_n, full_c, rtol=1e-9)
+    np.testing.assert_allclose(smooth._segment_ratio(Qn, ruina.limits, segs=segs), full_n[segs], rtol=1e-12)
