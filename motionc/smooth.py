@@ -355,8 +355,7 @@ class Smoothed:
     static_overload: int = 0  # samples where gravity alone exceeds an effort limit (timing cannot help)
     repairs: int = 0  # verification rounds that had to re-plan segments or slow them further
     time_stretch: float = 1.0  # uniform slow-down applied after the bounded search left a force over (1: none)
-    samples_force_over: int = 0  # output samples with a force over its effort limit (0 when stretched or
-    # within; counted only when the search left some over)
+    samples_force_over: int = 0  # output samples with a force over its effort limit
     samples_gravity_over: int = 0  # of those, samples where gravity alone exceeds the limit (no timing helps)
 
     def rows(self, a: int, b: int, dynamics: Dynamics | None = None) -> dict[str, np.ndarray]:
@@ -1017,6 +1016,8 @@ def smooth(t_ik: np.ndarray, q_ik: np.ndarray, lim: JointLimits, rate: float, po
             S, planned, tratio, stretch, n_over, n_grav = _stretch(S, planned, tratio, cfg, dynamics, lim, rate,
                                                                    rest_ends)
             t = S.Q.t
+    if tratio is not None and float(tratio.max()) > 1.0 and n_over == 0:  # e.g. track: counted here
+        _, n_over, n_grav = _force_need(S, dynamics)
     over = float(_position_over(S, lim).max())
     if over > 1e-9:
         raise MotioncError(f"smoothed trajectory leaves the joint position limits by {over:.3g} rad")

@@ -169,6 +169,10 @@ def test_gravity_over_a_limit_is_flagged_not_hidden(ruina, ruina_dyn):
     gs = np.abs(ruina_dyn.gravity(s.q)) / e
     assert s.samples_gravity_over == int(((ratio > 1.0) & (gs > 1.0)).any(axis=1).sum())
     assert s.time_stretch == 1.0
+    tr = smooth(t, q, lim, 500.0, "track", dynamics=dyn)  # real time: reported, counted the same way
+    ratio = np.abs(ruina_dyn.inverse(tr.q, tr.qd, tr.qdd)) / e
+    assert tr.peak_torque_ratio > 1.0 and tr.samples_force_over == int((ratio > 1.0).any(axis=1).sum())
+    assert 0 < tr.samples_gravity_over <= tr.samples_force_over
 
 
 def test_compile_and_validate_say_when_gravity_exceeds_a_limit(tmp_path, ruina):
