@@ -246,18 +246,26 @@ def smoothing_spline(x: np.ndarray, y: np.ndarray, lam: float) -> tuple[np.ndarr
     ab[2] = (h[:-1] + h[1:]) / 3 + lam * (qa**2 + qb**2 + qc**2)
     ab[1, 1:] = h[1:-1] / 6 + lam * (qb[:-1] * qa[1:] + qc[:-1] * qb[1:])
     ab[0, 2:] = lam * (qc[:-2] * qa[2:])
-    rhs = qa[:, None] * y[:-2] + qb[:, None] * y[1:-1] + qc[:, None] * y[2:]
+    rhs = np.empty((m, y.shape[1]))
+    for i in range(0, m, CHUNK):  # rows in chunks: the temporaries stay O(chunk)
+        j = min(m, i + CHUNK)
+        rhs[i:j] = qa[i:j, None] * y[i:j] + qb[i:j, None] * y[i + 1:j + 1] + qc[i:j, None] * y[i + 2:j + 2]
     gamma = np.zeros_like(y)
-    gamma[1:-1] = solveh_banded(ab, rhs, check_finite=False)
+    gamma[1:-1] = solveh_banded(ab, rhs, check_finite=False, overwrite_ab=True, overwrite_b=True)
+    del rhs
     g = y.copy()  # y - lam Q gamma
-    gi = gamma[1:-1]
-    g[:-2] -= lam * qa[:, None] * gi
-    g[1:-1] -= lam * qb[:, None] * gi
-    g[2:] -= lam * qc[:, None] * gi
-    hh = h[:, None]
     d = np.empty_like(y)
-    d[:-1] = (g[1:] - g[:-1]) / hh - hh * (2 * gamma[:-1] + gamma[1:]) / 6
-    d[-1] = (g[-1] - g[-2]) / hh[-1] + hh[-1] * (gamma[-2] + 2 * gamma[-1]) / 6
+    for i in range(0, m, CHUNK):
+        j = min(m, i + CHUNK)
+        gi = lam * gamma[i + 1:j + 1]
+        g[i:j] -= qa[i:j, None] * gi
+        g[i + 1:j + 1] -= qb[i:j, None] * gi
+        g[i + 2:j + 2] -= qc[i:j, None] * gi
+    for i in range(0, m + 1, CHUNK):
+        j = min(m + 1, i + CHUNK)
+        hh = h[i:j, None]
+        d[i:j] = (g[i + 1:j + 1] - g[i:j]) / hh - hh * (2 * gamma[i:j] + gamma[i + 1:j + 1]) / 6
+    d[-1] = (g[-1] - g[-2]) / h[-1] + h[-1] * (gamma[-2] + 2 * gamma[-1]) / 6
     return g, d, gamma
 
 
@@ -281,11 +289,12 @@ def knot_derivatives(t: np.ndarray, q: np.ndarray, rest_ends: bool) -> tuple[np.
     return v, a
 
 
-def quintic(t: np.ndarray, q: np.ndarray, v: np.ndarray, a: np.ndarray) -> Quintic:
+def quintic(t: np.ndarray, q: np.ndarray, v: np.ndarray, a: np.ndarray, out: np.ndarray | None = None) -> Quintic:
     """Quintic Hermite segments through (q, v, a) at the knots t (in C when a compiler is available,
-    runtime/motionc_quintic.c, else numpy: the same formulas)."""
+    runtime/motionc_quintic.c, else numpy: the same formulas). `out`: a (K, 6, n) array to fill (a
+    reference no longer needed: no new pages to fault in for a long clip)."""
     K = len(t) - 1
-    c = np.empty((K, 6, q.shape[1]))  # filled in place (no stacking copy), segments in chunks: the
+    c = np.empty((K, 6, q.shape[1])) if out is None else out  # filled in place, segments in chunks: the
     lib = _c_quintic()
     if lib is not None and K > 0:
         t, q, v, a = (np.ascontiguousarray(x, dtype=float) for x in (t, q, v, a))
@@ -726,9 +735,15 @@ def _warp(t_ik, q_k, v, a, sigma_min, lim, window, h_ik, dyn: Dynamics | None = 
         moved = (sk != state["sk"]) | (dsk != state["dsk"])  # knots whose state changed
         state.update(sk=sk, dsk=dsk, segs=np.flatnonzero(moved[:-1] | moved[1:]))
         t = np.concatenate([[0.0], np.cumsum(np.diff(t0) * (sk[:-1] + sk[1:]) / 2)])
-        return quintic(t, q_k, v / sk[:, None], a / sk[:, None] ** 2 - v * (dsk / sk**3)[:, None])
+        # the previous warp's coefficients are overwritten (only this function holds them)
+        Q = quintic(t, q_k, v / sk[:, None], a / sk[:, None] ** 2 - v * (dsk / sk**3)[:, None], state.get("buf"))
+        state["buf"] = Q.c
+        return Q
 
-    Q = Q0 if Q0 is not None else quintic(t0, q_k, v, a)
+    warp_now = np.any(need > 1.0)
+    # the unwarped reference is built only when it is needed (returned, or for its ratios or forces)
+    Q = Q0 if Q0 is not None or (warp_now and r0 is not None and (dyn is None or tau0 is not None)) \
+        else quintic(t0, q_k, v, a)
     r_kin = np.array(r0, dtype=float) if r0 is not None else _segment_ratio(Q, lim)
     r_tau = None
     if dyn is not None:  # of the unwarped reference
@@ -742,7 +757,7 @@ def _warp(t_ik, q_k, v, a, sigma_min, lim, window, h_ik, dyn: Dynamics | None = 
             r_tau[segs] = _torque_sigma(Q, dyn, segs=segs)[0][segs]
         return Q
 
-    if np.any(need > 1.0):
+    if warp_now:
         Q = None  # the previous reference goes before the next is built
         Q = rewarp(need)
     for _ in range(8):
@@ -890,14 +905,6 @@ def _violations(S: Samples, dt, lim: JointLimits, dyn: Dynamics | None):
     return bad, ratio, jerk, over
 
 
-def _position_over(S: Samples, lim: JointLimits) -> np.ndarray:
-    """(n,) each joint's largest excursion past a position limit over the samples (rad, <= 0 inside)."""
-    over = np.full(S.n, -np.inf)
-    for _, _, (q, _, _) in S.blocks():
-        over = np.maximum(over, np.maximum(lim.lower - q, q - lim.upper).max(axis=0))
-    return over
-
-
 def smooth(t_ik: np.ndarray, q_ik: np.ndarray, lim: JointLimits, rate: float, policy: str = "time-scale",
            rest_ends: bool = False, window: float = 0.1, dynamics: Dynamics | None = None) -> Smoothed:
     """Resample the IK solution (N frames) at `rate` Hz within the joint limits; with `dynamics`,
@@ -949,14 +956,14 @@ def smooth(t_ik: np.ndarray, q_ik: np.ndarray, lim: JointLimits, rate: float, po
             t, Q, sigma_tau, ratio = _warp(t_ik, q_k, v, a, sigma_tau, lim, window, h_ik, tdyn, tau0, None, ratio0)
         M = int(np.floor(t[-1] * rate + 1e-9)) + 1
         ts = np.arange(M) * dt
-        for _ in range(4):
+        for _ in range(4):  # (the verification's pass over the samples also gives their position excursions)
             S, planned = _follow(Q, ts, lim, rest_ends, margin, force, jerk_share, acc_share, seg_scale, ratio)
-            over = _position_over(S, lim)
-            if np.all(over <= 1e-9):
+            bad, tratio, jerk_peak, pos_over = _violations(S, dt, lim, dynamics)
+            if np.all(pos_over <= 1e-9):
                 break
             # joints that overshot: a wider margin (at most a fifth of the range)
-            margin = np.minimum(np.where(over > 1e-9, 4 * (margin + over), margin), 0.2 * (lim.upper - lim.lower))
-        bad, tratio, jerk_peak, pos_over = _violations(S, dt, lim, dynamics)
+            margin = np.minimum(np.where(pos_over > 1e-9, 4 * (margin + pos_over), margin),
+                                0.2 * (lim.upper - lim.lower))
         pos_ok = float(pos_over.max()) <= 1e-9
         if tratio is not None and pos_ok and not bad.any() and (best is None or tratio.max() < best[0]):
             best = (float(tratio.max()), S, planned, t, tratio,
@@ -1012,13 +1019,14 @@ def smooth(t_ik: np.ndarray, q_ik: np.ndarray, lim: JointLimits, rate: float, po
         # a later round made it worse (or forces are still over: the stretch starts from the best round)
         _, S, planned, t, tratio, cfg = best
         bad = np.zeros(len(S), dtype=bool)
+        pos_over = np.zeros(1)  # the best round was inside the position limits (and so is its stretch)
         if tdyn is not None and best[0] > 1.0:  # the bounded search left a force over: a uniform slow-down
             S, planned, tratio, stretch, n_over, n_grav = _stretch(S, planned, tratio, cfg, dynamics, lim, rate,
                                                                    rest_ends)
             t = S.Q.t
     if tratio is not None and float(tratio.max()) > 1.0 and n_over == 0:  # e.g. track: counted here
         _, n_over, n_grav = _force_need(S, dynamics)
-    over = float(_position_over(S, lim).max())
+    over = float(pos_over.max())  # of the samples returned (their verification above)
     if over > 1e-9:
         raise MotioncError(f"smoothed trajectory leaves the joint position limits by {over:.3g} rad")
     if bad.any():
