@@ -24,7 +24,7 @@ from motionc.metrics import mapped_errors, summarise, summarise_mapped
 from motionc.retarget import RobotTargets, retarget, robot_workspace, swivel_project
 from motionc.robot import Robot
 from motionc.robot.effort import Dynamics, robot_dynamics
-from motionc.smooth import TORQUE_SHARE, Smoothed, peak_ratios, smooth
+from motionc.smooth import STRETCH_MAX, TORQUE_SHARE, Smoothed, peak_ratios, smooth
 from motionc.solver import global_ik, passes, reach_orientation
 from motionc.solver.backends import InterpretedStepper, stepper
 from motionc.solver.options import SolverOptions
