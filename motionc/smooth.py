@@ -711,13 +711,15 @@ def _torque_sigma(Q: Quintic, dyn: Dynamics, samples: int = 3, segs: np.ndarray 
 
 
 def _warp(t_ik, q_k, v, a, sigma_min, lim, window, h_ik, dyn: Dynamics | None = None,
-          tau0: np.ndarray | None = None, Q0: Quintic | None = None, r0: np.ndarray | None = None
-          ) -> tuple[np.ndarray, Quintic, np.ndarray, np.ndarray]:
+          tau0: np.ndarray | None = None, Q0: Quintic | None = None, r0: np.ndarray | None = None,
+          buf: np.ndarray | None = None) -> tuple[np.ndarray, Quintic, np.ndarray, np.ndarray]:
     """Knot times, reference, each interval's slow-down need and its kinematic ratio
     (`_segment_ratio` of the returned reference), after slowing the clip down locally by what brings
     each interval's velocity, acceleration and jerk (and with `dyn`, joint forces: `_torque_sigma` of
     the warped reference; `tau0`: that of the unwarped one, if known) within the limits, and at least
-    `sigma_min`. `Q0`, `r0`: the unwarped reference and its ratios, if known. The
+    `sigma_min`. `Q0`, `r0`: the unwarped reference and its ratios, if known; `buf`: a (K, 6, n)
+    array nothing else holds, filled with the references built here (a long clip's coefficients
+    are then not faulted in afresh). The
     warp t' = integral of sigma(t) dt has a smooth factor sigma at the knots (`_knot_profile`), and
     the knot states follow the chain rule (v' = v / sigma, a' = a / sigma^2 - v sigma_t / sigma^3,
     sigma_t = d sigma / dt), so the reference stays consistent: a warped spline, not new noise.
@@ -727,7 +729,7 @@ def _warp(t_ik, q_k, v, a, sigma_min, lim, window, h_ik, dyn: Dynamics | None = 
     need = np.maximum(np.asarray(sigma_min, dtype=float), 1.0)
     width = max(1, int(round(0.25 * window / h_ik)))
 
-    state = {"sk": np.ones(len(t0)), "dsk": np.zeros(len(t0))}
+    state = {"sk": np.ones(len(t0)), "dsk": np.zeros(len(t0)), "buf": buf}
 
     def warped(need):
         sk = _knot_profile(need, t0, v, lim.acceleration, width)
@@ -743,7 +745,7 @@ def _warp(t_ik, q_k, v, a, sigma_min, lim, window, h_ik, dyn: Dynamics | None = 
     warp_now = np.any(need > 1.0)
     # the unwarped reference is built only when it is needed (returned, or for its ratios or forces)
     Q = Q0 if Q0 is not None or (warp_now and r0 is not None and (dyn is None or tau0 is not None)) \
-        else quintic(t0, q_k, v, a)
+        else quintic(t0, q_k, v, a, buf)
     r_kin = np.array(r0, dtype=float) if r0 is not None else _segment_ratio(Q, lim)
     r_tau = None
     if dyn is not None:  # of the unwarped reference
@@ -935,7 +937,8 @@ def smooth(t_ik: np.ndarray, q_ik: np.ndarray, lim: JointLimits, rate: float, po
         sigma_tau, static = _torque_sigma(Q, dynamics)
     tau0 = sigma_tau.copy()  # the unwarped reference's force factors (the same every round)
     ratio = ratio0 = _segment_ratio(Q, lim)  # its kinematic ratios (ditto; the reference itself is rebuilt,
-    # in C, rather than held next to the warped one)
+    # in C, rather than held next to the warped one: the first warp refills its coefficients' array)
+    spare = Q.c if scale else None
     force = np.zeros(K, dtype=bool)
     margin = np.full(len(lim.lower), 0.002)
     # Ruckig's states at a target are exact to ~1e-8 rad, which the third finite difference at 2 ms
@@ -953,7 +956,9 @@ def smooth(t_ik: np.ndarray, q_ik: np.ndarray, lim: JointLimits, rate: float, po
             break
         if scale:
             Q = S = None  # the previous round's reference and samples go before the next are built
-            t, Q, sigma_tau, ratio = _warp(t_ik, q_k, v, a, sigma_tau, lim, window, h_ik, tdyn, tau0, None, ratio0)
+            t, Q, sigma_tau, ratio = _warp(t_ik, q_k, v, a, sigma_tau, lim, window, h_ik, tdyn, tau0, None, ratio0,
+                                           spare)
+            spare = None  # later rounds' references get their own (an earlier round's may be kept as the best)
         M = int(np.floor(t[-1] * rate + 1e-9)) + 1
         ts = np.arange(M) * dt
         for _ in range(4):  # (the verification's pass over the samples also gives their position excursions)
