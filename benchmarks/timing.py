@@ -121,7 +121,8 @@ def run_toppra(t_ik, q_ik, lim, dyn) -> tuple[dict, dict]:
     keep = np.concatenate([[True], np.diff(tk) > 1e-9])
     pk, vk, ak = (np.array([np.interp(tk[keep], ts, X[:, j]) for j in range(n)]).T for X in (Q, Qd, Qdd))
     ref = quintic(tk[keep], pk, vk, ak)
-    q, qd, qdd, _ = _follow(ref, ts, lim, False, np.full(n, 0.002))
+    S, _ = _follow(ref, ts, lim, False, np.full(n, 0.002))
+    q, qd, qdd = S.rows(0, len(S))
     el2 = time.perf_counter() - t0
     return plain, {**measure(q, qd, qdd, lim, dyn, t[-1], tk, q_ik), "s": el2}
 
