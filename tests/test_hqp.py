@@ -198,3 +198,75 @@ def test_levels_config_is_checked(ruina):
     with pytest.raises(MotioncError, match=r"'solver.levels' is wrong: unknown task 'wrist_orientatoin'") as e:
         parse_config(data, ruina.config_file)
     assert str(ruina.config_file) in str(e.value)
+
+
+def test_feasible_step_keeps_a_lower_level_despite_solver_tolerance():
+    """A base a solver's tolerance beyond a bound (level 1's dq from daqp), and a change that moves
+    that joint by a rounding error, must not zero the whole change (it did: alpha < 0 -> 0)."""
+    from motionc.solver.hqp import feasible_step
+
+    lb, ub = ca.DM([-1.0, -1.0]), ca.DM([0.0, 1.0])
+    base, delta = ca.DM([1e-13, 0.0]), ca.DM([1e-14, 0.5])
+    out = np.asarray(feasible_step(base, delta, lb, ub)).ravel()
+    assert out[1] == pytest.approx(0.5)
+    # a real overshoot of the change is still shrunk, never distorted
+    out = np.asarray(feasible_step(ca.DM([0.0, 0.0]), ca.DM([0.5, 2.0]), lb, ub)).ravel()
+    assert out == pytest.approx([0.0, 0.0]) or out[1] == pytest.approx(4 * out[0])
+    assert np.all(out <= np.asarray(ub).ravel() + 1e-9)
+
+
+def _at_limits(robot, solvers, seed: int):
+    """`_problem` with a few joints put exactly on a position limit (where level 1's QP ends on them)."""
+    q, t, dt = _problem(robot, solvers, seed, 0.3)
+    rng = np.random.default_rng(seed + 1)
+    lo, hi = robot.limits.lower, robot.limits.upper
+    k = rng.choice(q.size, 4, replace=False)
+    q[k] = np.where(rng.random(4) < 0.5, lo[k], hi[k])
+    return q, t, dt
+
+
+def _level2_vs_reference(ruina, solvers, singular: bool) -> list[float]:
+    """Level 2 of [wrist position] > [wrist orientation] (hqp-nullspace, daqp) against the optimum of
+    the same QP as a different solver (qpOASES, on the full dq, level 1's result as equality
+    constraints) finds it, on problems with joints on their limits: relative excess of level 2's
+    objective, for the problems whose level-1 arm Jacobians are (`singular`) or are not rank-deficient
+    (an elbow stretched on its limit)."""
+    one = dict(iterations=1, collision=False, posture=False)
+    h = HQP(ruina, SolverOptions.from_robot(ruina, solver="hqp-nullspace", levels=THREE[:2], **one))
+    h1 = HQP(ruina, SolverOptions.from_robot(ruina, solver="hqp-nullspace", levels=THREE[:1], **one))
+    lam, x = h.opts.damping, ca.SX.sym("x", h.n)
+    worse = []
+    for seed in range(40):
+        q, t, dt = _at_limits(ruina, solvers, seed)
+        out = [np.asarray(v) for v in h.task_fun(q, t)]
+        J1, J2, e2, r = out[0], out[2], out[3].ravel(), out[-1].ravel()
+        sv = min(np.linalg.svd(J1[3 * i:3 * i + 3], compute_uv=False)[-1] for i in range(2))
+        if (sv < 1e-9) != singular:
+            continue
+        v = ruina.limits.velocity * dt
+        lb = np.minimum(np.maximum(ruina.limits.lower - q, -v), 0)
+        ub = np.maximum(np.minimum(ruina.limits.upper - q, v), 0)
+        d1 = np.asarray(h1.step(q, t, dt, 1.0)[0]).ravel() - q  # level 1 alone: the same QP as h's level 1
+        qp2 = ca.qpsol("r2", "qpoases", {"x": x, "f": ca.sumsqr(ca.mtimes(J2, x) - e2) + lam * ca.sumsqr(x - r),
+                                         "g": ca.mtimes(J1, x)}, {"printLevel": "none"})
+        d2 = np.asarray(qp2(lbx=lb, ubx=ub, lbg=J1 @ d1, ubg=J1 @ d1)["x"]).ravel()
+        dq = np.asarray(h.step(q, t, dt, 1.0)[0]).ravel() - q
+
+        f = [float(np.sum((J2 @ d - e2) ** 2) + lam * np.sum((d - r) ** 2)) for d in (dq, d2)]
+        worse.append((f[0] - f[1]) / (f[1] + 1e-12))
+    assert len(worse) >= 5  # enough problems of the kind
+    return worse
+
+
+def test_level2_reaches_its_optimum_at_joint_limits(ruina, solvers):
+    """Within 0.1 % of the reference (`_level2_vs_reference`), full-rank level 1. Before issue 18's
+    fix, `feasible_step` discarded level 2 whenever level 1's dq sat 1e-13 beyond a bound."""
+    worse = _level2_vs_reference(ruina, solvers, singular=False)
+    assert max(worse) <= 1e-3, worse
+
+
+@pytest.mark.xfail(strict=True, reason="known defect (issue 18): the Householder null-space basis of a "
+                   "rank-deficient level (a stretched elbow) drops a direction the lower levels could use")
+def test_level2_reaches_its_optimum_at_singular_level1(ruina, solvers):
+    worse = _level2_vs_reference(ruina, solvers, singular=True)
+    assert max(worse) <= 1e-3, worse

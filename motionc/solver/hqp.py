@@ -75,15 +75,26 @@ def components(H: ca.SX) -> list[list[int]]:
     return comps
 
 
+STEP_TOL = 1e-9  # rad: a lower level's change may overshoot a bound by this much before it is shrunk
+
+
 def feasible_step(base, delta, lb, ub):
     """base + alpha * delta with the largest alpha in [0, 1] that keeps lb <= . <= ub.
 
     A lower level's change is shrunk, never distorted, when its QP returns a point outside the bounds
-    (solver tolerance, or a failed solve on a degenerate problem): the higher levels' optimum, which
-    `base` holds and `delta` does not disturb, is kept exactly."""
+    (a failed solve on a degenerate problem): the higher levels' optimum, which `base` holds and
+    `delta` does not disturb, is kept exactly. Overshoots within the QP solvers' tolerance are not
+    shrunk for: a `base` already beyond a bound by its solver's tolerance (level 1's dq; daqp meets
+    bounds only to about 1e-12) counts as on it, and `delta` may pass a bound by `STEP_TOL` (the
+    iteration's projection onto the box removes both). Otherwise a 1e-13 overshoot would zero the
+    whole lower level: alpha = (ub - base) / delta < 0 (issue 18: H1-2's wrist orientation level
+    discarded on frames where a wrist joint sat at its limit, orientation 62.8 deg against 36.5 deg
+    with the elbow merged into that level)."""
     big = 1e30
-    up = ca.if_else(delta > 1e-15, (ub - base) / ca.fmax(delta, 1e-15), big)
-    dn = ca.if_else(delta < -1e-15, (lb - base) / ca.fmin(delta, -1e-15), big)
+    hi = ca.fmax(ub, base) + STEP_TOL
+    lo = ca.fmin(lb, base) - STEP_TOL
+    up = ca.if_else(delta > 1e-15, (hi - base) / ca.fmax(delta, 1e-15), big)
+    dn = ca.if_else(delta < -1e-15, (lo - base) / ca.fmin(delta, -1e-15), big)
     alpha = ca.fmax(0.0, ca.fmin(1.0, ca.mmin(ca.fmin(up, dn))))
     return base + alpha * delta
 
