@@ -103,7 +103,7 @@ def test_init_shared_models(shared, tmp_path, rel):
     assert cfg["retarget"]["project_orientation"] is True and r.config.retarget.project_orientation
     assert cfg["retarget"]["wrist_first"] is False and r.config.retarget.wrist_first is False
     levels = cfg.get("solver", {}).get("levels")
-    assert levels == ([["wrist_position"], ["wrist_orientation"], ["elbow_position"]] if "h1_2" in rel else None)
+    assert levels == ([["wrist_position"], ["wrist_orientation", "elbow_position"]] if "h1_2" in rel else None)
     if rel.endswith(".urdf"):  # URDF velocity/effort limits are taken from the file
         assert cfg["limits"]["left_shoulder_pitch_joint"]["velocity"] == 9.0
         assert cfg["limits"]["left_wrist_roll_joint"]["velocity"] == 31.4

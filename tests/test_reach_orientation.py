@@ -13,9 +13,10 @@ from motionc.solver.reach_orientation import blend_weights, position_first, sler
 
 def test_position_first_splits_the_pose_level_only():
     assert position_first((("wrist_position", "wrist_orientation"), ("elbow_position",))) == \
-        (("wrist_position",), ("wrist_orientation",), ("elbow_position",))
+        (("wrist_position",), ("wrist_orientation", "elbow_position"))
     assert position_first((("wrist_orientation", "wrist_position", "elbow_position"),)) == \
-        (("wrist_position",), ("wrist_orientation",), ("elbow_position",))
+        (("wrist_position",), ("wrist_orientation", "elbow_position"))
+    assert position_first((("wrist_position", "wrist_orientation"),)) == (("wrist_position",), ("wrist_orientation",))
     assert position_first((("wrist_position",), ("wrist_orientation",), ("elbow_position",))) is None
     assert position_first((("wrist_position",), ("wrist_orientation", "elbow_position"))) is None
 
@@ -80,4 +81,5 @@ def test_projection_runs_with_hierarchical_solvers_and_a_pose_level_only(ruina):
         assert Compiler(ruina, SolverOptions.from_robot(ruina, solver=solver), "interpreted").position_first() is None
     assert Compiler(ruina, SolverOptions.from_robot(ruina, levels=three), "interpreted").position_first() is None
     st = Compiler(ruina, SolverOptions.from_robot(ruina, solver="hqp-original"), "interpreted").position_first()
-    assert st is not None and st.opts.levels == three and st.opts.solver == "hqp-nullspace"
+    assert st is not None and st.opts.solver == "hqp-nullspace"
+    assert st.opts.levels == (("wrist_position",), ("wrist_orientation", "elbow_position"))

@@ -19,8 +19,11 @@ Every choice comes from the model's topology and geometry; names only break ties
   forward, as it does with the palm facing the thigh), wrist joints as near their zero as allowed
   (the hand continuing the forearm).
 - priority levels: the paper's [wrist pose] > [elbow], unless a wrist joint's range is under
-  `SHORT_WRIST_RANGE`: then [wrist position] > [wrist orientation] > [elbow] (a short-ranged wrist
-  cannot follow the operator's hand orientation, and the position should not pay for that).
+  `SHORT_WRIST_RANGE`: then [wrist position] > [wrist orientation, elbow] (a short-ranged wrist
+  cannot follow the operator's hand orientation, and the position should not pay for that; the
+  elbow shares the orientation's level, because a strict orientation level spends the arm's whole
+  redundancy on orientations the wrist cannot reach and settles at the joint limits: docs/benchmarks.md,
+  issue 18, the strict stack's lower levels).
 - `[retarget] project_orientation = true`: where the paper's pose level leaves a wrist short of a
   position some configuration reaches, because of an orientation none reaches there, the orientation
   target is projected onto the one reached with the position first (`solver/reach_orientation.py`).
@@ -55,7 +58,7 @@ DEFAULT_JERK = 5000.0  # rad/s^3
 CAL_ELBOW_BEND = math.radians(10.0)  # forearm forward of straight down in the calibration pose
 MIN_ARM_JOINTS = 4
 SHORT_WRIST_RANGE = 1.2  # rad (upper - lower) of a joint after the elbow: below it, position first
-POSITION_FIRST = [["wrist_position"], ["wrist_orientation"], ["elbow_position"]]
+POSITION_FIRST = [["wrist_position"], ["wrist_orientation", "elbow_position"]]
 
 ARM_WORDS = {"arm", "shoulder", "elbow", "wrist", "hand", "forearm", "upperarm", "humerus", "palm", "sho", "elb"}
 LEG_WORDS = {"leg", "hip", "knee", "ankle", "foot", "toe", "thigh", "shin", "calf", "wheel", "femur", "tibia"}

@@ -10,7 +10,7 @@ wrist inside the sampled reachable volume). This pass, run after the first track
 1. frames the reachability pass (`global_ik`) left unreachable: a side's wrist farther than `tol`
    (m) from its position target;
 2. the reachable orientation: the clip tracked once more with the wrist position first and the
-   orientation below it (`position_first`: every other level after them; hqp-nullspace, the same
+   orientation below it, with the elbow (`position_first`; hqp-nullspace, the same
    collision rows), from the same start - a continuous motion inside the limits whose orientation
    is the nearest this tracker reaches with the wrist on its position target;
 3. where that tracking reaches the position (within `tol`) on a lagging side, the orientation
@@ -43,13 +43,18 @@ RAMP = 10  # frames over which a projected orientation is blended in and out
 
 
 def position_first(levels: tuple[tuple[str, ...], ...]) -> tuple[tuple[str, ...], ...] | None:
-    """The levels with the wrist position alone first and the wrist orientation second, the others
-    after them in their order; None when level 1 does not hold both (nothing to project)."""
+    """The levels with the wrist position alone first and the wrist orientation second, merged with
+    the tasks of the level after the pose (the elbow), the others after them in their order; None when
+    level 1 does not hold both (nothing to project). The elbow shares the orientation's level: a
+    strict orientation level below the position spends the arm's whole redundancy on orientations the
+    wrist cannot reach and then loses the position frames later (issue 18, RB-Y1 cmu_iclone_006_15:
+    wrist 19.8 mm against 0.5 mm merged, once `hqp.feasible_step` stopped discarding lower levels)."""
     if not {"wrist_position", "wrist_orientation"} <= set(levels[0]):
         return None
     rest = tuple(r for r in (tuple(t for t in lv if t not in ("wrist_position", "wrist_orientation"))
                              for lv in levels) if r)
-    return (("wrist_position",), ("wrist_orientation",), *rest)
+    return (("wrist_position",), ("wrist_orientation", *rest[0]), *rest[1:]) if rest else \
+        (("wrist_position",), ("wrist_orientation",))
 
 
 def blend_weights(mask: np.ndarray, ramp: int) -> np.ndarray:
