@@ -12,7 +12,10 @@ measured against the mapped targets (the tracked ones differ where a pass clampe
     MOTIONC_SHARED=../shared nice .venv/bin/python benchmarks/robots.py   # prints the Markdown table
 
 `MOTIONC_BENCH_TREE=/path/to/other/checkout` measures another checkout's code (Ruina only when it
-has no `robot init`), for the "no worse than today" rows.
+has no `robot init`), for the "no worse than today" rows. `MOTIONC_BENCH_ROBOTS` and
+`MOTIONC_BENCH_CLIPS` (comma-separated names as in the table) measure a subset:
+
+    MOTIONC_BENCH_ROBOTS="H1-2 MJCF" MOTIONC_BENCH_CLIPS=cmu_iclone_006_15.bvh python benchmarks/robots.py
 """
 
 from __future__ import annotations
@@ -46,13 +49,25 @@ CLIPS = ["cmu_mb_01_01.bvh", "cmu_max_131_03.bvh", "cmu_iclone_006_15.bvh"]
 REPEATS = int(os.environ.get("MOTIONC_BENCH_REPEATS", "1"))
 
 
+def _subset(var: str, names: list[str]) -> list[str]:
+    """`names` restricted to the comma-separated list in environment variable `var` (all when unset)."""
+    want = [w.strip() for w in os.environ.get(var, "").split(",") if w.strip()]
+    unknown = sorted(set(want) - set(names))
+    if unknown:
+        raise SystemExit(f"{var}: unknown {unknown}; choose from {names}")
+    return [n for n in names if not want or n in want]
+
+
 def robots(shared: Path, work: Path) -> dict:
-    out = {"Ruina": load_robot("ruina")}
+    chosen = _subset("MOTIONC_BENCH_ROBOTS", ["Ruina", *SHARED_MODELS])
+    out = {"Ruina": load_robot("ruina")} if "Ruina" in chosen else {}
     try:
         from motionc.robot.onboard import init_robot
     except ImportError:  # a checkout without `robot init`
         return out
     for name, rel in SHARED_MODELS.items():
+        if name not in chosen:
+            continue
         folder = work / name.replace(" ", "_")
         init_robot(shared / "robots" / rel, folder)
         out[name] = load_robot(folder)
@@ -129,8 +144,9 @@ def bench_robots(shared: Path) -> list[dict]:
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
         work = Path(tmp)
+        clips = _subset("MOTIONC_BENCH_CLIPS", CLIPS)
         for rname, robot in robots(shared, work).items():
-            for clip in CLIPS:
+            for clip in clips:
                 row = {"robot": rname, "clip": clip, **measure(robot, shared / "mocap" / clip, work)}
                 rows.append(row)
                 print(json.dumps(row), file=sys.stderr, flush=True)
