@@ -439,3 +439,23 @@ global.requestAnimationFrame = f => { if (n < stamps.length) f(stamps[n++]); };
     data = json.loads(blob)
     assert info.startswith("frame ") and f"/{data['n_frames']}" in info
     assert strokes > 3 * len(data["style"])  # three frames drawn, every primitive stroked
+
+
+@pytest.mark.parametrize("edit, words", [
+    (lambda f: f.attrs.__setitem__("format_version", 3), ["format_version 3 is newer"]),
+    (lambda f: f.attrs.__setitem__("model_sha256", "0" * 64), ["robot model changed"]),
+    (lambda f: f["tau"].__setitem__((5, 3), np.nan), ["/tau", "non-finite"]),
+])
+def test_export_makes_the_entry_check_of_inspect_and_validate(ruina_file, tmp_path, edit, words):
+    """A file inspect and validate refuse (a newer format, another model, a NaN force) is refused by
+    export too: one line, exit 2, no output (it used to export it)."""
+    import shutil
+
+    bad = tmp_path / "bad.h5"
+    shutil.copy(ruina_file, bad)
+    with h5py.File(bad, "r+") as f:
+        edit(f)
+    for fmt in ("csv", "npz"):
+        _one_line_exit_2(cli("export", str(bad), "-f", fmt, "-o", str(tmp_path / f"o.{fmt}")), "bad.h5", *words)
+        assert not (tmp_path / f"o.{fmt}").exists()
+    _one_line_exit_2(cli("inspect", str(bad)), *words)

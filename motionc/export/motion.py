@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from motionc.errors import MotioncError
-from motionc.export.trajectory import Trajectory, read_trajectory
+from motionc.export.trajectory import Trajectory, check_trajectory, read_trajectory
 
 TIME_TOL = 1e-9  # s: samples closer than this to an even grid count as evenly spaced
 
@@ -88,6 +88,7 @@ def load_motion(path: str | Path, fps: float | None = None) -> RobotMotion:
     """The whole configuration of a trajectory file at its rate, or resampled to `fps` Hz."""
     path = Path(path)
     traj = read_trajectory(path)
+    check_trajectory(traj, path, need_model=False)  # the entry check inspect and validate make
     return motion_from_trajectory(traj, path, fps)
 
 

@@ -293,7 +293,7 @@ def _targets_shapes() -> dict[str, tuple]:
 # dataset -> shape (letters: T samples, N frames, n joints); the entry check of validate/inspect
 REQUIRED = {"joint_names": ("n",), "time": ("T",), "q": ("T", "n"), "ik/time": ("N",), "ik/q": ("N", "n"),
             "limits/lower": ("n",), "limits/upper": ("n",), **_targets_shapes()}
-OPTIONAL = {"qd": ("T", "n"), "qdd": ("T", "n"), "ik/time_in_output": ("N",), "limits/velocity": ("n",),
+OPTIONAL = {"qd": ("T", "n"), "qdd": ("T", "n"), "tau": ("T", "n"), "ik/time_in_output": ("N",), "limits/velocity": ("n",),
             "limits/acceleration": ("n",), "limits/jerk": ("n",)}
 REQUIRED_ATTRS = ("format", "format_version", "model_file", "model_sha256", "root_frame")
 
@@ -356,7 +356,7 @@ def check_trajectory(t: Trajectory, path: str | Path, allow_model_change: bool =
         if np.any(dt <= 0):
             k = int(np.argmax(dt <= 0))
             raise MotioncError(f"dataset /{name} is not strictly increasing (sample {k + 1}: "
-                               f"{t.datasets[name][k + 1]!r} after {t.datasets[name][k]!r})", path)
+                               f"{float(t.datasets[name][k + 1]):.9g} after {float(t.datasets[name][k]):.9g} s)", path)
     lo, hi = t.datasets["limits/lower"], t.datasets["limits/upper"]
     if np.any(lo > hi):
         j = t["joint_names"][int(np.argmax(lo > hi))]
