@@ -144,6 +144,9 @@ def compile(paths, robot_spec, output, solver, qpsol, frames, units, joint_map, 
     inputs = _inputs(robot, clip, joint_map, scene)
     fsio.check_target(output, inputs, force)  # refused before the work, and again when written
     if do_validate:
+        from motionc.robot.registry import require_mjcf
+
+        require_mjcf(robot.model_file)  # refused before the compile, not after it
         fsio.check_folder(_report_dir(output), inputs, "report folder")
     opts = _solver_options(robot, solver, qpsol, avoid, scene)
     bar = {}

@@ -384,6 +384,12 @@ def test_urdf_robot_exports_joints_and_says_when_mujoco_cannot_load_it(shared, t
     assert set(df.columns[8:]) == set(names) | set(locked)
     _one_line_exit_2(cli("export", str(src), "-f", "npz", "-o", str(tmp_path / "u.npz")), "MuJoCo")
     assert not (tmp_path / "u.npz").exists()
+    # compile --validate on a URDF robot is refused before the compile (it compiled, then exited 2)
+    v = tmp_path / "v.h5"
+    _one_line_exit_2(cli("compile", "mocap/ellipse.bvh", "--robot", str(ROOT / "tests" / "robots" /
+                                                                       "unitree_h1_2_urdf.toml"),
+                         "-o", str(v), "--frames", "0:30", "--validate"), "needs an MJCF model")
+    assert not v.exists()
 
 
 def test_mcap_messages_decode_with_the_official_ros2_definitions(ruina_file, tmp_path):

@@ -293,8 +293,8 @@ def _targets_shapes() -> dict[str, tuple]:
 # dataset -> shape (letters: T samples, N frames, n joints); the entry check of validate/inspect
 REQUIRED = {"joint_names": ("n",), "time": ("T",), "q": ("T", "n"), "ik/time": ("N",), "ik/q": ("N", "n"),
             "limits/lower": ("n",), "limits/upper": ("n",), **_targets_shapes()}
-OPTIONAL = {"qd": ("T", "n"), "qdd": ("T", "n"), "tau": ("T", "n"), "ik/time_in_output": ("N",), "limits/velocity": ("n",),
-            "limits/acceleration": ("n",), "limits/jerk": ("n",)}
+OPTIONAL = {"qd": ("T", "n"), "qdd": ("T", "n"), "tau": ("T", "n"), "ik/time_in_output": ("N",),
+            "limits/velocity": ("n",), "limits/acceleration": ("n",), "limits/jerk": ("n",)}
 REQUIRED_ATTRS = ("format", "format_version", "model_file", "model_sha256", "root_frame")
 
 

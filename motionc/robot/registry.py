@@ -75,3 +75,10 @@ def robot_name(spec: str | Path) -> str:
     """The name a robot's outputs carry (its config's `name`, else its folder's), without loading the model."""
     cfg, cfg_file, _ = read_config(spec)
     return cfg.name or cfg_file.parent.name
+
+
+def require_mjcf(model_file: str | Path) -> None:
+    """Validation replays the model in MuJoCo: a URDF robot is refused (before any work is done)."""
+    if Path(model_file).suffix.lower() != ".xml":
+        raise MotioncError("validation needs an MJCF model (this robot's model is URDF; convert it to "
+                           "MJCF, e.g. by loading it in MuJoCo and saving with mj_saveLastXML)", model_file)

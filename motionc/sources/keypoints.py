@@ -202,8 +202,8 @@ def infer_scale(clip: Clip, jmap: JointMap, units: str | float | None = None) ->
         raise MotioncError("arm length is zero in the rest pose: cannot infer units (pass --units)", clip.path)
     if v is not None:
         if not ARM_RANGE_M[0] <= arm * v <= ARM_RANGE_M[1]:
-            raise MotioncError(f"with {name} per unit the arm would be {arm * v:.3g} m long (a human's is "
-                               f"{ARM_RANGE_M[0]:g}-{ARM_RANGE_M[1]:g} m): wrong units?", "--units")
+            raise MotioncError(f"with --units {units} ({v:g} m per file unit) the arm would be {arm * v:.3g} m "
+                               f"long (a human's is {ARM_RANGE_M[0]:g}-{ARM_RANGE_M[1]:g} m): wrong units?", "--units")
         return v, name
     name = min(UNITS, key=lambda u: abs(np.log(arm * UNITS[u] / TYPICAL_ARM_M)))
     implied = arm * UNITS[name]

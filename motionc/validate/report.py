@@ -32,6 +32,7 @@ from motionc.export.trajectory import check_trajectory, read_trajectory
 from motionc.robot import SIDES, load_robot
 from motionc.robot.config import ValidationConfig
 from motionc.robot.effort import effort_limits
+from motionc.robot.registry import require_mjcf
 from motionc.robot.scene import load_scene
 from motionc.validate.dynamics import drive, inverse_dynamics, replay
 from motionc.validate.model import arm_bodies, build_models, checked_partners
@@ -66,9 +67,7 @@ class Playback:
         a = traj.attrs
         robot = load_robot(a["robot_config"]) if Path(str(a.get("robot_config", ""))).is_file() else None
         model_file = Path(a["model_file"])
-        if model_file.suffix.lower() != ".xml":
-            raise MotioncError("validation needs an MJCF model (this robot's model is URDF; convert it to "
-                               "MJCF, e.g. by loading it in MuJoCo and saving with mj_saveLastXML)", model_file)
+        require_mjcf(model_file)
         if not model_file.is_file():
             raise MotioncError("robot model file not found", model_file)
         scene = scene or (a.get("scene") or None)
