@@ -321,3 +321,16 @@ def test_keypoints_in_frame_chunks_equal_the_whole_clip(request, monkeypatch, na
             assert a.shape == b.shape == (len(whole.frames),) + a.shape[1:] and np.array_equal(a, b), (k, s)
     if name == "cmu_mb_01_01.bvh":
         assert whole.frames[0] == 1
+
+
+def test_a_joint_map_whose_neck_is_below_the_pelvis_is_one_line(tmp_path):
+    """The neck mapped to a leg joint turns the pelvis frame upside down (shoulders below the pelvis):
+    refused in one line naming the clip (it compiled the operator upside down)."""
+    src = (ROOT / "motionc" / "sources" / "skeletons" / "motionc.toml").read_text()
+    assert 'neck = "neck"' in src
+    jm = tmp_path / "map.toml"
+    jm.write_text(src.replace('neck = "neck"', 'neck = "l_shin"').replace("detect", "# detect"))
+    c = read_bvh(ROOT / "mocap" / "box_lift.bvh")
+    m = load_joint_map(jm)
+    with pytest.raises(MotioncError, match="below the pelvis"):
+        operator_keypoints(c, m, infer_scale(c, m)[0])

@@ -311,7 +311,8 @@ def marker_keypoints(clip: MarkerClip, mmap: MarkerMap, scale: float, frames: sl
             raise MotioncError(f"{s} arm would be {upper[s] + fore[s]:.3g} m long: wrong units? (pass --units)",
                                clip.path)
     check_sides(kp["shoulder_pos"], {s: f"marker map '{mmap.name}': {s} shoulder "
-                                     f"({', '.join(mmap.arms[s]['shoulder']['markers'])})" for s in live}, clip.path)
+                                     f"({', '.join(mmap.arms[s]['shoulder']['markers'])})" for s in live}, clip.path,
+                above=False)
     N = len(origin)
     for s in SIDES:
         if s in live:

@@ -256,11 +256,15 @@ def pelvis_rest_axes(clip: Clip, jmap: JointMap) -> np.ndarray:
     return _pelvis_axes(rest_positions(clip.skeleton), {r: j(jmap.joints[r]) for r in REQUIRED[:4]}, clip.path)
 
 
-def check_sides(shoulder_pos: dict[str, np.ndarray], names: dict[str, str], source) -> None:
+def check_sides(shoulder_pos: dict[str, np.ndarray], names: dict[str, str], source, above: bool = True) -> None:
     """Each shoulder (pelvis frame, m) sits on its own side of the pelvis (+y: the left) in most frames;
     a map whose left and right roles are swapped for the arms, or for the body frame, puts it on the
-    other side. `names[side]` says which map entry to blame."""
+    other side. `above`: the shoulders are also above the origin (a pelvis frame's, not a thorax's,
+    whose origin may sit at shoulder height). `names[side]` says which map entry to blame."""
     for s, sign in (("left", 1.0), ("right", -1.0)):
+        if above and s in shoulder_pos and float(np.median(shoulder_pos[s][:, 2])) <= 0:
+            raise MotioncError(f"{names[s]} is below the pelvis (z points from the pelvis to the neck: is the "
+                               "neck, or the body frame's up direction, mapped to the right joints?)", source)
         if s in shoulder_pos and sign * float(np.median(shoulder_pos[s][:, 1])) <= 0:
             other = SIDES[1 - SIDES.index(s)]
             raise MotioncError(f"{names[s]} is on the {other} side of the pelvis (left and right roles "
