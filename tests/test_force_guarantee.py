@@ -212,3 +212,47 @@ def test_compile_and_validate_say_when_gravity_exceeds_a_limit(tmp_path, ruina):
     assert "force_limits" in v.stdout + v.stderr
     line = next(ln for ln in (v.stdout + v.stderr).splitlines() if "force_limits" in ln)
     assert "FAIL" in line, line
+
+
+def test_planning_limits_leave_room_for_dry_friction():
+    """Friction over 5 % of a limit lowers it to (limit - friction) / 0.95 for the timing; less
+    friction (Ruina's 0.1 N m of 12 N m) leaves the limit as it is; never below zero."""
+    from motionc.robot.effort import EffortLimits, planning_limits
+
+    lim = EffortLimits(np.array([-1.0, -np.inf, -0.05, -12.0]), np.array([2.0, np.inf, 0.05, 12.0]),
+                       [["a"], ["b"], ["c"], ["d"]])
+    p = planning_limits(lim, np.array([0.1, 0.1, 0.1, 0.1]))
+    np.testing.assert_allclose(p.lower, [-0.9 / 0.95, -np.inf, 0.0, -12.0])
+    np.testing.assert_allclose(p.upper, [2.0, np.inf, 0.0, 12.0])
+    assert p.sources[0] == ["a", "less friction"] and p.sources[3] == ["d"]
+    assert planning_limits(lim, np.zeros(4)) is lim
+
+
+@pytest.mark.slow
+def test_tight_wrist_limits_with_friction_pass_validation(tmp_path):
+    """Wrist effort limits of 0.65 N m on Ruina, whose joints have 0.1 N m of dry friction (15 % of
+    the limit, more than the 10 % the timing keeps in reserve): the compile slows the clip until
+    MuJoCo's required force (inverse dynamics plus the friction) is within the limits, so validation
+    passes force_limits (it failed at 1.06 while the compile said 0.92)."""
+    import shutil
+    import subprocess
+    import sys
+
+    d = tmp_path / "tight"
+    shutil.copytree(ROOT / "motionc" / "robot" / "bundled" / "ruina", d)
+    toml = d / "robot.toml"
+    text = toml.read_text()
+    for s in ("left", "right"):
+        for j in ("yaw", "pitch", "roll"):
+            head = f"[limits.{s}_wrist_{j}]\n"
+            assert head in text
+            text = text.replace(head, head + "effort = 0.65\n", 1)
+    toml.write_text(text)
+    out = tmp_path / "c.h5"
+    env = {**__import__("os").environ, "PYTHONPATH": str(ROOT)}
+    r = subprocess.run([sys.executable, "-m", "motionc.cli", "compile", str(ROOT / "mocap" / "box_lift.bvh"),
+                        "--robot", str(toml), "-o", str(out), "--validate", "--no-video"],
+                       capture_output=True, text=True, env=env)
+    line = next(ln for ln in r.stdout.splitlines() if "force_limits" in ln)
+    assert "PASS" in line, r.stdout + r.stderr
+    assert r.returncode == 0, r.stdout + r.stderr

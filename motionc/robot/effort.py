@@ -292,7 +292,8 @@ def _c_rnea(model):
 
 def robot_dynamics(robot, native: bool = True) -> Dynamics:
     """Pinocchio RNEA on the reduced model (armature included), plus the model's viscous joint damping
-    (`damping * qd`, a force the actuator must overcome); Coulomb friction is not included. `native`:
+    (`damping * qd`, a force the actuator must overcome); Coulomb friction is not in `inverse`: where it is
+    a large share of a limit, the limit is lowered for it (`planning_limits`). `native`:
     the C evaluator where it applies (`_c_rnea`), else Pinocchio's batch (or per-sample) RNEA."""
     import pinocchio as pin
 
@@ -326,5 +327,26 @@ def robot_dynamics(robot, native: bool = True) -> Dynamics:
         out += damping * Qd
         return out, g
 
-    return Dynamics(effort_limits(robot.model_file, robot.joint_names, robot.config), inverse, damping,
-                    with_gravity if fast is not None else None)
+    return Dynamics(planning_limits(effort_limits(robot.model_file, robot.joint_names, robot.config),
+                                    np.asarray(model.friction, dtype=float)),
+                    inverse, damping, with_gravity if fast is not None else None)
+
+
+FRICTION_SHARE = 0.05  # of a limit, dry friction the timing's reserve covers (half of smooth's 10 %)
+
+
+def planning_limits(lim: EffortLimits, friction: np.ndarray, share: float = FRICTION_SHARE) -> EffortLimits:
+    """The effort limits the timing plans within, N m: where a joint's dry (Coulomb) friction (MuJoCo's
+    `frictionloss`, URDF `friction`; a moving joint needs |inverse| + friction) exceeds `share` of its
+    limit, the limit is lowered to (limit - friction) / (1 - share), so that friction takes no more of
+    the timing's reserve than a friction of `share` would; otherwise unchanged. Never below zero."""
+    f = np.maximum(np.nan_to_num(friction, nan=0.0), 0.0)
+    lo = np.where(np.isfinite(lim.lower), np.maximum(lim.lower, np.minimum((lim.lower + f) / (1 - share), 0.0)),
+                  lim.lower)
+    hi = np.where(np.isfinite(lim.upper), np.minimum(lim.upper, np.maximum((lim.upper - f) / (1 - share), 0.0)),
+                  lim.upper)
+    if np.array_equal(lo, lim.lower) and np.array_equal(hi, lim.upper):
+        return lim
+    src = [s + ["less friction"] if (a != b or c != d) else s
+           for s, a, b, c, d in zip(lim.sources, lo, lim.lower, hi, lim.upper, strict=True)]
+    return EffortLimits(lo, hi, src)

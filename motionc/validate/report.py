@@ -226,8 +226,8 @@ def _force_check(pb: Playback, need, cfg, names) -> tuple[Check, dict, tuple]:
                   "joint actuatorfrcrange, URDF effort, [limits] effort)")
         return Check("force_limits", False, float("inf"), cfg["force_margin"], detail), info, (lim.lower, lim.upper)
     src = sorted({s for ss in lim.sources for s in ss})
-    detail = (f"peak required force / limit {rmax:.2f} (joint {names[kj]}, {np.abs(need[:, kj]).max():.1f} "
-              f"of {max(abs(lim.lower[kj]), abs(lim.upper[kj])):.1f}); limits from {', '.join(src)}")
+    detail = (f"peak required force / limit {rmax:.2f} (joint {names[kj]}, {np.abs(need[:, kj]).max():.3g} "
+              f"of {max(abs(lim.lower[kj]), abs(lim.upper[kj])):.3g} N m); limits from {', '.join(src)}")
     return Check("force_limits", rmax <= cfg["force_margin"], rmax, cfg["force_margin"], detail), info, \
         (lim.lower, lim.upper)
 
