@@ -18,9 +18,10 @@ demo: $(STAMP)
 	@mkdir -p outputs
 	$(VENV)/bin/motionc compile mocap/box_lift.bvh --robot ruina -o outputs/box_lift.ruina.h5 --force --validate
 
-## test: the whole suite (slow cases included)
+## test: the whole suite (slow cases included), on TEST_WORKERS processes (pytest-xdist; default: one per core)
+TEST_WORKERS ?= auto
 test: $(STAMP)
-	$(PY) -m pytest -q
+	$(PY) -m pytest -q -n $(TEST_WORKERS) --dist loadgroup
 
 ## bench: speed and accuracy benchmarks (medians over repeats), results in outputs/bench/ (installs the bench extra)
 bench: $(STAMP)

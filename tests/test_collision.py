@@ -18,18 +18,20 @@ from motionc.validate import validate
 ROOT = Path(__file__).resolve().parent.parent
 
 
-def _brute(A, B, C, D, n=3001):
-    s = np.linspace(0, 1, n)
-    P = A + s[:, None] * (B - A)
-    Q = C + s[:, None] * (D - C)
-    d = np.linalg.norm(P[:, None] - Q[None], axis=2)
-    i, j = np.unravel_index(np.argmin(d), d.shape)
-    # refine around the grid minimum
-    ss = np.clip(s[i] + np.linspace(-1, 1, 201) / n, 0, 1)
-    tt = np.clip(s[j] + np.linspace(-1, 1, 201) / n, 0, 1)
-    P = A + ss[:, None] * (B - A)
-    Q = C + tt[:, None] * (D - C)
-    return np.linalg.norm(P[:, None] - Q[None], axis=2).min()
+def _brute(A, B, C, D, n=301, rounds=3):
+    """Least distance between segments AB and CD by grid search over (s, t) in [0, 1]^2, coarse to fine:
+    each round grids a window of +-4 cells around the previous round's minimum (final cell ~1e-7)."""
+    lo_s, hi_s, lo_t, hi_t = 0.0, 1.0, 0.0, 1.0
+    for _ in range(rounds):
+        s, t = np.linspace(lo_s, hi_s, n), np.linspace(lo_t, hi_t, n)
+        P = A + s[:, None] * (B - A)
+        Q = C + t[:, None] * (D - C)
+        d = np.linalg.norm(P[:, None] - Q[None], axis=2)
+        i, j = np.unravel_index(np.argmin(d), d.shape)
+        hs, ht = 4 * (hi_s - lo_s) / (n - 1), 4 * (hi_t - lo_t) / (n - 1)
+        lo_s, hi_s = max(0.0, s[i] - hs), min(1.0, s[i] + hs)
+        lo_t, hi_t = max(0.0, t[j] - ht), min(1.0, t[j] + ht)
+    return d.min()
 
 
 def test_segment_distance_against_brute_force():

@@ -170,12 +170,17 @@ def _wait_for_pause(p: subprocess.Popen, timeout: float = 120.0) -> Path:
 
 
 def test_two_writers_without_force_the_loser_exits_2(tmp_path):
-    """A pauses inside its write; B writes the same output meanwhile; A then finds it and exits 2."""
+    """A pauses inside its write; B writes the same output meanwhile; A then finds it and exits 2.
+    A is stopped (SIGSTOP) while B runs, so on a loaded machine A's pause cannot end before B commits."""
     out = tmp_path / "o.h5"
     a = _popen("compile", BOX, "-o", out, *SHORT, env=_env(MOTIONC_TEST_PAUSE_IN_WRITE=3))
     tmp = _wait_for_pause(a)
-    assert tmp.is_file() and tmp.parent == tmp_path and not out.exists()
-    b = _cli("compile", BOX, "-o", out, "--frames", "0:80")
+    a.send_signal(signal.SIGSTOP)
+    try:
+        assert tmp.is_file() and tmp.parent == tmp_path and not out.exists()
+        b = _cli("compile", BOX, "-o", out, "--frames", "0:80")
+    finally:
+        a.send_signal(signal.SIGCONT)
     assert b.returncode == 0, b.stderr
     b_bytes = out.read_bytes()
     _, err = a.communicate(timeout=120)
