@@ -331,13 +331,26 @@ def _flip_a_double(lib: Path, values) -> str:
     raise AssertionError("no known double found in the library")
 
 
+@pytest.fixture(scope="module")
+def built_cache(tmp_path_factory) -> Path:
+    """A fresh cache after one compile (its code-generation entry whole), and the interpreted backend's
+    trajectory of the same compile (i.h5), the reference a rebuilt library must match."""
+    d = tmp_path_factory.mktemp("built_cache")
+    env = _env(MOTIONC_CACHE=d / "cache")
+    r = _cli("compile", BOX, "-o", d / "a.h5", *SHORT, env=env)
+    assert r.returncode == 0, r.stderr
+    assert "generated and compiled" in r.stdout and len(list((d / "cache" / "codegen").iterdir())) == 1
+    r = _cli("compile", BOX, "-o", d / "i.h5", *SHORT, "--backend", "interpreted", env=env)
+    assert r.returncode == 0, r.stderr
+    return d
+
+
 @pytest.mark.parametrize("damage", ["flip_double", *[pytest.param(d, marks=pytest.mark.slow)
                                                      for d in ("truncate", "empty", "remove", "partial")]])
-def test_damaged_cached_library_is_rebuilt_and_correct(tmp_path, ruina, damage):
+def test_damaged_cached_library_is_rebuilt_and_correct(tmp_path, ruina, built_cache, damage):
     cache = tmp_path / "cache"
+    shutil.copytree(built_cache / "cache", cache, symlinks=True)  # a whole entry, damaged below
     env = _env(MOTIONC_CACHE=cache)
-    r = _cli("compile", BOX, "-o", tmp_path / "a.h5", *SHORT, env=env)
-    assert r.returncode == 0, r.stderr
     (entry,) = (cache / "codegen").iterdir()
     lib = entry / "libmotionc.so"
     if damage == "flip_double":
@@ -354,9 +367,7 @@ def test_damaged_cached_library_is_rebuilt_and_correct(tmp_path, ruina, damage):
     assert r.returncode == 0, r.stderr
     _one_line(r.stderr, f"cache entry {entry} was damaged", "rebuilt")
     assert "generated and compiled" in r.stdout
-    r = _cli("compile", BOX, "-o", tmp_path / "i.h5", *SHORT, "--backend", "interpreted", env=env)
-    assert r.returncode == 0, r.stderr
-    with h5py.File(tmp_path / "b.h5") as b, h5py.File(tmp_path / "i.h5") as i:
+    with h5py.File(tmp_path / "b.h5") as b, h5py.File(built_cache / "i.h5") as i:
         assert np.abs(b["ik/q"][()] - i["ik/q"][()]).max() < 1e-9
     assert [p.name for p in (cache / "codegen").iterdir()] == [entry.name]  # rebuilt in place, nothing left
 
