@@ -7,6 +7,7 @@ emptied, changed, removed, or partial) is removed and rebuilt with one line on s
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import hashlib
 import json
@@ -116,35 +117,67 @@ def report_rebuilt(final: Path, why: str) -> None:
     sys.stderr.flush()
 
 
-def build_folder(final: Path, lib: Path, make) -> None:
-    """Run `make(tmp)` in a fresh temporary folder beside `final`, record the library's sha256 and
-    size in build.json, then rename the folder into place (atomic). If another process got there
-    first with a whole entry, its build is kept and ours discarded. The temporary folder is removed
-    on any exception, SIGINT and SIGTERM included (`motionc.fsio`), and one left by a killed process
-    is removed by the next build."""
-    fsio.clean_stale(final.parent)
-    tmp = fsio.tmp_path(final)
+@contextlib.contextmanager
+def build_lock(final: Path):
+    """Hold an exclusive lock (`flock`) for building the entry `final`: concurrent builders of one entry
+    wait for the first instead of each building it. The lock file lives in a `locks` folder beside the
+    entry's folder; the kernel releases it when its holder exits, killed or not. Without `fcntl` (not
+    POSIX) or when the lock file cannot be made there is no lock, and the atomic rename alone keeps the
+    cache whole."""
     try:
-        tmp.mkdir()
-        make(tmp)
-        built = tmp / lib.name
-        m = tmp / MANIFEST
-        rec = json.loads(m.read_text()) if m.is_file() else {}
-        rec.update({"library": lib.name, "sha256": file_sha256(built), "size": built.stat().st_size})
-        m.write_text(json.dumps(rec, indent=1))
-        fsio.check_signal()
-        for _ in range(2):
-            try:
-                os.rename(tmp, final)
-                break
-            except OSError:
-                if entry_damage(final, lib) is None and final.is_dir():
-                    break  # a concurrent build won: keep it
-                remove_entry(final)
-        else:
-            raise MotioncError("could not put the build into the cache", final)
-    finally:
-        fsio.discard(tmp)
+        import fcntl
+    except ImportError:  # pragma: no cover - not POSIX
+        yield
+        return
+    locks = final.parent.parent / "locks"
+    try:
+        locks.mkdir(exist_ok=True)
+        f = open(locks / f"{final.parent.name}-{final.name}.lock", "a")  # closed by the with below
+    except OSError:  # no lock to be had: build anyway (the rename keeps the entry whole)
+        yield
+        return
+    with f:
+        fcntl.flock(f.fileno(), fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(f.fileno(), fcntl.LOCK_UN)
+
+
+def build_folder(final: Path, lib: Path, make) -> bool:
+    """Run `make(tmp)` in a fresh temporary folder beside `final`, record the library's sha256 and
+    size in build.json, then rename the folder into place (atomic). Builders of one entry take turns
+    (`build_lock`): one that finds the entry whole once it holds the lock builds nothing and returns
+    False (True: it built the entry). Should a builder without the lock still race us, its whole entry
+    is kept and ours discarded. The temporary folder is removed on any exception, SIGINT and SIGTERM
+    included (`motionc.fsio`), and one left by a killed process is removed by the next build."""
+    with build_lock(final):
+        if final.is_dir() and entry_damage(final, lib) is None:
+            return False  # another process built it while we waited
+        fsio.clean_stale(final.parent)
+        tmp = fsio.tmp_path(final)
+        try:
+            tmp.mkdir()
+            make(tmp)
+            built = tmp / lib.name
+            m = tmp / MANIFEST
+            rec = json.loads(m.read_text()) if m.is_file() else {}
+            rec.update({"library": lib.name, "sha256": file_sha256(built), "size": built.stat().st_size})
+            m.write_text(json.dumps(rec, indent=1))
+            fsio.check_signal()
+            for _ in range(2):
+                try:
+                    os.rename(tmp, final)
+                    break
+                except OSError:
+                    if entry_damage(final, lib) is None and final.is_dir():
+                        break  # a concurrent build won: keep it
+                    remove_entry(final)
+            else:
+                raise MotioncError("could not put the build into the cache", final)
+        finally:
+            fsio.discard(tmp)
+    return True
 
 
 def build_helper(name: str) -> Path:

@@ -74,6 +74,7 @@ def test_cache_key_and_reuse(ruina, tmp_path, monkeypatch):
 
 
 def test_concurrent_builds_do_not_corrupt_the_cache(tmp_path):
+    """Three processes start the same build at once: one builds it, the others wait for it and load it."""
     code = ("from motionc.robot import load_robot; from motionc.solver.options import SolverOptions; "
             "from motionc.solver.backends import CompiledStepper; import numpy as np; r = load_robot('ruina'); "
             "s = CompiledStepper(r, SolverOptions.from_robot(r, gain=0.95)); "
@@ -85,6 +86,7 @@ def test_concurrent_builds_do_not_corrupt_the_cache(tmp_path):
     assert all(p.returncode == 0 for p in procs), [o[1] for o in outs]
     lines = [o[0].split() for o in outs]
     assert len({ln[0] for ln in lines}) == 1 and len({ln[2] for ln in lines}) == 1
+    assert sorted(ln[1] for ln in lines) == ["False", "True", "True"]  # built once: the others waited for it
     entries = sorted(p.name for p in (tmp_path / "codegen").iterdir())
     assert entries == [lines[0][0]]  # one entry, no leftover temporary folders
 

@@ -6,8 +6,9 @@ with collision pairs, the generated clearance `motionc_clearance.c` over many co
 the global IK), compiles them with the system C compiler
 (`-O3 -fPIC -shared`) and caches the library under the user cache directory, keyed by a hash of
 everything that changes the code; build.json records the library's sha256 and size, checked before
-the library is loaded (a damaged entry is rebuilt). Concurrent builds of one key are safe: each builds in its own
-temporary folder and renames it into place; the loser of the race discards its copy.
+the library is loaded (a damaged entry is rebuilt). Concurrent builds of one key are safe and done once:
+builders take turns on a lock (`native.build_lock`), the first builds in its own temporary folder and
+renames it into place, the others then find it whole and load it.
 The steppers that run the library are in `motionc.solver.backends`.
 """
 
@@ -191,7 +192,8 @@ def build(hqp: HQP) -> Build:
         (tmp / "build.json").write_text(json.dumps({"key": key, "command": cmd, "casadi": casadi_version(),
                                                     "robot": hqp.robot.name, "options": hqp.opts.key()}))
 
-    build_folder(final, lib, make)
+    if not build_folder(final, lib, make):  # a concurrent process built it while we waited for it
+        return Build(lib, key, True, time.perf_counter() - t0)
     if why:
         report_rebuilt(final, why)
     return Build(lib, key, False, time.perf_counter() - t0, why)
