@@ -163,6 +163,7 @@ def test_not_a_c3d(tmp_path):
         read_c3d(p)
 
 
+@pytest.mark.slow
 def test_shared_c3d_compiles_right_arm(shared, ruina):
     """The shared box-lift C3D (trunk + right arm): the right wrist tracked to < 1 mm mean, the left
     arm held, the file's unit and rate."""

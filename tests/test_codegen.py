@@ -195,6 +195,7 @@ def _ruina_with(tmp_path: Path, solver_lines: str) -> Path:
     return tmp_path / "robot.toml"
 
 
+@pytest.mark.slow
 def test_three_level_robot_config_compiles_and_matches_the_interpreter(tmp_path):
     """`[solver] levels` in robot.toml: [wrist position] > [wrist orientation] > [elbow], code-generated;
     the generated step equals the interpreter on a clip (1e-9), and the file records the levels."""

@@ -538,6 +538,7 @@ def test_rby1_default_compile_verdicts_mean_something(shared, tmp_path):
     assert c["force_limits"]["passed"] == (ratio <= 1.0)
 
 
+@pytest.mark.slow
 def test_an_environment_without_geometry_is_vacuous_not_pass(tmp_path):
     """Ruina without its floor (and its platform not counted as environment): environment_collision has
     nothing to test, so it fails as vacuous and says so (Ruina as bundled passes it)."""
