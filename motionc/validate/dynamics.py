@@ -132,6 +132,11 @@ def _replay(mj, m, d, qpos0, qadr, dadr, dr: Drive, Qs, Qds, tau_ff, limits) -> 
     g = dr.gear[on]
     gain = m.actuator_gainprm[:, 0].copy()
     b0, b1 = m.actuator_biasprm[:, 0].copy(), m.actuator_biasprm[:, 1].copy()
+    # what the ctrlrange bounds: a servo's set-point (position if it has a position bias, else velocity
+    # if a velocity bias), else (a motor) the control itself, i.e. the force
+    sp_pos = (b1[a_on] != 0)
+    sp_vel = ~sp_pos & (m.actuator_biasprm[a_on, 2] != 0)
+    b2m = m.actuator_biasprm[a_on, 2].copy()
     lo_f = np.where(m.actuator_forcelimited, m.actuator_forcerange[:, 0], -np.inf)[a_on]
     hi_f = np.where(m.actuator_forcelimited, m.actuator_forcerange[:, 1], np.inf)[a_on]
     lo_c = np.where(m.actuator_ctrllimited, m.actuator_ctrlrange[:, 0], -np.inf)[a_on]
@@ -175,8 +180,11 @@ def _replay(mj, m, d, qpos0, qadr, dadr, dr: Drive, Qs, Qds, tau_ff, limits) -> 
         if on.any():
             L, V = g * q[on], g * qd[on]
             ctrl = (tau[on] / g - b0[a_on] - b1[a_on] * L - b2 * V) / gain[a_on]  # the drive's command
-            force = gain[a_on] * np.clip(ctrl, lo_c, hi_c) + b0[a_on] + b1[a_on] * L + b2 * V
-            cut = (ctrl < lo_c) | (ctrl > hi_c) | (force < lo_f) | (force > hi_f)
+            sp = np.where(sp_pos, -(b0[a_on] + b1[a_on] * g * Qs[k][on]) / gain[a_on],
+                          np.where(sp_vel, -(b0[a_on] + b2m * g * Qds[k][on]) / gain[a_on], ctrl))
+            ctrl_c = ctrl + np.clip(sp, lo_c, hi_c) - sp  # the set-point held in its ctrlrange
+            force = gain[a_on] * ctrl_c + b0[a_on] + b1[a_on] * L + b2 * V
+            cut = (sp < lo_c) | (sp > hi_c) | (force < lo_f) | (force > hi_f)
             # unsaturated: the damping acts against the reference's velocity at the end of the step
             free = ctrl + ikd * (Qds[min(k + 1, S - 1)][on] - Qds[k][on]) / (g * gain[a_on])
             held = (np.clip(force, lo_f, hi_f) - b0[a_on] - b1[a_on] * L) / gain[a_on]  # constant force
