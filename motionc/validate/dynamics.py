@@ -11,7 +11,11 @@ applied through the model's actuators wherever a joint has one whose force is af
 (`<position>`, `<motor>`, `<velocity>`, `<general>` with fixed gain: ctrl solved for the force
 tau / gear), else, or with `[validation] controller = "generalized"`, as a generalised force
 (`qfrc_applied`). The actuators' `forcerange` and `ctrlrange` apply: what they cut is counted as
-saturation. Gains: `[validation.gains]` (`default = {kp, kd}`, or per joint, N m/rad and N m s/rad),
+saturation. A servo's ctrlrange bounds its set-point (the reference position, or velocity for a
+velocity servo), not the feed-forward the validator folds into its control: Ruina's wrist servos
+(ctrlrange = joint range) at 5 rad/s near a limit carry (tau_ff + kv qd_ref) / kp of 0.3 rad, up to
+0.1 rad beyond the range, where q_ref and the force are inside theirs (docs/validation.md).
+Gains: `[validation.gains]` (`default = {kp, kd}`, or per joint, N m/rad and N m s/rad),
 else a position servo's own kp/kv (in joint space: times gear squared), else the PD acts through the
 mass matrix at the current state, tau_fb = M(q) (w^2 e + 2 w e_dot), w = 2 pi `pd_bandwidth_hz`
 (10 Hz, at most 0.2 / timestep; critically damped): fixed joint gains sized on one configuration
@@ -115,8 +119,9 @@ def replay(mj, m, d, qpos0, qadr, dadr, dr: Drive, Qs, Qds, tau_ff, limits) -> R
     is its actuator's velocity bias (integrated implicitly, against the reference's end-of-step
     velocity). The actuator's limits are applied here, not by MuJoCo (whose clamp acts on the
     start-of-step force, before the implicit damping): the drive's torque at the step's start,
-    `tau_ff + kp e + kd e_dot`, must be inside the actuator's ctrlrange and forcerange and the joint's
-    actuatorfrcrange, else the step is saturated and the clipped torque is applied as a constant."""
+    `tau_ff + kp e + kd e_dot`, must be inside the actuator's forcerange and the joint's
+    actuatorfrcrange, and the set-point inside the ctrlrange (a servo's q_ref or qd_ref, a motor's
+    control, i.e. its force), else the step is saturated and the clipped torque is applied as a constant."""
     saved = (m.opt.integrator, m.actuator_biastype.copy(), m.actuator_biasprm.copy(),
              m.actuator_forcelimited.copy(), m.actuator_ctrllimited.copy(), m.jnt_actfrclimited.copy())
     try:
@@ -134,8 +139,9 @@ def _replay(mj, m, d, qpos0, qadr, dadr, dr: Drive, Qs, Qds, tau_ff, limits) -> 
     b0, b1 = m.actuator_biasprm[:, 0].copy(), m.actuator_biasprm[:, 1].copy()
     # what the ctrlrange bounds: a servo's set-point (position if it has a position bias, else velocity
     # if a velocity bias), else (a motor) the control itself, i.e. the force
-    sp_pos = (b1[a_on] != 0)
-    sp_vel = ~sp_pos & (m.actuator_biasprm[a_on, 2] != 0)
+    servo = m.actuator_biastype[a_on] == mj.mjtBias.mjBIAS_AFFINE
+    sp_pos = servo & (b1[a_on] != 0)
+    sp_vel = servo & ~sp_pos & (m.actuator_biasprm[a_on, 2] != 0)
     b2m = m.actuator_biasprm[a_on, 2].copy()
     lo_f = np.where(m.actuator_forcelimited, m.actuator_forcerange[:, 0], -np.inf)[a_on]
     hi_f = np.where(m.actuator_forcelimited, m.actuator_forcerange[:, 1], np.inf)[a_on]
