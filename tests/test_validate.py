@@ -403,8 +403,12 @@ def test_ruina_default_compile_passes(clip, tmp_path):
     out = tmp_path / "x.h5"
     r = cli("compile", str(src), "-o", str(out))
     assert r.returncode == 0, r.stderr
-    r = cli("validate", str(out), "--no-video")
+    r = cli("validate", str(out), "--no-video", "-o", str(tmp_path / "report"))
     assert r.returncode == 0, r.stdout + r.stderr
+    # with room to spare: the replay tracks a feasible file within a few mrad (49.9 of 50 mrad before,
+    # from the wrist servos' set-point range applied to their feed-forward)
+    c = _checks(json.loads((tmp_path / "report" / "summary.json").read_text()))["tracking_error"]
+    assert c["value"] < 0.5 * c["threshold"], c
 
 
 # --- pairs the self-collision check leaves out: adjacent in the tree, or always in contact -----------
