@@ -485,8 +485,11 @@ def compile_corpus(paths, outdir, robot_spec, solver, backend, smoothing, units,
             raise MotioncError(f"unknown unit '{units}' (use {', '.join(UNITS)} or metres per unit)", "--units")
     if joint_map is not None and not Path(joint_map).is_file():
         raise MotioncError("file not found", joint_map)
-    from motionc.robot.registry import robot_name
+    from motionc.robot.registry import model_path, read_config, require_mjcf, robot_name
 
+    if do_validate:  # refused before any clip is compiled
+        rcfg, rfile, _ = read_config(robot_spec)
+        require_mjcf(model_path(rcfg, rfile))
     all_jobs = corpus.discover(list(paths), outdir, robot_name(robot_spec))
     if not all_jobs:
         raise MotioncError(f"no clips found (motionc reads {', '.join(CLIP_SUFFIXES)})", paths[0])

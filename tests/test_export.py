@@ -390,6 +390,11 @@ def test_urdf_robot_exports_joints_and_says_when_mujoco_cannot_load_it(shared, t
                                                                        "unitree_h1_2_urdf.toml"),
                          "-o", str(v), "--frames", "0:30", "--validate"), "needs an MJCF model")
     assert not v.exists()
+    d = tmp_path / "corpus"  # and so is a corpus run with --validate, before any clip
+    _one_line_exit_2(cli("compile", "mocap/ellipse.bvh", "mocap/box_lift.bvh", "--robot",
+                         str(ROOT / "tests" / "robots" / "unitree_h1_2_urdf.toml"), "-o", str(d), "--validate"),
+                     "needs an MJCF model")
+    assert not d.exists()
 
 
 def test_mcap_messages_decode_with_the_official_ros2_definitions(ruina_file, tmp_path):

@@ -21,7 +21,7 @@ import pinocchio as pin
 from motionc.errors import MotioncError
 from motionc.layout import SIDES
 from motionc.robot.config import RobotConfig
-from motionc.robot.registry import read_config, with_key_line
+from motionc.robot.registry import model_path, read_config, with_key_line
 
 LIMIT_TOL = 1e-6  # rad (m): a locked or calibration value further outside the joint's limits is refused
 
@@ -272,8 +272,7 @@ def commandable_range(model_file: Path, joint_names, lower: np.ndarray, upper: n
 
 def _load(cfg: RobotConfig, cfg_file: Path) -> Robot:
     """The robot of a parsed config: its model loaded, checked against it and reduced."""
-    model_file = Path(os.path.expandvars(cfg.model))
-    model_file = (cfg_file.parent / model_file).resolve()  # an absolute model path stays as it is
+    model_file = model_path(cfg, cfg_file)
     if not _is_file(model_file):
         raise MotioncError(f"'model': robot model file not found: {str(model_file)[:200]}", cfg_file)
     if model_file.suffix.lower() not in (".urdf", ".xml"):

@@ -6,6 +6,7 @@ Light (no numpy, no Pinocchio): a corpus rerun that skips every clip needs only 
 
 from __future__ import annotations
 
+import os
 import re
 import tomllib
 from importlib.resources import files
@@ -75,6 +76,12 @@ def robot_name(spec: str | Path) -> str:
     """The name a robot's outputs carry (its config's `name`, else its folder's), without loading the model."""
     cfg, cfg_file, _ = read_config(spec)
     return cfg.name or cfg_file.parent.name
+
+
+def model_path(cfg: RobotConfig, cfg_file: Path) -> Path:
+    """The model file a config names: `$VARS` expanded, relative to the config's folder (an absolute
+    path stays as it is)."""
+    return (cfg_file.parent / Path(os.path.expandvars(cfg.model))).resolve()
 
 
 def require_mjcf(model_file: str | Path) -> None:
