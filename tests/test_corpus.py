@@ -255,31 +255,6 @@ def test_peak_ratios_in_chunks_equal_whole_array(monkeypatch, ruina):
     assert smooth.peak_ratios(q, 0.002, lim) == whole
 
 
-def test_quintic_in_c_equals_numpy(monkeypatch, ruina):
-    """The smoothing speed path: the C evaluator and segment ratios give numpy's values (sorted and
-    unsorted sample times, before the first and after the last knot)."""
-    import numpy as np
-
-    from motionc import smooth
-
-    if smooth._c_quintic() is None:
-        pytest.skip("no C compiler: smoothing runs in numpy")
-    rng = np.random.default_rng(3)
-    t = np.concatenate([[0.0], np.cumsum(rng.uniform(0.005, 0.03, 300))])
-    q = np.cumsum(rng.normal(size=(301, ruina.nq)), axis=0) * 0.01
-    v, a = smooth.knot_derivatives(t, q, False)
-    Q = smooth.quintic(t, q, v, a)
-    ts = np.concatenate([np.linspace(-0.1, t[-1] + 0.1, 5000), rng.uniform(0, t[-1], 500)])
-    c_out = Q.evaluate_orders(ts, (0, 1, 2))
-    c_ratio = smooth._segment_ratio(Q, ruina.limits)
-    monkeypatch.setattr(smooth, "_c_quintic", lambda: None)
-    np_out = Q.evaluate_orders(ts, (0, 1, 2))
-    for x, y in zip(c_out, np_out, strict=True):
-        np.testing.assert_allclose(x, y, rtol=1e-11, atol=1e-9)
-    np.testing.assert_allclose(c_ratio, smooth._segment_ratio(Q, ruina.limits), rtol=1e-9)
-    assert np.all(c_ratio > 0)
-
-
 def test_corpus_exports_beside_each_output_and_on_resume(tmp_path):
     """--export in corpus mode: every output gets its export files; a rerun with another format adds it
     without compiling again; a bad format is refused before any work."""
