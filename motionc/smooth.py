@@ -805,6 +805,13 @@ STRETCH_ROUNDS = 4  # uniform slow-downs tried after the bounded search (the fir
 STRETCH_MAX = 10.0  # a larger uniform slow-down is not applied (reported: forces near gravity's own limit)
 
 
+def _hot_bounds(g: np.ndarray, U: np.ndarray, L: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(upper, lower) force bounds (M, n) N m a slow-down aims for: HOT_SHARE of the limits, or halfway
+    from gravity g to the limit where gravity is already beyond that share (inf limits: no bound)."""
+    with np.errstate(invalid="ignore"):
+        return np.maximum(HOT_SHARE * U, (g + U) / 2), np.minimum(HOT_SHARE * L, (g + L) / 2)
+
+
 def _force_need(S: Samples, dyn: Dynamics) -> tuple[float, int, int]:
     """Over the samples (in blocks): the largest x in (0, 1] such that slowing the whole trajectory
     down by 1 / x (velocities times x, accelerations times x^2) brings every sample's forces within
@@ -820,9 +827,7 @@ def _force_need(S: Samples, dyn: Dynamics) -> tuple[float, int, int]:
         over, grav = (tau > U) | (tau < L), (g > U) | (g < L)
         n_over += int(over.any(axis=1).sum())
         n_grav += int((over & grav).any(axis=1).sum())
-        with np.errstate(invalid="ignore"):  # inf limits: no bound
-            hi, lo = np.maximum(HOT_SHARE * U, (g + U) / 2), np.minimum(HOT_SHARE * L, (g + L) / 2)
-        x = np.where(grav, 1.0, first_root(g, b, c, hi, lo))
+        x = np.where(grav, 1.0, first_root(g, b, c, *_hot_bounds(g, U, L)))
         x_min = min(x_min, float(x.min()))
     return x_min, n_over, n_grav
 
@@ -871,9 +876,8 @@ def _fixable(S: Samples, hot: np.ndarray, dyn: Dynamics) -> tuple[np.ndarray, np
     U, L = dyn.limits.upper, dyn.limits.lower
     bound = np.where(tau >= 0, U, -L)
     fix = np.abs(g) <= HOT_SHARE * np.where(g >= 0, U, -L)
-    with np.errstate(invalid="ignore"):  # and not so close to it that more than STRETCH_MAX would be needed
-        fix &= first_root(g, b, c, np.maximum(HOT_SHARE * U, (g + U) / 2), np.minimum(HOT_SHARE * L, (g + L) / 2)) \
-            >= 1.0 / STRETCH_MAX
+    # and not so close to it that more than STRETCH_MAX would be needed
+    fix &= first_root(g, b, c, *_hot_bounds(g, U, L)) >= 1.0 / STRETCH_MAX
     with np.errstate(invalid="ignore", divide="ignore"):
         r = np.where(fix & np.isfinite(bound), np.abs(tau) / np.maximum(bound, 1e-12), 0.0).max(axis=1)
     keep = r > HOT_SHARE
