@@ -6,7 +6,6 @@ arm cannot reach at that wrist position costs the position: the level trades met
 way, so the frame ends "unreachable" far from a position some configuration inside the limits does
 reach (RB-Y1, cmu_iclone_006_15: 36 % of the frames over 50 mm from the mapped wrist, every mapped
 wrist inside the sampled reachable volume). This pass, run after the first tracking:
-1. lagging wrists: a side's wrist farther than `tol` (m) from its position target;
 1. frames the reachability pass (`global_ik`) left unreachable: a side's wrist farther than `tol`
    (m) from its position target;
 2. the reachable orientation: the clip tracked once more with the wrist position first and the
@@ -64,7 +63,8 @@ def blend_weights(mask: np.ndarray, ramp: int) -> np.ndarray:
     if idx.size == 0:
         return np.zeros(N)
     j = np.arange(N)
-    d = np.abs(j[:, None] - idx[None, :]).min(axis=1)  # frames to the nearest masked frame
+    k = np.searchsorted(idx, j)  # frames to the nearest masked frame: the one at or after j, or before
+    d = np.minimum(np.abs(idx[np.minimum(k, idx.size - 1)] - j), np.abs(j - idx[np.maximum(k - 1, 0)]))
     return np.where(d == 0, 1.0, np.where(d < ramp, 0.5 * (1.0 + np.cos(np.pi * d / max(ramp, 1))), 0.0))
 
 
