@@ -107,13 +107,11 @@ def candidates(stepper, T: np.ndarray, seeds: np.ndarray, iterations: int = ITER
     for i0, i1 in zip(cuts[:-1], cuts[1:], strict=True):
         if i1 == i0:
             continue
-        for mi in np.flatnonzero(alive.sum(axis=1) > 1):
-            ks = np.flatnonzero(alive[mi])
-            for j, kj in enumerate(ks[1:], 1):
-                same = ks[:j][np.abs(Q[mi, ks[:j]] - Q[mi, kj]).max(axis=1) <= SAME_START]
-                same = same[alive[mi, same]]
-                if same.size:
-                    alive[mi, kj], follow[mi, kj] = False, same[0]
+        near = np.abs(Q[:, :, None, :] - Q[:, None, :, :]).max(axis=3) <= SAME_START  # (M, K, K)
+        for kj in range(1, K):  # in start order, over all frames at once: the first earlier start still
+            lead = alive[:, :kj] & near[:, kj, :kj]  # iterated that kj met
+            met = alive[:, kj] & lead.any(axis=1)
+            alive[met, kj], follow[met, kj] = False, lead[met].argmax(axis=1)
         m, k = np.nonzero(alive)
         Tm = np.ascontiguousarray(np.repeat(T[m][:, None, :], i1 - i0, axis=1))
         Q[m, k] = stepper.run_last(np.ascontiguousarray(Q[m, k]), Tm, 1.0, 1e6)
