@@ -36,7 +36,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from motionc import layout
+from motionc import layout, so3
 from motionc.metrics import achieved_poses, tracking_errors
 from motionc.robot import SIDES
 from motionc.solver.passes import Tracked, clamp_to_reached
@@ -48,6 +48,10 @@ SWEEP_SEEDS = 3  # sweeps start from this many of the best candidates of a stret
 SWEEP_ITERATIONS = 6  # static-IK iterations per frame of a sweep (warm-started from the previous frame)
 ROUNDS = 4  # repair passes (tracking again can lag somewhere new; the last pass does not track again)
 ELBOW_SCALE = 0.05  # m: in the DP, an elbow this far off its target costs as much as a full-speed step
+# (the lower levels' error, `lower_errors`: an orientation on a lower level in m via orientation_weight)
+STRICT = False
+END_STARTS = 24  # more random starts for the first and last frame of a stretch (`tracked_runs`)
+LOWER_TOL = 0.05  # m: frames whose lower levels are this far off (`lower_errors`) are searched too (once)
 VELOCITY_PENALTY = 100.0  # DP cost per unit of |dq| / (v_max dt) above 1: about what spreading that
 # jump over one more frame costs (`spread_jumps`: a frame MISS_WEIGHT x 100 tol off its target)
 SAME_START = 1e-6  # rad: sweep starts this close on every joint are one start (the static IK converges
@@ -85,6 +89,28 @@ def elbow_errors(stepper, Q: np.ndarray, T: np.ndarray) -> np.ndarray:
         p = np.asarray(out[layout.FK_OUTPUTS.index(f"{s}_elbow_pos")]).T
         e += np.linalg.norm(p - T[:, layout.SLICES[f"{s}_elbow_pos"]], axis=1)
     return e
+
+
+def lower_errors(stepper, Q: np.ndarray, T: np.ndarray) -> np.ndarray:
+    """(N,) m: the error of the levels below the first (`stepper.opts.levels[1:]`) of configurations Q
+    (N, n) to targets T (N, 30), weighted as the stack weighs its rows (an orientation in m via
+    `orientation_weight`): the root sum of squares over those levels' tasks and both sides. It is
+    what the HQP's lower levels minimise once level 1 is met (`[elbow]`: the elbows' distances;
+    `[wrist orientation, elbow]`: orientation and elbow together)."""
+    tasks = {t for lv in stepper.opts.levels[1:] for t in lv}
+    out = {k: np.asarray(v) for k, v in zip(layout.FK_OUTPUTS, stepper.poses(Q), strict=True)}
+    N = len(Q)
+    e2 = np.zeros(N)
+    for s in SIDES:
+        if "wrist_position" in tasks:
+            e2 += np.sum((out[f"{s}_wrist_pos"].T - T[:, layout.SLICES[f"{s}_wrist_pos"]]) ** 2, axis=1)
+        if "elbow_position" in tasks:
+            e2 += np.sum((out[f"{s}_elbow_pos"].T - T[:, layout.SLICES[f"{s}_elbow_pos"]]) ** 2, axis=1)
+        if "wrist_orientation" in tasks:
+            R = out[f"{s}_wrist_rot"].reshape(3, N, 3).transpose(1, 0, 2)
+            Rt = layout.unpack(T)[f"{s}_wrist_rot"]
+            e2 += (stepper.opts.orientation_weight * so3.angle_between(R, Rt)) ** 2
+    return np.sqrt(e2)
 
 
 def stretches(mask: np.ndarray) -> list[tuple[int, int]]:
@@ -132,35 +158,54 @@ def travel_cost(r: np.ndarray) -> np.ndarray:
     return np.sum(travel, axis=-1) + VELOCITY_PENALTY * np.maximum(r.max(axis=-1) - 1.0, 0.0)
 
 
+def lower_cost(L: np.ndarray) -> np.ndarray:
+    """The DP's cost of lower-level errors L (m, `lower_errors`): (L / ELBOW_SCALE)^2 up to
+    ELBOW_SCALE, linear above (as `travel_cost`: a far-off elbow must not buy a jump, whose ramp
+    misses the wrist, by the square of its distance)."""
+    x = L / ELBOW_SCALE
+    return np.where(x <= 1.0, x**2, 2.0 * x - 1.0)
+
+
 def branch(C: np.ndarray, E: np.ndarray, q_before: np.ndarray | None, q_after: np.ndarray | None,
            step_max: np.ndarray, tol: float, node_cost: np.ndarray | None = None,
-           feasible: np.ndarray | None = None) -> np.ndarray:
+           feasible: np.ndarray | None = None, strict: np.ndarray | None = None) -> np.ndarray:
     """Dynamic programming over candidates C (M, K, n) with wrist errors E (M, K): the path from
     q_before to q_after (either may be None) of least joint travel (`travel_cost`) plus, per
     frame, `MISS_WEIGHT` per `tol` by which a candidate misses the target by more than the frame's
     best does (plus `tol`), plus `node_cost`
-    (M, K) per candidate if given (the elbow's error: the lower level still counts among wrist
+    (M, K) per candidate if given (the lower levels' error: they still count among wrist
     solutions); `feasible` (M, K) bool, if given, restricts the choice to those candidates (each
-    frame needs one). Returns indices (M,)."""
+    frame needs one). `strict` (M,) bool, if given: frames whose wrist the path must reach as well
+    as the best candidate does (within `tol`), and between two such frames (or such a frame and
+    q_before / q_after) no step beyond the velocity limits: the lower levels never buy a wrist
+    miss there (frames searched for their lower levels alone, whose tracked configuration is such a
+    path). Where no path keeps that, the strict frames are treated as the others. Returns indices (M,)."""
     M, K, _ = C.shape
     ok = np.ones((M, K), dtype=bool) if feasible is None else feasible
+    hard = np.zeros(M, dtype=bool) if strict is None else strict
     E = np.where(ok, E, np.inf)
-    miss = MISS_WEIGHT * np.maximum(E - E.min(axis=1, keepdims=True) - tol, 0.0) / tol
+    Emin = E.min(axis=1, keepdims=True)
+    miss = MISS_WEIGHT * np.maximum(E - Emin - tol, 0.0) / tol
     miss = np.where(ok, miss, 0.0)
+    ok_h = ok & (~hard[:, None] | (E <= Emin + tol))
     big = 1e12
 
-    def cost(a: np.ndarray, b: np.ndarray) -> np.ndarray:  # (..., n) x (..., n) -> (...)
-        return travel_cost(np.abs(a - b) / step_max)
+    def cost(a: np.ndarray, b: np.ndarray, limit: bool) -> np.ndarray:  # (..., n) x (..., n) -> (...)
+        r = np.abs(a - b) / step_max
+        c = travel_cost(r)
+        return np.where(r.max(axis=-1) > 1.0 + 1e-9, big, c) if limit else c
 
     nc = miss + (0.0 if node_cost is None else node_cost)
-    J = np.where(ok[0], nc[0] + (0.0 if q_before is None else cost(C[0], q_before)), big)
+    J = np.where(ok_h[0], nc[0] + (0.0 if q_before is None else cost(C[0], q_before, hard[0])), big)
     back = np.zeros((M, K), dtype=int)
     for m in range(1, M):
-        step = cost(C[m][:, None, :], C[m - 1][None, :, :]) + J[None, :]  # (K now, K before)
+        step = cost(C[m][:, None, :], C[m - 1][None, :, :], hard[m] and hard[m - 1]) + J[None, :]  # (K now, before)
         back[m] = np.argmin(step, axis=1)
-        J = np.where(ok[m], nc[m] + step[np.arange(K), back[m]], big)
+        J = np.where(ok_h[m], nc[m] + np.minimum(step[np.arange(K), back[m]], big), big)
     if q_after is not None:
-        J = J + cost(C[-1], q_after)
+        J = J + cost(C[-1], q_after, hard[-1])
+    if hard.any() and J.min() >= big:  # no path keeps the strict frames' wrists and velocity limits
+        return branch(C, np.where(ok, E, np.inf), q_before, q_after, step_max, tol, node_cost, feasible)
     idx = np.empty(M, dtype=int)
     idx[-1] = int(np.argmin(J))
     for m in range(M - 1, 0, -1):
@@ -168,27 +213,68 @@ def branch(C: np.ndarray, E: np.ndarray, q_before: np.ndarray | None, q_after: n
     return idx
 
 
+def ranking(E: np.ndarray, lower: np.ndarray | None = None, tol: float = 0.0) -> np.ndarray:
+    """Candidates of one frame, best first: by wrist error E (K,) (m); with `lower` (K,) (m,
+    `lower_errors`), those within `tol` of the best wrist error first, by their lower levels' error
+    (the strict priority: among configurations that reach the wrist, the one nearest the elbow)."""
+    if lower is None:
+        return np.argsort(E)
+    near = E <= E.min() + tol
+    return np.lexsort((np.where(near, lower, E), ~near))
+
+
 def sweeps(stepper, T: np.ndarray, C: np.ndarray, E: np.ndarray, q_before: np.ndarray | None = None,
            q_after: np.ndarray | None = None, seeds: int = SWEEP_SEEDS,
-           iterations: int = SWEEP_ITERATIONS) -> tuple[np.ndarray, np.ndarray]:
+           iterations: int = SWEEP_ITERATIONS, lower: np.ndarray | None = None,
+           tol: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
     """Continuous candidates for a stretch of M frames: from the tracked configuration before it
     (the tracker's own branch, now without velocity limits) and from each of the `seeds` best
-    candidates of its first frame, static IK frame after frame, each warm-started from the previous
-    frame's result; the same backwards from the configuration after it and the last frame's best.
+    candidates of its first frame (`ranking`, with `lower` (M, K) and `tol` if given), static IK
+    frame after frame, each warm-started from the previous frame's result; the same backwards from
+    the configuration after it and the last frame's best.
     Returns the candidates (M, K + 2 (seeds + 1), n) (multi-start, forward, backward) and their
     wrist errors."""
     M, K0, n = C.shape
     K = min(seeds, K0)
     Tf = np.ascontiguousarray(np.repeat(T, iterations, axis=0))
     Tb = np.ascontiguousarray(np.repeat(T[::-1], iterations, axis=0))
-    fw_from = [q_before if q_before is not None else C[0, np.argmin(E[0])]] + list(C[0, np.argsort(E[0])[:K]])
-    bw_from = [q_after if q_after is not None else C[-1, np.argmin(E[-1])]] + list(C[-1, np.argsort(E[-1])[:K]])
+    first = ranking(E[0], None if lower is None else lower[0], tol)
+    last = ranking(E[-1], None if lower is None else lower[-1], tol)
+    fw_from = [q_before if q_before is not None else C[0, first[0]]] + list(C[0, first[:K]])
+    bw_from = [q_after if q_after is not None else C[-1, last[0]]] + list(C[-1, last[:K]])
     fw = _distinct_runs(lambda q: stepper.run(q, Tf, 1.0, 1e6)[iterations - 1::iterations], fw_from)
     bw = _distinct_runs(lambda q: stepper.run(q, Tb, 1.0, 1e6)[iterations - 1::iterations][::-1], bw_from)
     K += 1
     out = np.concatenate([fw, bw], axis=1)
     e = wrist_errors(stepper, out.reshape(-1, n), np.repeat(T, 2 * K, axis=0)).reshape(M, 2 * K)
     return np.concatenate([C, out], axis=1), np.concatenate([E, e], axis=1)
+
+
+def tracked_runs(stepper, T: np.ndarray, C: np.ndarray, E: np.ndarray, frame_time: float, tol: float,
+                 seeds: int = SWEEP_SEEDS, rng: np.random.Generator | None = None,
+                 end_starts: int = END_STARTS) -> np.ndarray:
+    """Continuous candidates within the velocity limits for a stretch of M frames (targets T (M, 30)):
+    the tracker itself (`stepper.run`, frame time `frame_time` s) from each of the `seeds` best
+    (`ranking` by wrist error, then lower levels' error) of the first frame's candidates C (M, K, n)
+    (wrist errors E (M, K)) and `end_starts` more random starts there (`rng`, inside the limits);
+    and backwards (the targets in reverse) from the last frame's. The static sweeps, without
+    velocity limits, wander off a branch the tracker did not start on; the tracker follows it and
+    the DP can too, without jumps. Returns (M, 2 seeds', n) (seeds' = min(seeds, candidates))."""
+    M, K, n = C.shape
+    r = stepper.robot
+    ends = []
+    for m in (0, M - 1):
+        Cm, Em = C[m], E[m]
+        if rng is not None and end_starts:
+            s0 = rng.uniform(r.limits.lower, r.limits.upper, (1, end_starts, n))
+            Cx, Ex = candidates(stepper, T[[m]], s0, 2 * ITERATIONS)
+            Cm, Em = np.concatenate([Cm, Cx[0]]), np.concatenate([Em, Ex[0]])
+        Lm = lower_errors(stepper, Cm, np.repeat(T[[m]], len(Cm), axis=0))
+        ends.append(list(Cm[ranking(Em, Lm, tol)[:seeds]]))
+    Tf, Tb = np.ascontiguousarray(T), np.ascontiguousarray(T[::-1])
+    fw = _distinct_runs(lambda q: stepper.run(q, Tf, frame_time), ends[0])
+    bw = _distinct_runs(lambda q: stepper.run(q, Tb, frame_time)[::-1], ends[1])
+    return np.concatenate([fw, bw], axis=1)
 
 
 def _distinct_runs(run, starts: list[np.ndarray], tol: float = SAME_START) -> np.ndarray:
@@ -234,6 +320,50 @@ def spread_jumps(Q: np.ndarray, step_max: np.ndarray) -> tuple[np.ndarray, np.nd
     return Q, ramped
 
 
+def lower_slices(levels: tuple[tuple[str, ...], ...]) -> list[slice]:
+    """The target-vector slices (`layout.SLICES`) of the tasks below level 1, both sides."""
+    key = {"wrist_position": "wrist_pos", "wrist_orientation": "wrist_rot", "elbow_position": "elbow_pos"}
+    tasks = {t for lv in levels[1:] for t in lv} - set(levels[0])
+    return [layout.SLICES[f"{s}_{key[t]}"] for t in sorted(tasks) for s in SIDES]
+
+
+def project_ramps(stepper, Q: np.ndarray, ramped: np.ndarray, T: np.ndarray, tol: float,
+                  step_max: np.ndarray, iterations: int = ITERATIONS) -> tuple[np.ndarray, np.ndarray]:
+    """The frames of `spread_jumps`' ramps (`ramped` (N,)) brought onto their wrist targets: static IK
+    from the ramp's configuration with level 1's targets of T (N, 30) and, for the lower levels, the
+    ramp configuration's own poses (so they hold it where they can and only level 1 moves it: the
+    arm passes from one branch to the other with the wrist kept; the joint-space ramp misses it).
+    A ramp (a run of `ramped` between kept frames) takes the result where every frame of it reaches
+    its wrist target within `tol` and every step, to and from the kept frames too, keeps the velocity
+    limits (`step_max`, rad per frame). Returns Q and the frames still ramped."""
+    sl = lower_slices(stepper.opts.levels)
+    Q, ramped = Q.copy(), ramped.copy()
+    idx = np.flatnonzero(ramped)
+    if not sl or idx.size == 0:
+        return Q, ramped
+    Tg = T[idx].copy()
+    P = layout.pack(*_poses(stepper, Q[idx]))
+    for x in sl:
+        Tg[:, x] = P[:, x]
+    Qp = Q.copy()
+    Qp[idx] = stepper.run_last(np.ascontiguousarray(Q[idx]), np.ascontiguousarray(np.repeat(Tg[:, None], iterations,
+                                                                                              axis=1)), 1.0, 1e6)
+    reach = np.zeros(len(Q), dtype=bool)
+    reach[idx] = wrist_errors(stepper, Qp[idx], T[idx]) <= tol
+    N = len(Q)
+    for a1, b in stretches(ramped):
+        lo_, hi_ = max(a1 - 1, 0), min(b + 1, N)
+        if reach[a1:b].all() and np.all(np.abs(np.diff(Qp[lo_:hi_], axis=0)) <= step_max * (1 + 1e-9)):
+            Q[a1:b], ramped[a1:b] = Qp[a1:b], False
+    return Q, ramped
+
+
+def _poses(stepper, Q: np.ndarray) -> tuple[dict, dict, dict]:
+    """Wrist positions, wrist rotations and elbow positions per side of configurations Q (N, n)."""
+    a = achieved_poses(stepper, Q)
+    return tuple({s: a[f"{s}_{k}"] for s in SIDES} for k in ("wrist_pos", "wrist_rot", "elbow_pos"))
+
+
 def feasible_mask(clr: np.ndarray) -> np.ndarray:
     """(M, K) clearances (m) -> the candidates that count: clear within CLEARANCE_TOL, or, in a frame
     with none, its clearest."""
@@ -243,7 +373,7 @@ def feasible_mask(clr: np.ndarray) -> np.ndarray:
 
 def repair(stepper, T: np.ndarray, Q: np.ndarray, q_start: np.ndarray, frame_time: float, tol: float,
            starts: int = STARTS, rounds: int = ROUNDS, seed: int = 0, sweep_seeds: int = SWEEP_SEEDS,
-           clearance=None) -> GlobalRepair:
+           clearance=None, lower_tol: float = LOWER_TOL) -> GlobalRepair:
     """Steps 1-5 of the module docstring on a tracked clip: targets T (N, 30), solution Q (N, n)
     from q_start. Up to `rounds` passes (re-tracking can lag somewhere new). `repaired` marks every
     frame solved globally (its tracked configuration kept where no candidate did better).
@@ -258,12 +388,19 @@ def repair(stepper, T: np.ndarray, Q: np.ndarray, q_start: np.ndarray, frame_tim
     repaired = np.zeros(N, dtype=bool)
     unreachable = np.zeros(N, dtype=bool)
     blocked = np.zeros(N, dtype=bool)
+    searched = np.zeros(N, dtype=bool)  # frames searched for their lower levels (once)
+    wanted = np.zeros(N, dtype=bool)  # frames searched because a wrist lagged (or touched)
+    Q0 = Q.copy()
     done = 0
     for done in range(1, rounds + 1):  # noqa: B007 (reported)
         err = wrist_errors(stepper, Q, T)
         lag = (err > tol) & ~unreachable  # newly lagging frames only: re-tracking can lag somewhere new
         if clearance is not None:  # and frames where the tracker needed its collision slack (touching)
             lag |= clearance(Q) < -CLEARANCE_TOL
+        low = (lower_errors(stepper, Q, T) > lower_tol) & ~searched  # lower levels far off: another branch
+        searched |= low  # may reach the wrist as well and them better (the tracker kept its own)
+        wanted |= lag
+        lag |= low
         if not lag.any():
             done -= 1
             break
@@ -276,18 +413,23 @@ def repair(stepper, T: np.ndarray, Q: np.ndarray, q_start: np.ndarray, frame_tim
         seeds[:, 3] = r.q_calibration
         seeds[:, 4:] = rng.uniform(lo, hi, (M, starts - 4, n))
         C, E = candidates(stepper, T[idx], seeds)
+        L = lower_errors(stepper, C.reshape(-1, n), np.repeat(T[idx], starts, axis=0)).reshape(M, starts)
         pos = {k: i for i, k in enumerate(idx.tolist())}
         for a, b in stretches(lag):
             sel = [pos[k] for k in range(a, b)]
             q_before = Q[a - 1] if a else None
             q_after = Q[b] if b < N else None
-            Cs, Es = sweeps(stepper, T[a:b], C[sel], E[sel], q_before, q_after, seeds=sweep_seeds)
+            Cs, Es = sweeps(stepper, T[a:b], C[sel], E[sel], q_before, q_after, seeds=sweep_seeds,
+                            lower=L[sel], tol=tol)
+            Ct = tracked_runs(stepper, T[a:b], C[sel], E[sel], frame_time, tol, sweep_seeds, rng)
+            Et = wrist_errors(stepper, Ct.reshape(-1, n), np.repeat(T[a:b], Ct.shape[1], axis=0)).reshape(b - a, -1)
             # the tracked solution itself: kept where no candidate reaches the target better
-            Cs, Es = np.concatenate([Q[a:b, None], Cs], axis=1), np.concatenate([err[a:b, None], Es], axis=1)
+            Cs, Es = np.concatenate([Q[a:b, None], Cs, Ct], axis=1), np.concatenate([err[a:b, None], Es, Et], axis=1)
             Ks = Cs.shape[1]
-            el = elbow_errors(stepper, Cs.reshape(-1, n), np.repeat(T[a:b], Ks, axis=0)).reshape(b - a, Ks)
+            Ls = lower_errors(stepper, Cs.reshape(-1, n), np.repeat(T[a:b], Ks, axis=0)).reshape(b - a, Ks)
             feas = None if clearance is None else feasible_mask(clearance(Cs.reshape(-1, n)).reshape(b - a, Ks))
-            pick = branch(Cs, Es, q_before, q_after, step_max, tol, (el / ELBOW_SCALE) ** 2, feas)
+            pick = branch(Cs, Es, q_before, q_after, step_max, tol, lower_cost(Ls), feas,
+                          strict=(low[a:b] & ~wanted[a:b]) if STRICT else None)
             Q[a:b] = Cs[np.arange(b - a), pick]
             unreachable[a:b] = Es[np.arange(b - a), pick] > tol
             if feas is not None:
@@ -304,9 +446,14 @@ def repair(stepper, T: np.ndarray, Q: np.ndarray, q_start: np.ndarray, frame_tim
                 clear = clearance is None or \
                     np.sum(clearance(Qn) < -CLEARANCE_TOL) <= np.sum(clearance(Q[b:c]) < -CLEARANCE_TOL)
                 if lags_new <= lags_old and clear and \
-                        elbow_errors(stepper, Qn, T[b:c]).mean() <= elbow_errors(stepper, Q[b:c], T[b:c]).mean():
+                        lower_errors(stepper, Qn, T[b:c]).mean() <= lower_errors(stepper, Q[b:c], T[b:c]).mean():
                     Q[b:c] = Qn
+    repaired &= wanted | np.any(Q != Q0, axis=1)  # a frame searched for its lower levels only: where changed
     Q, ramped = spread_jumps(np.clip(Q, lo, hi), step_max)
+    if ramped.any():
+        Qg, still = project_ramps(stepper, Q, ramped, T, tol, step_max)
+        if clearance is None or np.sum(clearance(Qg) < -CLEARANCE_TOL) <= np.sum(clearance(Q) < -CLEARANCE_TOL):
+            Q, ramped = Qg, still
     if ramped.any():  # ramp frames miss their targets
         repaired |= ramped
         unreachable |= ramped & (wrist_errors(stepper, Q, T) > tol)
