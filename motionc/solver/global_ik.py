@@ -49,7 +49,6 @@ SWEEP_ITERATIONS = 6  # static-IK iterations per frame of a sweep (warm-started 
 ROUNDS = 4  # repair passes (tracking again can lag somewhere new; the last pass does not track again)
 ELBOW_SCALE = 0.05  # m: in the DP, an elbow this far off its target costs as much as a full-speed step
 # (the lower levels' error, `lower_errors`: an orientation on a lower level in m via orientation_weight)
-STRICT = False
 END_STARTS = 24  # more random starts for the first and last frame of a stretch (`tracked_runs`)
 LOWER_TOL = 0.05  # m: frames whose lower levels are this far off (`lower_errors`) are searched too (once)
 VELOCITY_PENALTY = 100.0  # DP cost per unit of |dq| / (v_max dt) above 1: about what spreading that
@@ -168,44 +167,33 @@ def lower_cost(L: np.ndarray) -> np.ndarray:
 
 def branch(C: np.ndarray, E: np.ndarray, q_before: np.ndarray | None, q_after: np.ndarray | None,
            step_max: np.ndarray, tol: float, node_cost: np.ndarray | None = None,
-           feasible: np.ndarray | None = None, strict: np.ndarray | None = None) -> np.ndarray:
+           feasible: np.ndarray | None = None) -> np.ndarray:
     """Dynamic programming over candidates C (M, K, n) with wrist errors E (M, K): the path from
     q_before to q_after (either may be None) of least joint travel (`travel_cost`) plus, per
     frame, `MISS_WEIGHT` per `tol` by which a candidate misses the target by more than the frame's
     best does (plus `tol`), plus `node_cost`
-    (M, K) per candidate if given (the lower levels' error: they still count among wrist
-    solutions); `feasible` (M, K) bool, if given, restricts the choice to those candidates (each
-    frame needs one). `strict` (M,) bool, if given: frames whose wrist the path must reach as well
-    as the best candidate does (within `tol`), and between two such frames (or such a frame and
-    q_before / q_after) no step beyond the velocity limits: the lower levels never buy a wrist
-    miss there (frames searched for their lower levels alone, whose tracked configuration is such a
-    path). Where no path keeps that, the strict frames are treated as the others. Returns indices (M,)."""
+    (M, K) per candidate if given (the lower levels' error, `lower_cost`: they still count among
+    wrist solutions); `feasible` (M, K) bool, if given, restricts the choice to those candidates
+    (each frame needs one). Returns indices (M,)."""
     M, K, _ = C.shape
     ok = np.ones((M, K), dtype=bool) if feasible is None else feasible
-    hard = np.zeros(M, dtype=bool) if strict is None else strict
     E = np.where(ok, E, np.inf)
-    Emin = E.min(axis=1, keepdims=True)
-    miss = MISS_WEIGHT * np.maximum(E - Emin - tol, 0.0) / tol
+    miss = MISS_WEIGHT * np.maximum(E - E.min(axis=1, keepdims=True) - tol, 0.0) / tol
     miss = np.where(ok, miss, 0.0)
-    ok_h = ok & (~hard[:, None] | (E <= Emin + tol))
     big = 1e12
 
-    def cost(a: np.ndarray, b: np.ndarray, limit: bool) -> np.ndarray:  # (..., n) x (..., n) -> (...)
-        r = np.abs(a - b) / step_max
-        c = travel_cost(r)
-        return np.where(r.max(axis=-1) > 1.0 + 1e-9, big, c) if limit else c
+    def cost(a: np.ndarray, b: np.ndarray) -> np.ndarray:  # (..., n) x (..., n) -> (...)
+        return travel_cost(np.abs(a - b) / step_max)
 
     nc = miss + (0.0 if node_cost is None else node_cost)
-    J = np.where(ok_h[0], nc[0] + (0.0 if q_before is None else cost(C[0], q_before, hard[0])), big)
+    J = np.where(ok[0], nc[0] + (0.0 if q_before is None else cost(C[0], q_before)), big)
     back = np.zeros((M, K), dtype=int)
     for m in range(1, M):
-        step = cost(C[m][:, None, :], C[m - 1][None, :, :], hard[m] and hard[m - 1]) + J[None, :]  # (K now, before)
+        step = cost(C[m][:, None, :], C[m - 1][None, :, :]) + J[None, :]  # (K now, K before)
         back[m] = np.argmin(step, axis=1)
-        J = np.where(ok_h[m], nc[m] + np.minimum(step[np.arange(K), back[m]], big), big)
+        J = np.where(ok[m], nc[m] + step[np.arange(K), back[m]], big)
     if q_after is not None:
-        J = J + cost(C[-1], q_after, hard[-1])
-    if hard.any() and J.min() >= big:  # no path keeps the strict frames' wrists and velocity limits
-        return branch(C, np.where(ok, E, np.inf), q_before, q_after, step_max, tol, node_cost, feasible)
+        J = J + cost(C[-1], q_after)
     idx = np.empty(M, dtype=int)
     idx[-1] = int(np.argmin(J))
     for m in range(M - 1, 0, -1):
@@ -320,48 +308,15 @@ def spread_jumps(Q: np.ndarray, step_max: np.ndarray) -> tuple[np.ndarray, np.nd
     return Q, ramped
 
 
-def lower_slices(levels: tuple[tuple[str, ...], ...]) -> list[slice]:
-    """The target-vector slices (`layout.SLICES`) of the tasks below level 1, both sides."""
-    key = {"wrist_position": "wrist_pos", "wrist_orientation": "wrist_rot", "elbow_position": "elbow_pos"}
-    tasks = {t for lv in levels[1:] for t in lv} - set(levels[0])
-    return [layout.SLICES[f"{s}_{key[t]}"] for t in sorted(tasks) for s in SIDES]
-
-
-def project_ramps(stepper, Q: np.ndarray, ramped: np.ndarray, T: np.ndarray, tol: float,
-                  step_max: np.ndarray, iterations: int = ITERATIONS) -> tuple[np.ndarray, np.ndarray]:
-    """The frames of `spread_jumps`' ramps (`ramped` (N,)) brought onto their wrist targets: static IK
-    from the ramp's configuration with level 1's targets of T (N, 30) and, for the lower levels, the
-    ramp configuration's own poses (so they hold it where they can and only level 1 moves it: the
-    arm passes from one branch to the other with the wrist kept; the joint-space ramp misses it).
-    A ramp (a run of `ramped` between kept frames) takes the result where every frame of it reaches
-    its wrist target within `tol` and every step, to and from the kept frames too, keeps the velocity
-    limits (`step_max`, rad per frame). Returns Q and the frames still ramped."""
-    sl = lower_slices(stepper.opts.levels)
-    Q, ramped = Q.copy(), ramped.copy()
-    idx = np.flatnonzero(ramped)
-    if not sl or idx.size == 0:
-        return Q, ramped
-    Tg = T[idx].copy()
-    P = layout.pack(*_poses(stepper, Q[idx]))
-    for x in sl:
-        Tg[:, x] = P[:, x]
-    Qp = Q.copy()
-    Qp[idx] = stepper.run_last(np.ascontiguousarray(Q[idx]), np.ascontiguousarray(np.repeat(Tg[:, None], iterations,
-                                                                                              axis=1)), 1.0, 1e6)
-    reach = np.zeros(len(Q), dtype=bool)
-    reach[idx] = wrist_errors(stepper, Qp[idx], T[idx]) <= tol
-    N = len(Q)
-    for a1, b in stretches(ramped):
-        lo_, hi_ = max(a1 - 1, 0), min(b + 1, N)
-        if reach[a1:b].all() and np.all(np.abs(np.diff(Qp[lo_:hi_], axis=0)) <= step_max * (1 + 1e-9)):
-            Q[a1:b], ramped[a1:b] = Qp[a1:b], False
-    return Q, ramped
-
-
-def _poses(stepper, Q: np.ndarray) -> tuple[dict, dict, dict]:
-    """Wrist positions, wrist rotations and elbow positions per side of configurations Q (N, n)."""
-    a = achieved_poses(stepper, Q)
-    return tuple({s: a[f"{s}_{k}"] for s in SIDES} for k in ("wrist_pos", "wrist_rot", "elbow_pos"))
+def jump_frames(Q: np.ndarray, step_max: np.ndarray) -> np.ndarray:
+    """(N,) the frames of Q (N, n) within k frames of a step of k velocity limits (|dq| / step_max,
+    rounded up) or more beyond them: where a continuous path can replace the jump."""
+    r = (np.abs(np.diff(Q, axis=0)) / step_max).max(axis=1) if len(Q) > 1 else np.zeros(0)
+    out = np.zeros(len(Q), dtype=bool)
+    for k in np.flatnonzero(r > 1.0 + 1e-9):
+        w = int(np.ceil(r[k]))
+        out[max(k + 1 - w, 0):k + 1 + w] = True
+    return out
 
 
 def feasible_mask(clr: np.ndarray) -> np.ndarray:
@@ -373,7 +328,7 @@ def feasible_mask(clr: np.ndarray) -> np.ndarray:
 
 def repair(stepper, T: np.ndarray, Q: np.ndarray, q_start: np.ndarray, frame_time: float, tol: float,
            starts: int = STARTS, rounds: int = ROUNDS, seed: int = 0, sweep_seeds: int = SWEEP_SEEDS,
-           clearance=None, lower_tol: float = LOWER_TOL) -> GlobalRepair:
+           clearance=None, lower_tol: float | None = None) -> GlobalRepair:
     """Steps 1-5 of the module docstring on a tracked clip: targets T (N, 30), solution Q (N, n)
     from q_start. Up to `rounds` passes (re-tracking can lag somewhere new). `repaired` marks every
     frame solved globally (its tracked configuration kept where no candidate did better).
@@ -397,7 +352,12 @@ def repair(stepper, T: np.ndarray, Q: np.ndarray, q_start: np.ndarray, frame_tim
         lag = (err > tol) & ~unreachable  # newly lagging frames only: re-tracking can lag somewhere new
         if clearance is not None:  # and frames where the tracker needed its collision slack (touching)
             lag |= clearance(Q) < -CLEARANCE_TOL
-        low = (lower_errors(stepper, Q, T) > lower_tol) & ~searched  # lower levels far off: another branch
+        if done == 1:  # and frames around a step beyond the velocity limits in the solution given (a
+            lag |= jump_frames(Q, step_max)  # splice of two), which `spread_jumps` would ramp off target
+        low = np.zeros(N, dtype=bool)
+        if lower_tol is not None:
+            low = (lower_errors(stepper, Q, T) > lower_tol) & ~searched  # lower levels far off: another branch
+        low &= ~lag
         searched |= low  # may reach the wrist as well and them better (the tracker kept its own)
         wanted |= lag
         lag |= low
@@ -428,8 +388,7 @@ def repair(stepper, T: np.ndarray, Q: np.ndarray, q_start: np.ndarray, frame_tim
             Ks = Cs.shape[1]
             Ls = lower_errors(stepper, Cs.reshape(-1, n), np.repeat(T[a:b], Ks, axis=0)).reshape(b - a, Ks)
             feas = None if clearance is None else feasible_mask(clearance(Cs.reshape(-1, n)).reshape(b - a, Ks))
-            pick = branch(Cs, Es, q_before, q_after, step_max, tol, lower_cost(Ls), feas,
-                          strict=(low[a:b] & ~wanted[a:b]) if STRICT else None)
+            pick = branch(Cs, Es, q_before, q_after, step_max, tol, lower_cost(Ls), feas)
             Q[a:b] = Cs[np.arange(b - a), pick]
             unreachable[a:b] = Es[np.arange(b - a), pick] > tol
             if feas is not None:
@@ -450,14 +409,31 @@ def repair(stepper, T: np.ndarray, Q: np.ndarray, q_start: np.ndarray, frame_tim
                     Q[b:c] = Qn
     repaired &= wanted | np.any(Q != Q0, axis=1)  # a frame searched for its lower levels only: where changed
     Q, ramped = spread_jumps(np.clip(Q, lo, hi), step_max)
-    if ramped.any():
-        Qg, still = project_ramps(stepper, Q, ramped, T, tol, step_max)
-        if clearance is None or np.sum(clearance(Qg) < -CLEARANCE_TOL) <= np.sum(clearance(Q) < -CLEARANCE_TOL):
-            Q, ramped = Qg, still
     if ramped.any():  # ramp frames miss their targets
         repaired |= ramped
         unreachable |= ramped & (wrist_errors(stepper, Q, T) > tol)
     return GlobalRepair(Q, repaired, unreachable, done, blocked & unreachable)
+
+
+def repair_lower(stepper, T: np.ndarray, Q: np.ndarray, q_start: np.ndarray, frame_time: float, tol: float,
+                 clearance=None, lower_tol: float = LOWER_TOL) -> GlobalRepair:
+    """`repair` of the lagging wrists, and, where the stack has lower levels the solver keeps (not
+    qp) and a frame's are more than `lower_tol` (m, `lower_errors`) off, `repair` with those frames
+    searched too (the tracker follows one branch; another may reach the wrists as well and the
+    elbows far better). The second is kept where its wrists are no farther from T (summed over the
+    clip, within one `tol`), it touches the robot itself in no more frames and its lower levels are
+    nearer (mean): the strict priority, over the whole clip."""
+    rep = repair(stepper, T, Q, q_start, frame_time, tol, clearance=clearance)
+    if stepper.opts.solver == "qp" or len(stepper.opts.levels) < 2 or \
+            not np.any(lower_errors(stepper, Q, T) > lower_tol):
+        return rep
+    low = repair(stepper, T, Q, q_start, frame_time, tol, clearance=clearance, lower_tol=lower_tol)
+    touch = (lambda X: 0) if clearance is None else (lambda X: int(np.sum(clearance(X) < -CLEARANCE_TOL)))
+    if wrist_errors(stepper, low.q, T).sum() <= wrist_errors(stepper, rep.q, T).sum() + tol and \
+            touch(low.q) <= touch(rep.q) and \
+            lower_errors(stepper, low.q, T).mean() < lower_errors(stepper, rep.q, T).mean():
+        return low
+    return rep
 
 
 def reachability(st, tr: Tracked, frame_time: float, tol: float,
@@ -469,7 +445,7 @@ def reachability(st, tr: Tracked, frame_time: float, tol: float,
     targets are put where the robot's elbow can be with the wrist there. `clearance`: see `repair`.
     Returns the clip and the repair (its masks: unreachable, solved globally, blocked by collision)."""
     targets, sol = tr.targets, tr.solution
-    rep = repair(st, targets.packed(), sol.q, sol.q_start, frame_time, tol, clearance=clearance)
+    rep = repair_lower(st, targets.packed(), sol.q, sol.q_start, frame_time, tol, clearance=clearance)
     if not rep.repaired.any():
         return tr, rep
     ach = achieved_poses(st, rep.q)
