@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import subprocess
 import sys
 from pathlib import Path
@@ -205,3 +206,109 @@ def test_sweeps_run_once_per_distinct_start(ruina, st):
     assert c.runs == 2 and out.shape == (6, 4, ruina.nq)
     for j, x in enumerate(starts):
         assert np.abs(out[:, j] - st.run(x, T, 1.0, 1e6)).max() < 100 * SAME_START
+
+
+def _pack(ach: dict, elbow: dict | None = None) -> np.ndarray:
+    sides = ("left", "right")
+    return layout.pack({s: ach[f"{s}_wrist_pos"] for s in sides}, {s: ach[f"{s}_wrist_rot"] for s in sides},
+                       elbow or {s: ach[f"{s}_elbow_pos"] for s in sides})
+
+
+def test_lower_errors_weigh_the_levels_below_the_first_as_the_stack(ruina, st):
+    """`lower_errors`: on the paper's levels, the root sum of squares of the two elbows' distances
+    (metrics' own); with `[wrist position] > [wrist orientation, elbow]`, the orientations join in
+    metres via orientation_weight; nothing below a single level."""
+    from types import SimpleNamespace
+
+    from motionc.metrics import tracking_errors
+    from motionc.retarget import RobotTargets
+    from motionc.solver.global_ik import lower_errors
+
+    rng = np.random.default_rng(11)
+    lo, hi = ruina.limits.lower, ruina.limits.upper
+    Q = rng.uniform(lo + 0.2 * (hi - lo), hi - 0.2 * (hi - lo), (6, ruina.nq))
+    T = _pack(achieved_poses(st, rng.uniform(lo, hi, (6, ruina.nq))))
+    u = layout.unpack(T)
+    tg = RobotTargets(*[{s: u[f"{s}_{k}"] for s in ("left", "right")} for k in ("wrist_pos", "wrist_rot", "elbow_pos")],
+                      np.zeros(6, dtype=bool), np.zeros(6, dtype=bool), np.zeros(6, dtype=bool))
+    e = tracking_errors(achieved_poses(st, Q), tg)
+    assert st.opts.levels[1:] == (("elbow_position",),)
+    assert np.allclose(lower_errors(st, Q, T), np.hypot(e["left_elbow_pos"], e["right_elbow_pos"]))
+    w = st.opts.orientation_weight
+    split = SimpleNamespace(opts=dataclasses.replace(st.opts, levels=(("wrist_position",),
+                                                                      ("wrist_orientation", "elbow_position"))),
+                            poses=st.poses)
+    want = np.sqrt(sum(e[f"{s}_elbow_pos"] ** 2 + (w * e[f"{s}_wrist_rot"]) ** 2 for s in ("left", "right")))
+    assert np.allclose(lower_errors(split, Q, T), want)
+    one = SimpleNamespace(opts=dataclasses.replace(st.opts, levels=st.opts.levels[:1]), poses=st.poses)
+    assert not lower_errors(one, Q, T).any()
+
+
+def test_ranking_and_lower_cost():
+    """Among the candidates within tol of the best wrist, the lower levels decide; the others follow
+    by wrist error. The lower levels' DP cost is quadratic up to ELBOW_SCALE and linear above."""
+    from motionc.solver.global_ik import ELBOW_SCALE, lower_cost, ranking
+
+    E = np.array([0.0005, 0.0, 0.02, 0.0008, 0.01])
+    L = np.array([0.30, 0.20, 0.00, 0.05, 0.01])
+    assert ranking(E).tolist() == [1, 0, 3, 4, 2]
+    assert ranking(E, L, 1e-3).tolist() == [3, 1, 0, 4, 2]
+    x = np.array([0.0, 0.5, 1.0, 2.0, 10.0]) * ELBOW_SCALE
+    assert np.allclose(lower_cost(x), [0.0, 0.25, 1.0, 3.0, 19.0])
+
+
+def test_jump_frames_cover_a_jump_by_its_size():
+    from motionc.solver.global_ik import jump_frames
+
+    Q = np.zeros((20, 2))
+    Q[10:, 0] = 2.5  # 2.5x the limit between frames 9 and 10: frames 7..12
+    assert np.flatnonzero(jump_frames(Q, np.ones(2))).tolist() == [7, 8, 9, 10, 11, 12]
+    assert not jump_frames(np.cumsum(np.full((20, 2), 0.9), axis=0), np.ones(2)).any()
+
+
+def test_tracked_runs_keep_the_velocity_limits(ruina, st):
+    """`tracked_runs`: the tracker from the stretch ends' best candidates, forwards and backwards:
+    every step within the velocity limits, the first (last) frame from a start that reaches it."""
+    from motionc.solver.global_ik import candidates, tracked_runs
+
+    rng = np.random.default_rng(5)
+    lo, hi = ruina.limits.lower, ruina.limits.upper
+    N, dt = 30, 1 / 30
+    s = 0.5 - 0.5 * np.cos(np.linspace(0, np.pi, N))[:, None]
+    q0, q1 = rng.uniform(lo + 0.3 * (hi - lo), hi - 0.3 * (hi - lo), (2, ruina.nq))
+    T = _pack(achieved_poses(st, q0 + s * (q1 - q0)))
+    seeds = np.repeat(rng.uniform(lo, hi, (1, 4, ruina.nq)), N, axis=0)
+    C, E = candidates(st, T, seeds)
+    R = tracked_runs(st, T, C, E, dt, 1e-3, seeds=2, rng=np.random.default_rng(0))
+    assert R.shape == (N, 4, ruina.nq)
+    step = ruina.limits.velocity * dt
+    assert np.all(np.abs(np.diff(R, axis=0)) <= step * (1 + 1e-6))
+    assert wrist_errors(st, R[:1, 0], T[:1]).max() < 5e-3 and wrist_errors(st, R[-1:, 2], T[-1:]).max() < 5e-3
+
+
+def test_repair_lower_finds_the_elbows_branch_keeping_the_wrists(ruina, st):
+    """A solution that reaches every wrist target with its elbows on another branch (tracked
+    against elbow targets pushed 15 cm away): the wrist-only repair leaves it (no wrist lags);
+    `repair_lower` searches those frames and ends with the elbows far nearer, the wrists no worse."""
+    from motionc.solver.global_ik import lower_errors, repair_lower
+    from motionc.solver.tracking import start_pose
+
+    rng = np.random.default_rng(3)
+    lo, hi = ruina.limits.lower, ruina.limits.upper
+    N, dt = 40, 1 / 30
+    a, b = lo + 0.3 * (hi - lo), hi - 0.3 * (hi - lo)
+    q0, q1 = rng.uniform(a, b), rng.uniform(a, b)
+    s = 0.5 - 0.5 * np.cos(np.linspace(0, np.pi, N))[:, None]
+    ach = achieved_poses(st, q0 + s * (q1 - q0))
+    T = _pack(ach)
+    away = {k: ach[f"{k}_elbow_pos"] + np.array([0.0, 0.0, 0.15]) for k in ("left", "right")}
+    q_bad, _ = start_pose(st, _pack(ach, away)[0])
+    Q_bad = st.run(q_bad, _pack(ach, away), dt)
+    e0, l0 = wrist_errors(st, Q_bad, T), lower_errors(st, Q_bad, T)
+    assert e0.max() < 1e-3 and l0.mean() > 0.1, (e0.max(), l0.mean())
+    plain = repair(st, T, Q_bad, q_bad, dt, 1e-3)
+    assert not plain.repaired.any()
+    g = repair_lower(st, T, Q_bad, q_bad, dt, 1e-3)
+    assert wrist_errors(st, g.q, T).sum() <= e0.sum() + 1e-3
+    assert lower_errors(st, g.q, T).mean() < 0.3 * l0.mean(), (lower_errors(st, g.q, T).mean(), l0.mean())
+    assert np.all(np.abs(np.diff(g.q, axis=0)) <= ruina.limits.velocity * dt * (1 + 1e-6))
