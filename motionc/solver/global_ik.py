@@ -240,20 +240,21 @@ def sweeps(stepper, T: np.ndarray, C: np.ndarray, E: np.ndarray, q_before: np.nd
 
 def tracked_runs(stepper, T: np.ndarray, C: np.ndarray, E: np.ndarray, frame_time: float, tol: float,
                  seeds: int = SWEEP_SEEDS, rng: np.random.Generator | None = None,
-                 end_starts: int = END_STARTS) -> np.ndarray:
+                 end_starts: int = END_STARTS, free: tuple[bool, bool] = (True, True)) -> np.ndarray:
     """Continuous candidates within the velocity limits for a stretch of M frames (targets T (M, 30)):
     the tracker itself (`stepper.run`, frame time `frame_time` s) from each of the `seeds` best
     (`ranking` by wrist error, then lower levels' error) of the first frame's candidates C (M, K, n)
-    (wrist errors E (M, K)) and `end_starts` more random starts there (`rng`, inside the limits);
-    and backwards (the targets in reverse) from the last frame's. The static sweeps, without
+    (wrist errors E (M, K)) and, where that end is `free` (first, last: no configuration before or
+    after the stretch to join, the clip's start or end), `end_starts` more random starts there
+    (`rng`, inside the limits); and backwards (the targets in reverse) from the last frame's. The static sweeps, without
     velocity limits, wander off a branch the tracker did not start on; the tracker follows it and
     the DP can too, without jumps. Returns (M, 2 seeds', n) (seeds' = min(seeds, candidates))."""
     M, K, n = C.shape
     r = stepper.robot
     ends = []
-    for m in (0, M - 1):
+    for m, f in ((0, free[0]), (M - 1, free[1])):
         Cm, Em = C[m], E[m]
-        if rng is not None and end_starts:
+        if rng is not None and end_starts and f:
             s0 = rng.uniform(r.limits.lower, r.limits.upper, (1, end_starts, n))
             Cx, Ex = candidates(stepper, T[[m]], s0, 2 * ITERATIONS)
             Cm, Em = np.concatenate([Cm, Cx[0]]), np.concatenate([Em, Ex[0]])
@@ -381,7 +382,8 @@ def repair(stepper, T: np.ndarray, Q: np.ndarray, q_start: np.ndarray, frame_tim
             q_after = Q[b] if b < N else None
             Cs, Es = sweeps(stepper, T[a:b], C[sel], E[sel], q_before, q_after, seeds=sweep_seeds,
                             lower=L[sel], tol=tol)
-            Ct = tracked_runs(stepper, T[a:b], C[sel], E[sel], frame_time, tol, sweep_seeds, rng)
+            Ct = tracked_runs(stepper, T[a:b], C[sel], E[sel], frame_time, tol, sweep_seeds, rng,
+                              free=(q_before is None, q_after is None))
             Et = wrist_errors(stepper, Ct.reshape(-1, n), np.repeat(T[a:b], Ct.shape[1], axis=0)).reshape(b - a, -1)
             # the tracked solution itself: kept where no candidate reaches the target better
             Cs, Es = np.concatenate([Q[a:b, None], Cs, Ct], axis=1), np.concatenate([err[a:b, None], Es, Et], axis=1)
