@@ -224,7 +224,8 @@ class Compiler:
         n_blocked = 0 if rep.blocked is None else int(rep.blocked.sum())
         n_unreachable = int(unreachable_mask.sum())
         if solved_globally.any():
-            notes.append(f"{int(solved_globally.sum())} frame(s) where a wrist lagged its target were solved globally")
+            notes.append(f"{int(solved_globally.sum())} frame(s) where a wrist lagged its target (or the elbows "
+                         "were far off) were solved globally")
         if n_unreachable:
             notes.append(f"{n_unreachable} frame(s) had wrist targets that no configuration found inside the joint "
                          "limits reaches (global multi-start IK)"

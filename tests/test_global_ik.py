@@ -222,7 +222,7 @@ def test_lower_errors_weigh_the_levels_below_the_first_as_the_stack(ruina, st):
 
     from motionc.metrics import tracking_errors
     from motionc.retarget import RobotTargets
-    from motionc.solver.global_ik import lower_errors
+    from motionc.solver.dp import lower_errors
 
     rng = np.random.default_rng(11)
     lo, hi = ruina.limits.lower, ruina.limits.upper
@@ -247,7 +247,7 @@ def test_lower_errors_weigh_the_levels_below_the_first_as_the_stack(ruina, st):
 def test_ranking_and_lower_cost():
     """Among the candidates within tol of the best wrist, the lower levels decide; the others follow
     by wrist error. The lower levels' DP cost is quadratic up to ELBOW_SCALE and linear above."""
-    from motionc.solver.global_ik import ELBOW_SCALE, lower_cost, ranking
+    from motionc.solver.dp import ELBOW_SCALE, lower_cost, ranking
 
     E = np.array([0.0005, 0.0, 0.02, 0.0008, 0.01])
     L = np.array([0.30, 0.20, 0.00, 0.05, 0.01])
@@ -258,7 +258,7 @@ def test_ranking_and_lower_cost():
 
 
 def test_jump_frames_cover_a_jump_by_its_size():
-    from motionc.solver.global_ik import jump_frames
+    from motionc.solver.dp import jump_frames
 
     Q = np.zeros((20, 2))
     Q[10:, 0] = 2.5  # 2.5x the limit between frames 9 and 10: frames 7..12

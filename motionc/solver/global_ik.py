@@ -4,22 +4,30 @@ The velocity-level HQP follows one branch of the arm's IK solutions and can run 
 where another branch would reach the target. Offline we can afford more (METHOD.md's tracker sees
 one frame; this pass sees the clip):
 1. lagging frames: a wrist farther than `tol` from its target after tracking (with avoidance, also
-   frames closer than a pair's d_safe: the tracker's collision slack of last resort);
+   frames closer than a pair's d_safe: the tracker's collision slack of last resort), and frames
+   around a step beyond the velocity limits in the solution given (`jump_frames`: a splice);
 2. candidates: the tracked configuration itself, and a multi-start static IK (no velocity limits,
    position limits hard) from the tracked configuration, its neighbours' configurations, the
    calibration pose and seeded random configurations inside the limits (`starts`);
 3. continuous candidates: from the tracked configuration before (after) a stretch and the best
    candidates of its first (last) frame, static IK frame after frame forwards (backwards),
-   warm-started from the previous result (`sweeps`);
+   warm-started from the previous result (`sweeps`); and the tracker itself, within the velocity
+   limits, from the best candidates of the first (last) frame (`tracked_runs`; at the clip's ends
+   with more random starts): a branch the tracker did not start on, followed without jumps;
+   "best" is `dp.ranking`: reaching the wrist, then the lower levels' error;
 4. a branch: dynamic programming over each stretch of lagging frames, between the tracked
-   configurations before and after it, minimising joint travel in units of the velocity limit per
-   frame, the wrist's miss beyond the frame's best candidate (`MISS_WEIGHT` per `tol`) and the
-   elbow's error (in units of `ELBOW_SCALE`); a step beyond the velocity limits costs
-   `VELOCITY_PENALTY` per unit over, so the branch misses a target rather than jump far to reach it;
-   a jump it keeps is spread over the frames around it (joint-space interpolation within the
-   velocity limits, `spread_jumps`): those frames miss their targets, and are reported unreachable;
+   configurations before and after it (`dp.branch`: joint travel in units of the velocity limit
+   per frame, the wrist's miss beyond the frame's best candidate, the lower levels' error; a step
+   beyond the velocity limits costs `dp.VELOCITY_PENALTY` per unit over, so the branch misses a
+   target rather than jump far to reach it); a jump it keeps is spread over the frames around it
+   (`dp.spread_jumps`): those frames miss their targets, and are reported unreachable;
 5. the tracker runs again from the branch's last frame up to the next stretch; kept where it lags
-   no more than the previous solution there and tracks the elbows no worse.
+   no more than the previous solution there and its lower levels are no farther off.
+`repair_lower` runs this twice: as above, and with the frames whose lower levels (the elbows, and a
+lower-level orientation) are more than `LOWER_TOL` off searched too (the tracker
+keeps its own branch even where another reaches the wrists as well and the elbows far better; H1-2
+cmu_iclone_006_15: 170 -> 38 mm); the second is kept only where the wrists end no farther from their
+targets over the clip (strict priority) and the elbows nearer.
 With collision avoidance (`clearance`: the same capsules and minimum distances the HQP's rows keep),
 a candidate closer than a pair's d_safe (by more than `CLEARANCE_TOL`) is no candidate: the branch
 runs through collision-free configurations only (a frame with none keeps its clearest one), and
@@ -36,9 +44,19 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from motionc import layout, so3
+from motionc import layout
 from motionc.metrics import achieved_poses, tracking_errors
 from motionc.robot import SIDES
+from motionc.solver.dp import (
+    CLEARANCE_TOL,
+    branch,
+    feasible_mask,
+    jump_frames,
+    lower_cost,
+    lower_errors,
+    ranking,
+    spread_jumps,
+)
 from motionc.solver.passes import Tracked, clamp_to_reached
 from motionc.solver.tracking import IKSolution
 
@@ -47,18 +65,11 @@ ITERATIONS = 12  # static-IK iterations per start
 SWEEP_SEEDS = 3  # sweeps start from this many of the best candidates of a stretch's first/last frame
 SWEEP_ITERATIONS = 6  # static-IK iterations per frame of a sweep (warm-started from the previous frame)
 ROUNDS = 4  # repair passes (tracking again can lag somewhere new; the last pass does not track again)
-ELBOW_SCALE = 0.05  # m: in the DP, an elbow this far off its target costs as much as a full-speed step
-# (the lower levels' error, `lower_errors`: an orientation on a lower level in m via orientation_weight)
 END_STARTS = 24  # more random starts for the first and last frame of a stretch (`tracked_runs`)
 LOWER_TOL = 0.05  # m: frames whose lower levels are this far off (`lower_errors`) are searched too (once)
-VELOCITY_PENALTY = 100.0  # DP cost per unit of |dq| / (v_max dt) above 1: about what spreading that
-# jump over one more frame costs (`spread_jumps`: a frame MISS_WEIGHT x 100 tol off its target)
 SAME_START = 1e-6  # rad: sweep starts this close on every joint are one start (the static IK converges
 # to about this: 12 iterations leave up to ~1e-6 rad of motion)
 MERGE_STAGES = 3  # `candidates` checks for starts that met after each third of its iterations
-MISS_WEIGHT = 1.0  # DP cost per reach_tol by which a candidate misses its frame's target beyond the best one
-CLEARANCE_TOL = 1e-3  # m: a candidate this far inside a pair's d_safe still counts as clear (the
-# HQP's dampers approach d_safe asymptotically; validation checks contact, d_safe below the surface)
 
 
 @dataclass(frozen=True)
@@ -78,38 +89,6 @@ def wrist_errors(stepper, Q: np.ndarray, T: np.ndarray) -> np.ndarray:
         p = np.asarray(out[layout.FK_OUTPUTS.index(f"{s}_wrist_pos")]).T
         e = np.maximum(e, np.linalg.norm(p - T[:, layout.SLICES[f"{s}_wrist_pos"]], axis=1))
     return e
-
-
-def elbow_errors(stepper, Q: np.ndarray, T: np.ndarray) -> np.ndarray:
-    """(N,) summed elbow position errors (m) of configurations Q (N, n) to the elbow targets of T (N, 30)."""
-    out = stepper.poses(Q)
-    e = np.zeros(len(Q))
-    for s in SIDES:
-        p = np.asarray(out[layout.FK_OUTPUTS.index(f"{s}_elbow_pos")]).T
-        e += np.linalg.norm(p - T[:, layout.SLICES[f"{s}_elbow_pos"]], axis=1)
-    return e
-
-
-def lower_errors(stepper, Q: np.ndarray, T: np.ndarray) -> np.ndarray:
-    """(N,) m: the error of the levels below the first (`stepper.opts.levels[1:]`) of configurations Q
-    (N, n) to targets T (N, 30), weighted as the stack weighs its rows (an orientation in m via
-    `orientation_weight`): the root sum of squares over those levels' tasks and both sides. It is
-    what the HQP's lower levels minimise once level 1 is met (`[elbow]`: the elbows' distances;
-    `[wrist orientation, elbow]`: orientation and elbow together)."""
-    tasks = {t for lv in stepper.opts.levels[1:] for t in lv}
-    out = {k: np.asarray(v) for k, v in zip(layout.FK_OUTPUTS, stepper.poses(Q), strict=True)}
-    N = len(Q)
-    e2 = np.zeros(N)
-    for s in SIDES:
-        if "wrist_position" in tasks:
-            e2 += np.sum((out[f"{s}_wrist_pos"].T - T[:, layout.SLICES[f"{s}_wrist_pos"]]) ** 2, axis=1)
-        if "elbow_position" in tasks:
-            e2 += np.sum((out[f"{s}_elbow_pos"].T - T[:, layout.SLICES[f"{s}_elbow_pos"]]) ** 2, axis=1)
-        if "wrist_orientation" in tasks:
-            R = out[f"{s}_wrist_rot"].reshape(3, N, 3).transpose(1, 0, 2)
-            Rt = layout.unpack(T)[f"{s}_wrist_rot"]
-            e2 += (stepper.opts.orientation_weight * so3.angle_between(R, Rt)) ** 2
-    return np.sqrt(e2)
 
 
 def stretches(mask: np.ndarray) -> list[tuple[int, int]]:
@@ -146,69 +125,6 @@ def candidates(stepper, T: np.ndarray, seeds: np.ndarray, iterations: int = ITER
     Q = Q[rows, follow]  # every start takes its root's result (a root stayed alive to the end)
     e = wrist_errors(stepper, Q.reshape(M * K, n), np.repeat(T, K, axis=0))
     return Q, e.reshape(M, K)
-
-
-def travel_cost(r: np.ndarray) -> np.ndarray:
-    """(..., n) joint steps in units of the velocity limit per frame (|dq| / (v_max dt)) -> (...):
-    r^2 per joint up to 1, linear above (a jump's cost grows with the frames it takes, not their
-    square), plus `VELOCITY_PENALTY` per unit of the largest r above 1 (a jump costs about the
-    frames `spread_jumps` ramps it over, each missing its target)."""
-    travel = np.where(r <= 1.0, r**2, 2.0 * r - 1.0)
-    return np.sum(travel, axis=-1) + VELOCITY_PENALTY * np.maximum(r.max(axis=-1) - 1.0, 0.0)
-
-
-def lower_cost(L: np.ndarray) -> np.ndarray:
-    """The DP's cost of lower-level errors L (m, `lower_errors`): (L / ELBOW_SCALE)^2 up to
-    ELBOW_SCALE, linear above (as `travel_cost`: a far-off elbow must not buy a jump, whose ramp
-    misses the wrist, by the square of its distance)."""
-    x = L / ELBOW_SCALE
-    return np.where(x <= 1.0, x**2, 2.0 * x - 1.0)
-
-
-def branch(C: np.ndarray, E: np.ndarray, q_before: np.ndarray | None, q_after: np.ndarray | None,
-           step_max: np.ndarray, tol: float, node_cost: np.ndarray | None = None,
-           feasible: np.ndarray | None = None) -> np.ndarray:
-    """Dynamic programming over candidates C (M, K, n) with wrist errors E (M, K): the path from
-    q_before to q_after (either may be None) of least joint travel (`travel_cost`) plus, per
-    frame, `MISS_WEIGHT` per `tol` by which a candidate misses the target by more than the frame's
-    best does (plus `tol`), plus `node_cost`
-    (M, K) per candidate if given (the lower levels' error, `lower_cost`: they still count among
-    wrist solutions); `feasible` (M, K) bool, if given, restricts the choice to those candidates
-    (each frame needs one). Returns indices (M,)."""
-    M, K, _ = C.shape
-    ok = np.ones((M, K), dtype=bool) if feasible is None else feasible
-    E = np.where(ok, E, np.inf)
-    miss = MISS_WEIGHT * np.maximum(E - E.min(axis=1, keepdims=True) - tol, 0.0) / tol
-    miss = np.where(ok, miss, 0.0)
-    big = 1e12
-
-    def cost(a: np.ndarray, b: np.ndarray) -> np.ndarray:  # (..., n) x (..., n) -> (...)
-        return travel_cost(np.abs(a - b) / step_max)
-
-    nc = miss + (0.0 if node_cost is None else node_cost)
-    J = np.where(ok[0], nc[0] + (0.0 if q_before is None else cost(C[0], q_before)), big)
-    back = np.zeros((M, K), dtype=int)
-    for m in range(1, M):
-        step = cost(C[m][:, None, :], C[m - 1][None, :, :]) + J[None, :]  # (K now, K before)
-        back[m] = np.argmin(step, axis=1)
-        J = np.where(ok[m], nc[m] + step[np.arange(K), back[m]], big)
-    if q_after is not None:
-        J = J + cost(C[-1], q_after)
-    idx = np.empty(M, dtype=int)
-    idx[-1] = int(np.argmin(J))
-    for m in range(M - 1, 0, -1):
-        idx[m - 1] = back[m, idx[m]]
-    return idx
-
-
-def ranking(E: np.ndarray, lower: np.ndarray | None = None, tol: float = 0.0) -> np.ndarray:
-    """Candidates of one frame, best first: by wrist error E (K,) (m); with `lower` (K,) (m,
-    `lower_errors`), those within `tol` of the best wrist error first, by their lower levels' error
-    (the strict priority: among configurations that reach the wrist, the one nearest the elbow)."""
-    if lower is None:
-        return np.argsort(E)
-    near = E <= E.min() + tol
-    return np.lexsort((np.where(near, lower, E), ~near))
 
 
 def sweeps(stepper, T: np.ndarray, C: np.ndarray, E: np.ndarray, q_before: np.ndarray | None = None,
@@ -276,55 +192,6 @@ def _distinct_runs(run, starts: list[np.ndarray], tol: float = SAME_START) -> np
         reps.append(next((i for i in sorted(set(reps)) if np.abs(starts[i] - q).max() <= tol), j))
     runs = {i: run(starts[i]) for i in sorted(set(reps))}
     return np.stack([runs[i] for i in reps], axis=1)
-
-
-def spread_jumps(Q: np.ndarray, step_max: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Steps of Q (N, n) beyond the velocity limits (|dq| > step_max, rad per frame) replaced by a
-    linear joint-space ramp over as many frames around the step as keep every step within the
-    limits (the window grows on alternate sides; clipped at the clip's ends). Returns the new
-    solution and the (N,) mask of frames on a ramp."""
-    Q = Q.copy()
-    N = len(Q)
-    ramped = np.zeros(N, dtype=bool)
-
-    def over(a: int, b: int) -> bool:  # does a ramp from Q[a] to Q[b] (b - a steps) exceed the limits?
-        return bool(np.any(np.abs(Q[b] - Q[a]) > (b - a) * step_max * (1 + 1e-9)))
-
-    k = 1
-    while k < N:
-        if not over(k - 1, k):
-            k += 1
-            continue
-        a, b, left = k - 1, k, True
-        while over(a, b) and (a > 0 or b < N - 1):
-            if (left and a > 0) or b == N - 1:
-                a -= 1
-            else:
-                b += 1
-            left = not left
-        w = np.linspace(0.0, 1.0, b - a + 1)[1:-1, None]
-        Q[a + 1:b] = (1 - w) * Q[a] + w * Q[b]
-        ramped[a + 1:b] = True
-        k = b + 1
-    return Q, ramped
-
-
-def jump_frames(Q: np.ndarray, step_max: np.ndarray) -> np.ndarray:
-    """(N,) the frames of Q (N, n) within k frames of a step of k velocity limits (|dq| / step_max,
-    rounded up) or more beyond them: where a continuous path can replace the jump."""
-    r = (np.abs(np.diff(Q, axis=0)) / step_max).max(axis=1) if len(Q) > 1 else np.zeros(0)
-    out = np.zeros(len(Q), dtype=bool)
-    for k in np.flatnonzero(r > 1.0 + 1e-9):
-        w = int(np.ceil(r[k]))
-        out[max(k + 1 - w, 0):k + 1 + w] = True
-    return out
-
-
-def feasible_mask(clr: np.ndarray) -> np.ndarray:
-    """(M, K) clearances (m) -> the candidates that count: clear within CLEARANCE_TOL, or, in a frame
-    with none, its clearest."""
-    ok = clr >= -CLEARANCE_TOL
-    return ok | (~ok.any(axis=1, keepdims=True) & (clr >= clr.max(axis=1, keepdims=True)))
 
 
 def repair(stepper, T: np.ndarray, Q: np.ndarray, q_start: np.ndarray, frame_time: float, tol: float,
