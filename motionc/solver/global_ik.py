@@ -196,12 +196,15 @@ def _distinct_runs(run, starts: list[np.ndarray], tol: float = SAME_START) -> np
 
 def repair(stepper, T: np.ndarray, Q: np.ndarray, q_start: np.ndarray, frame_time: float, tol: float,
            starts: int = STARTS, rounds: int = ROUNDS, seed: int = 0, sweep_seeds: int = SWEEP_SEEDS,
-           clearance=None, lower_tol: float | None = None) -> GlobalRepair:
+           clearance=None, lower_tol: float | None = None, first: dict | None = None) -> GlobalRepair:
     """Steps 1-5 of the module docstring on a tracked clip: targets T (N, 30), solution Q (N, n)
     from q_start. Up to `rounds` passes (re-tracking can lag somewhere new). `repaired` marks every
     frame solved globally (its tracked configuration kept where no candidate did better).
     `clearance(Q (M, n)) -> (M,)` m (`robot.collision.clearance_function`): with it, only
-    collision-free candidates are chosen."""
+    collision-free candidates are chosen. `lower_tol` (m): frames whose lower levels are farther
+    off (`lower_errors`) are searched too. `first`: a dict that gets (or, given a repair of the same
+    Q, T and start, lends) the first round's multi-start candidates per frame (`repair_lower`
+    computes them once for both of its repairs)."""
     r = stepper.robot
     lo, hi = r.limits.lower, r.limits.upper
     step_max = r.limits.velocity * frame_time
@@ -234,13 +237,22 @@ def repair(stepper, T: np.ndarray, Q: np.ndarray, q_start: np.ndarray, frame_tim
             break
         idx = np.flatnonzero(lag)
         M = idx.size
-        seeds = np.empty((M, starts, n))
-        seeds[:, 0] = Q[idx]
-        seeds[:, 1] = np.where((idx > 0)[:, None], Q[np.maximum(idx - 1, 0)], q_start)
-        seeds[:, 2] = Q[np.minimum(idx + 1, N - 1)]
+        have = np.zeros(M, dtype=bool) if done > 1 or first is None or "idx" not in first else \
+            np.isin(idx, first["idx"])
+        new = idx[~have]
+        seeds = np.empty((new.size, starts, n))
+        seeds[:, 0] = Q[new]
+        seeds[:, 1] = np.where((new > 0)[:, None], Q[np.maximum(new - 1, 0)], q_start)
+        seeds[:, 2] = Q[np.minimum(new + 1, N - 1)]
         seeds[:, 3] = r.q_calibration
-        seeds[:, 4:] = rng.uniform(lo, hi, (M, starts - 4, n))
-        C, E = candidates(stepper, T[idx], seeds)
+        seeds[:, 4:] = rng.uniform(lo, hi, (new.size, starts - 4, n))
+        C, E = np.empty((M, starts, n)), np.empty((M, starts))
+        C[~have], E[~have] = candidates(stepper, T[new], seeds)
+        if have.any():  # the first round's candidates of another repair of the same clip
+            at = np.searchsorted(first["idx"], idx[have])
+            C[have], E[have] = first["C"][at], first["E"][at]
+        elif done == 1 and first is not None:
+            first.update(idx=idx, C=C, E=E)
         L = lower_errors(stepper, C.reshape(-1, n), np.repeat(T[idx], starts, axis=0)).reshape(M, starts)
         pos = {k: i for i, k in enumerate(idx.tolist())}
         for a, b in stretches(lag):
@@ -286,17 +298,19 @@ def repair(stepper, T: np.ndarray, Q: np.ndarray, q_start: np.ndarray, frame_tim
 
 def repair_lower(stepper, T: np.ndarray, Q: np.ndarray, q_start: np.ndarray, frame_time: float, tol: float,
                  clearance=None, lower_tol: float = LOWER_TOL) -> GlobalRepair:
-    """`repair` of the lagging wrists, and, where the stack has lower levels the solver keeps (not
-    qp) and a frame's are more than `lower_tol` (m, `lower_errors`) off, `repair` with those frames
-    searched too (the tracker follows one branch; another may reach the wrists as well and the
-    elbows far better). The second is kept where its wrists are no farther from T (summed over the
-    clip, within one `tol`), it touches the robot itself in no more frames and its lower levels are
-    nearer (mean): the strict priority, over the whole clip."""
-    rep = repair(stepper, T, Q, q_start, frame_time, tol, clearance=clearance)
+    """`repair` of the lagging wrists; and, where the stack has lower levels the solver keeps (not
+    qp) and some frame's are more than `lower_tol` (m, `lower_errors`) off, `repair` with those
+    frames searched too (the tracker follows one branch; another may reach the wrists as well and
+    the elbows far better). The second is kept where its wrists are no farther from T (summed over
+    the clip, within one `tol`), it touches the robot itself in no more frames and its lower levels
+    are nearer (mean): the strict priority, over the whole clip. Both share the first round's
+    candidates of the frames both search."""
+    first: dict = {}
+    rep = repair(stepper, T, Q, q_start, frame_time, tol, clearance=clearance, first=first)
     if stepper.opts.solver == "qp" or len(stepper.opts.levels) < 2 or \
             not np.any(lower_errors(stepper, Q, T) > lower_tol):
         return rep
-    low = repair(stepper, T, Q, q_start, frame_time, tol, clearance=clearance, lower_tol=lower_tol)
+    low = repair(stepper, T, Q, q_start, frame_time, tol, clearance=clearance, lower_tol=lower_tol, first=first)
     touch = (lambda X: 0) if clearance is None else (lambda X: int(np.sum(clearance(X) < -CLEARANCE_TOL)))
     if wrist_errors(stepper, low.q, T).sum() <= wrist_errors(stepper, rep.q, T).sum() + tol and \
             touch(low.q) <= touch(rep.q) and \
