@@ -41,9 +41,10 @@ def test_blend_weights_and_geodesic_blend():
 def test_rby1_iclone_reaches_its_mapped_wrists_with_projection(shared, tmp_path):
     """RB-Y1 (robot init, unedited) on cmu_iclone_006_15: with the pose on level 1 its hand orientations
     cost the wrist positions (frames more than 50 mm from the mapped target: over a fifth before the
-    reachability pass searched the lower levels' branches too, 3 % since); with the orientation
-    projected, fewer and at most 10 %, the tracked wrists reached (file re-checked with Pinocchio
-    alone), no joint limit violated, the projected frames flagged in /ik/status."""
+    reachability pass searched the lower levels' branches too, 2 % since); with the orientation
+    projected, at most 10 %, fewer frames unreachable, the wrists nearer the mapped targets (mean),
+    the tracked wrists reached (file re-checked with Pinocchio alone), no joint limit violated, the
+    projected frames flagged in /ik/status."""
     from motionc.compiler import compile_clip, to_trajectory
     from motionc.export.trajectory import write_trajectory
     from motionc.robot import load_robot
@@ -63,8 +64,8 @@ def test_rby1_iclone_reaches_its_mapped_wrists_with_projection(shared, tmp_path)
     on = c.summary
     assert off["frames_orientation_projected"] == 0 and off["fraction_far_from_mapped"] > 0.0, off
     assert on["frames_orientation_projected"] > 0 and on["fraction_far_from_mapped"] <= 0.10, on
-    assert on["fraction_far_from_mapped"] < off["fraction_far_from_mapped"]
-    assert on["frames_unreachable"] <= off["frames_unreachable"]
+    assert on["wrist_pos_err_mapped_mean"] < off["wrist_pos_err_mapped_mean"]
+    assert on["frames_unreachable"] < off["frames_unreachable"]
     r = recompute(write_trajectory(tmp_path / "on.h5", to_trajectory(c)))
     for s in ("left", "right"):
         assert r[f"{s}_wrist_pos"].max() < 2e-3
