@@ -53,6 +53,7 @@ TORQUE_SHARE = 0.9  # of each effort limit, planned for: the rest is the control
 HOT_SHARE = (1.0 + TORQUE_SHARE) / 2  # forces above this share of a limit are slowed for ("hot"): half the room
 SCALE_MIN = 0.1  # smallest scale of Ruckig's acceleration limits in a segment whose forces were over
 ROUNDS_TAU, STALL_ROUNDS = 30, 6  # verification rounds with dynamics; stop after this many without a lower peak
+LOCAL_ROUNDS = True  # rounds after the first re-check only what changed (smooth_local); False: every round all of it
 
 
 @dataclass(frozen=True)
@@ -452,7 +453,8 @@ def _feasible_target(p, v, acc, lim: JointLimits):
 def _follow(Q: Quintic, ts: np.ndarray, lim: JointLimits, rest_end: bool, margin: np.ndarray,
             force: np.ndarray | None = None, jerk_share: np.ndarray | float = 1.0,
             acc_share: np.ndarray | float = 1.0, seg_scale: np.ndarray | None = None,
-            ratio: np.ndarray | None = None):
+            ratio: np.ndarray | None = None, acc_seg: np.ndarray | None = None,
+            jerk_seg: np.ndarray | None = None):
     """Samples of the reference Q at times ts, within the limits: a segment whose continuous velocity,
     acceleration and jerk are within the limits, that stays `margin` inside the position limits up
     to and including its end knot, and that is entered on the reference, is copied; any other (and
@@ -462,7 +464,11 @@ def _follow(Q: Quintic, ts: np.ndarray, lim: JointLimits, rest_end: bool, margin
     margin, or a target velocity Ruckig cannot reach, keeps it off until a later knot is reached).
     `seg_scale` (K,) in (0, 1]: segment k is planned with every joint's acceleration limit times x
     (its inertial forces scale with it; velocity and jerk limits unchanged, so a joint moving fast
-    can still brake before its position limit). `ratio`: `_segment_ratio(Q, lim)`, if known."""
+    can still brake before its position limit). `acc_seg` (K, n): per segment and joint, a further
+    factor on the acceleration limits (1: none), `jerk_seg` (K, n) the same on the jerk limits. `ratio`: `_segment_ratio(Q, lim)`, if known.
+    Returns (samples, planned (K,) the segments Ruckig planned, onref (K+1,) whether the follower
+    is on the reference's own state at each knot: a follow started there from the reference gives
+    the same samples)."""
     from ruckig import InputParameter, Result, Ruckig, Trajectory
 
     n = Q.c.shape[2]
@@ -494,6 +500,8 @@ def _follow(Q: Quintic, ts: np.ndarray, lim: JointLimits, rest_end: bool, margin
     t_state = Q.t[0]
     on_ref = not changed
     planned = np.zeros(K, dtype=bool)  # segments Ruckig planned
+    onref = np.zeros(K + 1, dtype=bool)
+    onref[0] = on_ref
     lo_m, hi_m = lim.lower + margin, lim.upper - margin
     inside = np.concatenate([np.all((P >= lo_m) & (P <= hi_m), axis=1) for P in
                              (Q.evaluate(ts[i:i + CHUNK], 0) for i in range(0, len(ts), CHUNK))]
@@ -511,12 +519,17 @@ def _follow(Q: Quintic, ts: np.ndarray, lim: JointLimits, rest_end: bool, margin
             nxt = need[np.searchsorted(need, k)] if need.size and need[-1] >= k else K  # next segment to plan
             # on the reference's own state there (not a knot moved inside the margin: issue 13's glitch)
             state, t_state = (ref_p[nxt], knot_v[nxt], knot_a[nxt]), Q.t[nxt]
+            onref[k:nxt + 1] = True
             k = nxt
             continue
         tv, ta, changed = tgt_v[k + 1], tgt_a[k + 1], bool(tgt_changed[k + 1])
         x = 1.0 if seg_scale is None else float(seg_scale[k])
-        if x < 1.0:  # a segment whose forces were over: gentler limits, and a target they can reach
-            rk = JointLimits(rl.lower, rl.upper, rl.velocity, rl.acceleration * x, rl.jerk)
+        if acc_seg is not None and np.any(acc_seg[k] < 1.0):
+            x = x * np.minimum(acc_seg[k], 1.0)
+        xj = 1.0 if jerk_seg is None else np.minimum(jerk_seg[k], 1.0)
+        gentler = np.any(np.asarray(x) < 1.0) or np.any(np.asarray(xj) < 1.0)
+        if gentler:  # a segment whose forces were over: gentler limits, and a target they can reach
+            rk = JointLimits(rl.lower, rl.upper, rl.velocity, rl.acceleration * x, rl.jerk * xj)
             tv, ta, ch = _feasible_target(knot_p[k + 1][None], knot_v[k + 1][None], knot_a[k + 1][None], rk)
             tv, ta, changed = tv[0], ta[0], changed or bool(ch[0])
             inp.max_velocity, inp.max_acceleration, inp.max_jerk = (y.tolist() for y in
@@ -535,7 +548,7 @@ def _follow(Q: Quintic, ts: np.ndarray, lim: JointLimits, rest_end: bool, margin
             how = _plan(otg, inp, traj, k, Result)
             if how:
                 tv, ta = np.zeros(n), np.zeros(n)
-        if x < 1.0:
+        if gentler:
             inp.max_velocity, inp.max_acceleration, inp.max_jerk = (y.tolist() for y in
                                                                     (rl.velocity, rl.acceleration, rl.jerk))
         planned[k] = True
@@ -550,6 +563,7 @@ def _follow(Q: Quintic, ts: np.ndarray, lim: JointLimits, rest_end: bool, margin
         else:
             state = traj.at_time(t_end - t_state)
             on_ref = False
+        onref[k + 1] = on_ref
         t_state = t_end
         k += 1
     idx = np.concatenate(idx) if idx else np.zeros(0, dtype=np.int64)
@@ -588,7 +602,7 @@ def _follow(Q: Quintic, ts: np.ndarray, lim: JointLimits, rest_end: bool, margin
             k += 1
     if extra:
         S = Samples(Q, S.dt, S.M, idx, over, np.array(extra, dtype=float))
-    return S, planned
+    return S, planned, onref
 
 
 def _plan(otg, inp, traj, k: int, Result) -> int:
@@ -712,44 +726,62 @@ def _torque_sigma(Q: Quintic, dyn: Dynamics, samples: int = 3, segs: np.ndarray 
 
 def _warp(t_ik, q_k, v, a, sigma_min, lim, window, h_ik, dyn: Dynamics | None = None,
           tau0: np.ndarray | None = None, Q0: Quintic | None = None, r0: np.ndarray | None = None,
-          buf: np.ndarray | None = None) -> tuple[np.ndarray, Quintic, np.ndarray, np.ndarray]:
-    """Knot times, reference, each interval's slow-down need and its kinematic ratio
-    (`_segment_ratio` of the returned reference), after slowing the clip down locally by what brings
-    each interval's velocity, acceleration and jerk (and with `dyn`, joint forces: `_torque_sigma` of
-    the warped reference; `tau0`: that of the unwarped one, if known) within the limits, and at least
-    `sigma_min`. `Q0`, `r0`: the unwarped reference and its ratios, if known; `buf`: a (K, 6, n)
-    array nothing else holds, filled with the references built here (a long clip's coefficients
-    are then not faulted in afresh). The
+          buf: np.ndarray | None = None, state: dict | None = None, round_dt: float | None = None
+          ) -> tuple[np.ndarray, Quintic, np.ndarray, np.ndarray, np.ndarray]:
+    """Knot times, reference, each interval's slow-down need, its kinematic ratio
+    (`_segment_ratio` of the returned reference) and the segments whose reference changed, after
+    slowing the clip down locally by what brings each interval's velocity, acceleration and jerk
+    (and with `dyn`, joint forces: `_torque_sigma` of the warped reference; `tau0`: that of the
+    unwarped one, if known) within the limits, and at least `sigma_min`. `Q0`, `r0`: the unwarped
+    reference and its ratios, if known; `buf`: a (K, 6, n) array nothing else holds, filled with the
+    references built here (a long clip's coefficients are then not faulted in afresh). The
     warp t' = integral of sigma(t) dt has a smooth factor sigma at the knots (`_knot_profile`), and
     the knot states follow the chain rule (v' = v / sigma, a' = a / sigma^2 - v sigma_t / sigma^3,
     sigma_t = d sigma / dt), so the reference stays consistent: a warped spline, not new noise.
     A segment depends on its two knots only, so after each warp only the segments whose knots moved
-    are re-evaluated (ratios and forces)."""
+    are re-evaluated (ratios and forces). `state`: a dict this function keeps between calls (the
+    profile, ratios and knot times of the last call): a later call re-checks only what moved since,
+    and with `round_dt` (s) the time each stretch of changed intervals adds is rounded up to whole
+    control samples (`_round_bumps`), so that every knot after it moves by whole samples."""
     t0 = t_ik - t_ik[0]
     need = np.maximum(np.asarray(sigma_min, dtype=float), 1.0)
     width = max(1, int(round(0.25 * window / h_ik)))
-
-    state = {"sk": np.ones(len(t0)), "dsk": np.zeros(len(t0)), "buf": buf}
+    fresh = state is None or "sk" not in state
+    state = {} if state is None else state
+    if fresh:
+        state.update(sk=np.ones(len(t0)), dsk=np.zeros(len(t0)), bump=None)
+    state["buf"] = buf
+    sk_prev, t_prev = state["sk"], state.get("t")
+    changed = []
 
     def warped(need):
         sk = _knot_profile(need, t0, v, lim.acceleration, width)
+        if state["bump"] is not None:
+            sk = sk + state["bump"]
         dsk = np.gradient(sk, t0) if len(t0) > 2 else np.zeros_like(sk)
         moved = (sk != state["sk"]) | (dsk != state["dsk"])  # knots whose state changed
         state.update(sk=sk, dsk=dsk, segs=np.flatnonzero(moved[:-1] | moved[1:]))
-        t = np.concatenate([[0.0], np.cumsum(np.diff(t0) * (sk[:-1] + sk[1:]) / 2)])
+        changed.append(state["segs"])
+        if np.any(sk != 1.0):
+            t = np.concatenate([[0.0], np.cumsum(np.diff(t0) * (sk[:-1] + sk[1:]) / 2)])
+        else:
+            t = t0
         # the previous warp's coefficients are overwritten (only this function holds them)
         Q = quintic(t, q_k, v / sk[:, None], a / sk[:, None] ** 2 - v * (dsk / sk**3)[:, None], state.get("buf"))
         state["buf"] = Q.c
         return Q
 
-    warp_now = np.any(need > 1.0)
-    # the unwarped reference is built only when it is needed (returned, or for its ratios or forces)
-    Q = Q0 if Q0 is not None or (warp_now and r0 is not None and (dyn is None or tau0 is not None)) \
-        else quintic(t0, q_k, v, a, buf)
-    r_kin = np.array(r0, dtype=float) if r0 is not None else _segment_ratio(Q, lim)
-    r_tau = None
-    if dyn is not None:  # of the unwarped reference
-        r_tau = np.array(tau0, dtype=float) if tau0 is not None else _torque_sigma(Q, dyn)[0]
+    warp_now = np.any(need > 1.0) or not fresh
+    if fresh:
+        # the unwarped reference is built only when it is needed (returned, or for its ratios or forces)
+        Q = Q0 if Q0 is not None or (warp_now and r0 is not None and (dyn is None or tau0 is not None)) \
+            else quintic(t0, q_k, v, a, buf)
+        r_kin = np.array(r0, dtype=float) if r0 is not None else _segment_ratio(Q, lim)
+        r_tau = None
+        if dyn is not None:  # of the unwarped reference
+            r_tau = np.array(tau0, dtype=float) if tau0 is not None else _torque_sigma(Q, dyn)[0]
+    else:
+        Q, r_kin, r_tau = None, state["r_kin"], state["r_tau"]
 
     def rewarp(need):
         Q = warped(need)
@@ -772,7 +804,55 @@ def _warp(t_ik, q_k, v, a, sigma_min, lim, window, h_ik, dyn: Dynamics | None = 
         need = np.where(r > 1.0, grown, need)
         Q = None  # the previous reference goes before the next is built
         Q = rewarp(need)
-    return Q.t, Q, need, r_kin
+    if round_dt is not None and t_prev is not None:
+        bump = _round_bumps(t0, sk_prev, state["sk"], t_prev, Q.t, round_dt, 4 * width)
+        if bump is not None:
+            state["bump"] = bump if state["bump"] is None else state["bump"] + bump
+            Q = None
+            Q = rewarp(need)
+    state.update(r_kin=r_kin, r_tau=r_tau, t=Q.t, buf=None)
+    segs = np.unique(np.concatenate(changed)) if changed else np.zeros(0, dtype=np.int64)
+    return Q.t, Q, need, r_kin, segs
+
+
+def _round_bumps(t0: np.ndarray, sk_old: np.ndarray, sk_new: np.ndarray, t_old: np.ndarray, t_new: np.ndarray,
+                 dt: float, min_width: int) -> np.ndarray | None:
+    """A bump of slow-down (K+1,) that rounds the time each stretch of changed intervals adds up to
+    whole samples of `dt`: the intervals whose knot factors changed from `sk_old` to `sk_new`, in
+    stretches (at least `min_width` intervals, merged where they meet), each get a Hann-shaped
+    addition to the factor (zero at the stretch's end knots) adding the missing m dt - added time
+    (< dt). None where nothing changed. The last stretch, if it reaches the clip's end, is not
+    rounded (nothing follows it)."""
+    K = len(t0) - 1
+    ch = (sk_old[:-1] != sk_new[:-1]) | (sk_old[1:] != sk_new[1:])
+    if not ch.any():
+        return None
+    idx = np.flatnonzero(ch)
+    starts = np.concatenate([[idx[0]], idx[1:][np.diff(idx) > min_width]])
+    ends = np.concatenate([idx[:-1][np.diff(idx) > min_width], [idx[-1]]]) + 1  # interval ranges [s, e)
+    spans = []
+    for s0, e0 in zip(starts.tolist(), ends.tolist(), strict=True):
+        pad = max(0, (min_width - (e0 - s0) + 1) // 2)
+        s0, e0 = max(0, s0 - pad), min(K, e0 + pad)
+        if spans and s0 <= spans[-1][1]:
+            spans[-1][1] = max(spans[-1][1], e0)
+        else:
+            spans.append([s0, e0])
+    bump = np.zeros(K + 1)
+    h0 = np.diff(t0)
+    for s0, e0 in spans:
+        if e0 >= K:  # nothing after it
+            continue
+        added = (t_new[e0] - t_new[s0]) - (t_old[e0] - t_old[s0])
+        m = np.ceil(added / dt - 1e-9)
+        extra = m * dt - added
+        if extra <= 1e-15 * max(1.0, t_new[-1]):
+            continue
+        w = np.hanning(e0 - s0 + 1)  # zero at both end knots
+        unit = float(np.sum(h0[s0:e0] * (w[:-1] + w[1:]) / 2))
+        if unit > 0:
+            bump[s0:e0 + 1] += extra / unit * w
+    return bump if bump.any() else None
 
 
 def _scale_planned(seg_scale: np.ndarray, k: np.ndarray, S: Samples, hot: np.ndarray, dyn: Dynamics
@@ -844,7 +924,7 @@ def _stretch(S: Samples, planned: np.ndarray, tratio: np.ndarray, cfg: tuple, dy
     is left as it is (and counted), as it is when s would exceed STRETCH_MAX (gravity within a few
     per cent of a limit where the motion adds to it). Returns (samples, planned, torque ratios, s,
     samples over a limit, of those the ones whose gravity alone exceeds it)."""
-    margin, force, jerk_share, acc_share, seg_scale = cfg
+    margin, force, jerk_share, acc_share, seg_scale, acc_seg, jerk_seg = cfg
     Q, dt = S.Q, S.dt
     s = 1.0
     x, n_over, n_grav = _force_need(S, dyn)
@@ -856,7 +936,8 @@ def _stretch(S: Samples, planned: np.ndarray, tratio: np.ndarray, cfg: tuple, dy
         ls = JointLimits(lim.lower, lim.upper, lim.velocity / s_new, lim.acceleration / s_new**2,
                          lim.jerk / s_new**3)
         ts = np.arange(int(np.floor(Qs.t[-1] * rate + 1e-9)) + 1) * dt
-        Sn, pl = _follow(Qs, ts, ls, rest_ends, margin, force, jerk_share, acc_share, seg_scale)
+        Sn, pl, _ = _follow(Qs, ts, ls, rest_ends, margin, force, jerk_share, acc_share, seg_scale, acc_seg=acc_seg,
+                            jerk_seg=jerk_seg)
         Qs = None
         bad, tr, _, pos_over = _violations(Sn, dt, lim, dyn)
         if bad.any() or float(pos_over.max()) > 1e-9:  # not expected (every limit has room): keep the last good
@@ -884,21 +965,24 @@ def _fixable(S: Samples, hot: np.ndarray, dyn: Dynamics) -> tuple[np.ndarray, np
     return hot[keep], r[keep]
 
 
-def _violations(S: Samples, dt, lim: JointLimits, dyn: Dynamics | None):
-    """Over the samples, in chunks: which break a velocity, acceleration or jerk limit (finite
-    differences; a sample's index is the first of its stencil), per-sample torque ratios (None
-    without dynamics), each joint's largest |jerk| (rad/s^3) and largest excursion past a position
-    limit (rad, <= 0 inside)."""
+def _violations(S: Samples, dt, lim: JointLimits, dyn: Dynamics | None, lo: int = 0, hi: int | None = None):
+    """Over the samples lo..hi-1 (default: all), in chunks: which break a velocity, acceleration or
+    jerk limit (finite differences; a sample's index is the first of its stencil), per-sample torque
+    ratios (None without dynamics), each joint's largest |jerk| (rad/s^3) and largest excursion past
+    a position limit (rad, <= 0 inside); the arrays are (hi - lo,)."""
     L, n = len(S), S.n
+    lo, hi = max(0, lo), L if hi is None else min(L, hi)
     tol = 1.0 + 1e-9
-    bad = np.zeros(L, dtype=bool)
-    ratio = np.zeros(L) if dyn is not None else None
+    bad = np.zeros(max(hi - lo, 0), dtype=bool)
+    ratio = np.zeros(len(bad)) if dyn is not None else None
     jerk, over = np.zeros(n), np.full(n, -np.inf)
-    for a, b, (q, qd, qdd) in S.blocks(overlap=3):
+    for a in range(lo, hi, CHUNK):
+        b = min(hi, a + CHUNK)
+        q, qd, qdd = S.rows(a, b + 3)
         v, acc, j = fd_derivatives(q, dt)
         for x, lk in ((v, lim.velocity), (acc, lim.acceleration), (j, lim.jerk)):
             m = min(len(x), b - a)
-            bad[a:a + m] |= np.any(np.abs(x[:m]) > lk * tol, axis=1)
+            bad[a - lo:a - lo + m] |= np.any(np.abs(x[:m]) > lk * tol, axis=1)
         m = min(len(j), b - a)
         if m:
             jerk = np.maximum(jerk, np.abs(j[:m]).max(axis=0))
@@ -907,42 +991,20 @@ def _violations(S: Samples, dt, lim: JointLimits, dyn: Dynamics | None):
         if dyn is not None:
             tau = dyn.inverse(q, qd, qdd)
             lk = np.where(tau >= 0, dyn.limits.upper, -dyn.limits.lower)
-            ratio[a:b] = np.where(np.isfinite(lk), np.abs(tau) / np.maximum(lk, 1e-12), 0.0).max(axis=1)
+            ratio[a - lo:b - lo] = np.where(np.isfinite(lk), np.abs(tau) / np.maximum(lk, 1e-12), 0.0).max(axis=1)
     return bad, ratio, jerk, over
 
 
-def smooth(t_ik: np.ndarray, q_ik: np.ndarray, lim: JointLimits, rate: float, policy: str = "time-scale",
-           rest_ends: bool = False, window: float = 0.1, dynamics: Dynamics | None = None) -> Smoothed:
-    """Resample the IK solution (N frames) at `rate` Hz within the joint limits; with `dynamics`,
-    `time-scale` also keeps the joint forces within their effort limits. The output is verified
-    (finite differences of the samples, inverse dynamics of each sample): segments with a breach are
-    re-planned by Ruckig (velocity, acceleration, jerk) or slowed further (forces), a few rounds; a
-    position, velocity, acceleration or jerk limit still broken then is an error."""
-    if policy not in POLICIES:
-        raise MotioncError(f"unknown policy '{policy}' (one of {', '.join(POLICIES)})", "--limits")
-    if not (np.isfinite(rate) and rate > 0):
-        raise MotioncError(f"control rate must be positive, got {rate}", "--rate")
-    if len(t_ik) < 2:
-        raise MotioncError("smoothing needs at least 2 frames")
+def _full_rounds(t_ik, q_k, v, a, sigma_tau, lim, window, h_ik, tdyn, tau0, ratio0, spare, Q, t, scale, dynamics,
+                 rate, rest_ends) -> dict:
+    """The verification rounds, each over the whole clip (re-warp, re-follow, re-verify everything;
+    a joint over its jerk limit, or whose forces stay hot, plans gentler everywhere): the reference
+    `smooth_local.local_rounds` is checked against, and its fallback. Returns the last round's
+    samples, planned segments, knot times, force ratios, breaches and position excursions, the
+    number of repairs and the best round (`best`: lowest force peak within every kinematic limit)."""
     dt = 1.0 / rate
-    q_k = np.clip(q_ik, lim.lower, lim.upper)
-    t = t_ik - t_ik[0]
-    h_ik = float(np.median(np.diff(t)))
-    q_k, v, a = spline_knots(t, q_k, window, rest_ends)
-    q_k = np.clip(q_k, lim.lower, lim.upper)
-    Q = quintic(t, q_k, v, a)
-    duration0 = t[-1]
     K = len(t) - 1
-    sigma_tau = np.ones(K)
-    static = 0
-    scale = policy == "time-scale"
-    tdyn = dynamics if scale and dynamics is not None and dynamics.limits.limited.any() else None
-    if tdyn is not None:
-        sigma_tau, static = _torque_sigma(Q, dynamics)
-    tau0 = sigma_tau.copy()  # the unwarped reference's force factors (the same every round)
-    ratio = ratio0 = _segment_ratio(Q, lim)  # its kinematic ratios (ditto; the reference itself is rebuilt,
-    # in C, rather than held next to the warped one: the first warp refills its coefficients' array)
-    spare = Q.c if scale else None
+    ratio = ratio0
     force = np.zeros(K, dtype=bool)
     margin = np.full(len(lim.lower), 0.002)
     # Ruckig's states at a target are exact to ~1e-8 rad, which the third finite difference at 2 ms
@@ -960,13 +1022,13 @@ def smooth(t_ik: np.ndarray, q_ik: np.ndarray, lim: JointLimits, rate: float, po
             break
         if scale:
             Q = S = None  # the previous round's reference and samples go before the next are built
-            t, Q, sigma_tau, ratio = _warp(t_ik, q_k, v, a, sigma_tau, lim, window, h_ik, tdyn, tau0, None, ratio0,
+            t, Q, sigma_tau, ratio, _ = _warp(t_ik, q_k, v, a, sigma_tau, lim, window, h_ik, tdyn, tau0, None, ratio0,
                                            spare)
             spare = None  # later rounds' references get their own (an earlier round's may be kept as the best)
         M = int(np.floor(t[-1] * rate + 1e-9)) + 1
         ts = np.arange(M) * dt
         for _ in range(4):  # (the verification's pass over the samples also gives their position excursions)
-            S, planned = _follow(Q, ts, lim, rest_ends, margin, force, jerk_share, acc_share, seg_scale, ratio)
+            S, planned, _ = _follow(Q, ts, lim, rest_ends, margin, force, jerk_share, acc_share, seg_scale, ratio)
             bad, tratio, jerk_peak, pos_over = _violations(S, dt, lim, dynamics)
             if np.all(pos_over <= 1e-9):
                 break
@@ -976,7 +1038,7 @@ def smooth(t_ik: np.ndarray, q_ik: np.ndarray, lim: JointLimits, rate: float, po
         pos_ok = float(pos_over.max()) <= 1e-9
         if tratio is not None and pos_ok and not bad.any() and (best is None or tratio.max() < best[0]):
             best = (float(tratio.max()), S, planned, t, tratio,
-                    (margin.copy(), force.copy(), jerk_share.copy(), acc_share.copy(), seg_scale.copy()))
+                    (margin.copy(), force.copy(), jerk_share.copy(), acc_share.copy(), seg_scale.copy(), None, None))
             best_round = _round
         n_ts = len(ts)
 
@@ -1023,6 +1085,55 @@ def smooth(t_ik: np.ndarray, q_ik: np.ndarray, lim: JointLimits, rate: float, po
         if not bad.any() and not fix_t.any():
             break
         repairs += 1
+    return {"S": S, "planned": planned, "t": t, "tratio": tratio, "bad": bad, "pos_over": pos_over,
+            "repairs": repairs, "best": best}
+
+
+def smooth(t_ik: np.ndarray, q_ik: np.ndarray, lim: JointLimits, rate: float, policy: str = "time-scale",
+           rest_ends: bool = False, window: float = 0.1, dynamics: Dynamics | None = None) -> Smoothed:
+    """Resample the IK solution (N frames) at `rate` Hz within the joint limits; with `dynamics`,
+    `time-scale` also keeps the joint forces within their effort limits. The output is verified
+    (finite differences of the samples, inverse dynamics of each sample): segments with a breach are
+    re-planned by Ruckig (velocity, acceleration, jerk) or slowed further (forces), a few rounds; a
+    position, velocity, acceleration or jerk limit still broken then is an error."""
+    if policy not in POLICIES:
+        raise MotioncError(f"unknown policy '{policy}' (one of {', '.join(POLICIES)})", "--limits")
+    if not (np.isfinite(rate) and rate > 0):
+        raise MotioncError(f"control rate must be positive, got {rate}", "--rate")
+    if len(t_ik) < 2:
+        raise MotioncError("smoothing needs at least 2 frames")
+    dt = 1.0 / rate
+    q_k = np.clip(q_ik, lim.lower, lim.upper)
+    t = t_ik - t_ik[0]
+    h_ik = float(np.median(np.diff(t)))
+    q_k, v, a = spline_knots(t, q_k, window, rest_ends)
+    q_k = np.clip(q_k, lim.lower, lim.upper)
+    Q = quintic(t, q_k, v, a)
+    duration0 = t[-1]
+    K = len(t) - 1
+    sigma_tau = np.ones(K)
+    static = 0
+    scale = policy == "time-scale"
+    tdyn = dynamics if scale and dynamics is not None and dynamics.limits.limited.any() else None
+    if tdyn is not None:
+        sigma_tau, static = _torque_sigma(Q, dynamics)
+    tau0 = sigma_tau.copy()  # the unwarped reference's force factors (the same every round)
+    ratio = ratio0 = _segment_ratio(Q, lim)  # its kinematic ratios (ditto; the reference itself is rebuilt,
+    # in C, rather than held next to the warped one: the first warp refills its coefficients' array)
+    args = (t_ik, q_k, v, a, sigma_tau, lim, window, h_ik, tdyn, tau0, ratio0, Q.c if scale else None, Q, t, scale,
+            dynamics, rate, rest_ends)
+    res = None
+    if LOCAL_ROUNDS:
+        from motionc.smooth_local import local_rounds
+
+        res = local_rounds(*args)
+    if res is None:  # the whole clip's check disagreed with the windows' (not expected): every round over all of it
+        if scale:
+            Q = None  # (its coefficients' array was the first warp's)
+        args = (*args[:11], None, Q if Q is not None else quintic(t, q_k, v, a), *args[13:])
+        res = _full_rounds(*args)
+    S, planned, t, tratio, bad, pos_over, repairs, best = (res[k] for k in ("S", "planned", "t", "tratio", "bad",
+                                                                             "pos_over", "repairs", "best"))
     stretch, n_over, n_grav = 1.0, 0, 0
     if best is not None and (bad.any() or tratio.max() > best[0] or (tdyn is not None and best[0] > 1.0)):
         # a later round made it worse (or forces are still over: the stretch starts from the best round)

@@ -1,0 +1,300 @@
+"""Verification rounds local to what is still over a limit (issue 17: long clips in linear time).
+
+`smooth.smooth` slows down, re-plans and re-checks in rounds until no velocity, acceleration, jerk,
+position or effort limit is broken. Here, after the first round over the whole clip, a round
+re-warps, re-follows (Ruckig) and re-verifies only windows around the segments whose reference or
+plan changed: each window runs from the last knot before them where the follower was on the
+reference to the first knot after them where the old and the new follower both are (the quintic
+and the chase couple neighbours only through the follower's state there). Everything else is the
+previous round's samples and verification, moved by whole samples: the warp rounds the time each
+changed stretch adds up to whole control samples (`smooth._round_bumps`), so a knot after it keeps
+its phase on the sample grid. The work per round is proportional to what is still wrong.
+
+What the rounds change is local too: a joint still over its jerk limit plans with 0.5 % less jerk
+in the segments where it is over (not in every segment), and a joint whose forces stay hot plans
+gentler in the chases where they are (`acc_seg`, `jerk_seg`: per segment and joint).
+
+The result is verified once more, sample by sample over the whole clip (`smooth._violations`); if
+that check disagrees with the windows' (which it should not), `smooth.smooth` runs every round over
+the whole clip instead (`smooth._full_rounds`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from motionc import smooth as sm
+
+
+@dataclass
+class Round:
+    """What a round leaves for the next: the output (as `smooth.Samples` parts) and its verification."""
+
+    t: np.ndarray  # (K+1,) knot times, s
+    M: int  # samples on the reference's timeline
+    idx: np.ndarray  # (k,) samples Ruckig planned (sorted)
+    over: np.ndarray  # (k, 3, n) their q, qd, qdd
+    extra: np.ndarray  # (E, 3, n) samples after the reference's end (coming to rest)
+    planned: np.ndarray  # (K,) segments Ruckig planned
+    onref: np.ndarray  # (K+1,) the follower on the reference's own state at the knot
+    bad: np.ndarray  # (L,) samples over a velocity, acceleration or jerk limit
+    tratio: np.ndarray | None  # (L,) largest force / effort limit of each sample (None: no dynamics)
+
+
+def first_sample(x, dt: float) -> np.ndarray:
+    """Index of the first sample (time i dt) at or after each time x: `searchsorted(arange(M) * dt, x)`."""
+    x = np.asarray(x, dtype=float)
+    i = np.maximum(np.floor(x / dt).astype(np.int64) - 1, 0)
+    for _ in range(3):
+        i = i + (i * dt < x)
+    return i
+
+
+def _runs(idx: np.ndarray) -> list[tuple[int, int]]:
+    """Runs of consecutive integers in sorted `idx`: [(first, last)]."""
+    if idx.size == 0:
+        return []
+    cut = np.flatnonzero(np.diff(idx) > 1)
+    return list(zip(idx[np.concatenate([[0], cut + 1])].tolist(), idx[np.concatenate([cut, [len(idx) - 1]])].tolist(),
+                    strict=True))
+
+
+def refollow(prev: Round, Q: sm.Quintic, ratio: np.ndarray, dirty: np.ndarray, dt: float, rate: float, lim,
+             rest_ends: bool, margin: np.ndarray, force: np.ndarray, seg_scale: np.ndarray,
+             acc_seg: np.ndarray | None, jerk_seg: np.ndarray | None, dyn):
+    """The round after `prev` in which only the segments `dirty` (K,) changed (reference `Q`, its
+    `ratio`s, or their plan's parameters): those windows re-followed and re-verified, the rest moved
+    by whole samples. Returns (samples, round, each joint's largest |jerk| and position excursion in
+    the windows), or None where the knots after a window do not keep their phase (a full round is
+    needed then)."""
+    K = len(Q.t) - 1
+    t_old, t_new = prev.t, Q.t
+    L_old = prev.M + len(prev.extra)
+    on_old = np.flatnonzero(prev.onref)
+    wins: list[list[int]] = []
+    for s0, s1 in _runs(np.flatnonzero(dirty)):
+        j = np.searchsorted(on_old, s0, side="right") - 1
+        k0 = int(on_old[j]) if j >= 0 else 0
+        j = np.searchsorted(on_old, s1 + 1, side="left")
+        k1 = int(on_old[j]) if j < len(on_old) else K
+        if wins and k0 <= wins[-1][1]:
+            wins[-1][1] = max(wins[-1][1], k1)
+        else:
+            wins.append([k0, k1])
+
+    def phase_ok(k):  # the knot keeps its phase on the sample grid
+        return abs((t_new[k] - first_sample(t_new[k], dt) * dt) - (t_old[k] - first_sample(t_old[k], dt) * dt)) < 1e-9
+
+    done = []  # (k0, k1, i0 old, i1 old, i0 new, i1 new, samples, planned, onref)
+    w = 0
+    while w < len(wins):
+        k0, k1 = wins[w]
+        i0n, i0o = int(first_sample(t_new[k0], dt)), int(first_sample(t_old[k0], dt))
+        if k0 > 0 and not phase_ok(k0):
+            return None
+        grow = 8
+        while True:
+            if k1 < K:
+                i1n, i1o = int(first_sample(t_new[k1], dt)), int(first_sample(t_old[k1], dt))
+            else:
+                i1n, i1o = int(np.floor(t_new[-1] * rate + 1e-9)) + 1, prev.M
+            if i1n - i0n >= 2:
+                Qw = sm.Quintic(t=t_new[k0:k1 + 1] - i0n * dt, c=Q.c[k0:k1])
+                ts = np.arange(i1n - i0n) * dt
+                Sw, pw, ow = sm._follow(Qw, ts, lim, rest_ends and k1 == K, margin, force[k0:k1], 1.0, 1.0,
+                                        seg_scale[k0:k1], ratio[k0:k1],
+                                        None if acc_seg is None else acc_seg[k0:k1],
+                                        None if jerk_seg is None else jerk_seg[k0:k1])
+                if k1 == K or ow[-1]:
+                    break
+            # not back on the reference at k1: on to a later knot where the old follower was
+            j = np.searchsorted(on_old, k1 + grow, side="left")
+            k1 = int(on_old[j]) if j < len(on_old) else K
+            grow *= 2
+            while w + 1 < len(wins) and wins[w + 1][0] <= k1:
+                k1 = max(k1, wins.pop(w + 1)[1])
+        if k1 < K and not phase_ok(k1):
+            return None
+        done.append((k0, k1, i0o, i1o, i0n, i1n, Sw, pw, ow))
+        w += 1
+    # the new output: the old one between the windows (moved by whole samples), the windows' own
+    last_to_end = bool(done) and done[-1][1] == K
+    M_new = done[-1][5] if last_to_end else prev.M + (done[-1][5] - done[-1][3] if done else 0)
+    if M_new != int(np.floor(t_new[-1] * rate + 1e-9)) + 1:
+        return None
+    extra = done[-1][6].extra if last_to_end else prev.extra
+    L_new = M_new + len(extra)
+    idx_p, over_p = [], []
+    bad = np.zeros(L_new, dtype=bool)
+    tratio = None if prev.tratio is None else np.zeros(L_new)
+    planned, onref = prev.planned.copy(), prev.onref.copy()
+    pos, shift = 0, 0
+
+    def keep(a, b, shift):  # old samples a..b-1 (reference timeline and after), moved by `shift`
+        lo, hi = np.searchsorted(prev.idx, (a, b))
+        idx_p.append(prev.idx[lo:hi] + shift)
+        over_p.append(prev.over[lo:hi])
+        bad[a + shift:b + shift] = prev.bad[a:b]
+        if tratio is not None:
+            tratio[a + shift:b + shift] = prev.tratio[a:b]
+
+    for k0, k1, i0o, i1o, i0n, _i1n, Sw, pw, ow in done:
+        keep(pos, i0o, i0n - i0o)
+        idx_p.append(Sw.idx + i0n)
+        over_p.append(Sw.over)
+        planned[k0:k1], onref[k0:k1 + 1] = pw, ow
+        pos, shift = i1o, _i1n - i1o
+    if not last_to_end:
+        keep(pos, L_old, shift)
+    n = Q.c.shape[2]
+    S = sm.Samples(Q, dt, M_new, np.concatenate(idx_p) if idx_p else np.zeros(0, np.int64),
+                   np.concatenate(over_p) if over_p else np.zeros((0, 3, n)), extra)
+    jerk, pos_over = np.zeros(n), np.full(n, -np.inf)
+    for _k0, k1, _i0o, _i1o, i0n, i1n, *_ in done:
+        lo, hi = max(0, i0n - 3), (L_new if k1 == K else min(L_new, i1n + 3))
+        b, r, j, o = sm._violations(S, dt, lim, dyn, lo, hi)
+        bad[lo:hi] = b
+        if tratio is not None:
+            tratio[lo:hi] = r
+        jerk, pos_over = np.maximum(jerk, j), np.maximum(pos_over, o)
+    return S, Round(t_new, M_new, S.idx, S.over, extra, planned, onref, bad, tratio), jerk, pos_over
+
+
+def _widen(margin: np.ndarray, pos_over: np.ndarray, lim) -> np.ndarray:
+    """Joints that overshot a position limit: a wider margin (at most a fifth of the range)."""
+    return np.minimum(np.where(pos_over > 1e-9, 4 * (margin + pos_over), margin), 0.2 * (lim.upper - lim.lower))
+
+
+def local_rounds(t_ik, q_k, v, a, sigma_tau, lim, window, h_ik, tdyn, tau0, ratio0, spare, Q, t, scale, dynamics,
+                 rate, rest_ends) -> dict | None:
+    """`smooth._full_rounds`' rounds, the first over the whole clip and the later ones over windows
+    around what changed (`refollow`); the result verified once more over the whole clip. Returns
+    the same dict, or None where that last check disagrees with the windows' (a full run is needed)."""
+    dt = 1.0 / rate
+    K = len(t) - 1
+    n = len(lim.lower)
+    ratio = ratio0
+    force = np.zeros(K, dtype=bool)
+    margin = np.full(n, 0.002)
+    seg_scale = np.ones(K)  # per segment, Ruckig's limits as if slowed by 1 / x (forces over in its plan)
+    acc_seg = jerk_seg = None  # (K, n) once a round lowers them: per segment and joint
+    wstate: dict = {}
+    prev, dirty = None, None
+    repairs, best, best_round = 0, None, 0
+    S = planned = tratio = bad = pos_over = None
+    for _round in range(sm.ROUNDS_TAU if dynamics is not None else 5):
+        if dynamics is not None and _round - best_round > sm.STALL_ROUNDS:
+            break
+        if scale:
+            Q = S = None  # the previous round's reference and samples go before the next are built
+            t, Q, sigma_tau, ratio, segs = sm._warp(t_ik, q_k, v, a, sigma_tau, lim, window, h_ik, tdyn, tau0, None,
+                                                    ratio0, spare, state=wstate,
+                                                    round_dt=dt if prev is not None else None)
+            spare = None
+            if dirty is not None:
+                dirty[segs] = True
+        res = None
+        if prev is not None:
+            res = refollow(prev, Q, ratio, dirty, dt, rate, lim, rest_ends, margin, force, seg_scale, acc_seg,
+                           jerk_seg, dynamics)
+            if res is not None:
+                S, cur, jerk_peak, pos_over = res
+                if np.any(pos_over > 1e-9):
+                    margin, res = _widen(margin, pos_over, lim), None
+        if res is None:  # over the whole clip
+            M = int(np.floor(t[-1] * rate + 1e-9)) + 1
+            ts = np.arange(M) * dt
+            for _ in range(4):
+                S, planned, onref = sm._follow(Q, ts, lim, rest_ends, margin, force, 1.0, 1.0, seg_scale, ratio,
+                                               acc_seg, jerk_seg)
+                bad, tratio, jerk_peak, pos_over = sm._violations(S, dt, lim, dynamics)
+                if np.all(pos_over <= 1e-9):
+                    break
+                margin = _widen(margin, pos_over, lim)
+            cur = Round(t, M, S.idx, S.over, S.extra, planned, onref, bad, tratio)
+        prev = cur
+        planned, bad, tratio = cur.planned, cur.bad, cur.tratio
+        pos_ok = float(pos_over.max()) <= 1e-9
+        if tratio is not None and pos_ok and not bad.any() and (best is None or tratio.max() < best[0]):
+            best = (float(tratio.max()), S, planned, t, tratio,
+                    (margin.copy(), force.copy(), np.ones(n), np.ones(n), seg_scale.copy(),
+                     None if acc_seg is None else acc_seg.copy(), None if jerk_seg is None else jerk_seg.copy()))
+            best_round = _round
+        n_ts = cur.M
+
+        def seg_of(i, t=t):  # the segment of samples i (only those asked for: no per-sample array)
+            return np.clip(np.searchsorted(t, i * dt, side="right") - 1, 0, K - 1)
+
+        force_old, scale_old = force.copy(), seg_scale.copy()
+        dirty = np.zeros(K, dtype=bool)
+        fix_t = np.zeros(K, dtype=bool)
+        if scale and tratio is not None:
+            hot = np.flatnonzero(tratio > sm.HOT_SHARE)  # half the room kept for the controller
+            hot = hot[hot < n_ts]
+            if hot.size:  # only the joints whose gravity is within HOT_SHARE: slowing cannot help the others
+                hot, r_hot = sm._fixable(S, hot, dynamics)
+            if hot.size:
+                k = seg_of(hot)
+                grow = np.ones(K)
+                np.maximum.at(grow, k, np.sqrt(r_hot / sm.TORQUE_SHARE) * 1.02)
+                grow = np.maximum(grow, np.maximum(np.roll(grow, 1), np.roll(grow, -1)))  # and neighbours
+                sigma_tau = np.minimum(sigma_tau * grow, np.maximum(sigma_tau, sm.STRETCH_MAX))
+                pl = planned[k]
+                if pl.any():
+                    seg_scale = sm._scale_planned(seg_scale, k[pl], S, hot[pl], dynamics)
+                if pl.any() and best is not None and best_round != _round:
+                    # no lower peak this round: the joints over their limits there plan gentler in that
+                    # chase (the segment and the one before it), not everywhere
+                    tau_hot = dynamics.inverse(*S.at(hot[pl]))
+                    b = np.where(tau_hot >= 0, dynamics.limits.upper, -dynamics.limits.lower)
+                    hj = np.abs(tau_hot) > sm.HOT_SHARE * b
+                    mask = np.zeros((K, n), dtype=bool)
+                    for kk in (k[pl], np.maximum(k[pl] - 1, 0)):
+                        np.logical_or.at(mask, kk, hj)
+                    acc_seg = np.ones((K, n)) if acc_seg is None else acc_seg
+                    acc_seg[mask] *= 0.8
+                    dirty |= mask.any(axis=1)
+                fix_t[k] = True
+        if bad.any():
+            idx = np.flatnonzero(bad)
+            over_any = False
+            if len(S) >= 4:  # the joints over their jerk limit there plan with 0.5 % less in those segments
+                st = np.minimum(idx, len(S) - 4)
+                q4 = [S.at(st + o)[0] for o in range(4)]
+                oj = np.abs(q4[3] - 3 * q4[2] + 3 * q4[1] - q4[0]) / dt**3 > lim.jerk * (1 + 1e-9)
+                over_any = bool(oj.any())
+                if over_any:
+                    if np.any(oj.any(axis=1) & (st + 3 >= n_ts)):
+                        return None  # over in the rest at the end (planned with the whole clip's limits)
+                    mask = np.zeros((K, n), dtype=bool)
+                    for o in range(4):
+                        np.logical_or.at(mask, seg_of(st + o), oj)
+                    jerk_seg = np.ones((K, n)) if jerk_seg is None else jerk_seg
+                    jerk_seg[mask] *= 0.995
+                    dirty |= mask.any(axis=1)
+            idx = np.unique(np.clip(np.concatenate([idx + o for o in range(-1, 4)]), 0, len(S) - 1))
+            ks = seg_of(idx[idx < n_ts])
+            newly = ~force[ks]
+            if not newly.any() and not fix_t.any() and not over_any:
+                break
+            force[ks] = True
+        if not bad.any() and not fix_t.any():
+            break
+        dirty |= (force != force_old) | (seg_scale != scale_old)
+        repairs += 1
+    # the result (the last round, or the best one as `smooth.smooth` picks it) checked over the whole clip
+    use_best = best is not None and (bad.any() or tratio.max() > best[0] or (tdyn is not None and best[0] > 1.0))
+    if use_best:
+        _, S, planned, t, tratio, _cfg = best
+        bad = np.zeros(len(S), dtype=bool)
+    fb, ft, _, fo = sm._violations(S, dt, lim, dynamics)
+    if not np.array_equal(fb, bad) or (use_best and float(fo.max()) > 1e-9):
+        return None
+    if ft is not None and abs(float(ft.max()) - float(tratio.max())) > 1e-9:
+        return None
+    if use_best:
+        best = (best[0], S, planned, t, ft, best[5])
+    return {"S": S, "planned": planned, "t": t, "tratio": ft, "bad": fb, "pos_over": fo, "repairs": repairs,
+            "best": best}
