@@ -465,7 +465,8 @@ def _follow(Q: Quintic, ts: np.ndarray, lim: JointLimits, rest_end: bool, margin
     `seg_scale` (K,) in (0, 1]: segment k is planned with every joint's acceleration limit times x
     (its inertial forces scale with it; velocity and jerk limits unchanged, so a joint moving fast
     can still brake before its position limit). `acc_seg` (K, n): per segment and joint, a further
-    factor on the acceleration limits (1: none), `jerk_seg` (K, n) the same on the jerk limits. `ratio`: `_segment_ratio(Q, lim)`, if known.
+    factor on the acceleration limits (1: none), `jerk_seg` (K, n) the same on the jerk limits.
+    `ratio`: `_segment_ratio(Q, lim)`, if known.
     Returns (samples, planned (K,) the segments Ruckig planned, onref (K+1,) whether the follower
     is on the reference's own state at each knot: a follow started there from the reference gives
     the same samples)."""
@@ -1118,7 +1119,7 @@ def smooth(t_ik: np.ndarray, q_ik: np.ndarray, lim: JointLimits, rate: float, po
     if tdyn is not None:
         sigma_tau, static = _torque_sigma(Q, dynamics)
     tau0 = sigma_tau.copy()  # the unwarped reference's force factors (the same every round)
-    ratio = ratio0 = _segment_ratio(Q, lim)  # its kinematic ratios (ditto; the reference itself is rebuilt,
+    ratio0 = _segment_ratio(Q, lim)  # its kinematic ratios (ditto; the reference itself is rebuilt,
     # in C, rather than held next to the warped one: the first warp refills its coefficients' array)
     args = (t_ik, q_k, v, a, sigma_tau, lim, window, h_ik, tdyn, tau0, ratio0, Q.c if scale else None, Q, t, scale,
             dynamics, rate, rest_ends)
