@@ -24,7 +24,7 @@ from motionc.metrics import mapped_errors, summarise, summarise_mapped
 from motionc.retarget import RobotTargets, retarget, robot_workspace, swivel_project
 from motionc.robot import Robot
 from motionc.robot.effort import Dynamics, robot_dynamics
-from motionc.smooth import STRETCH_MAX, TORQUE_SHARE, Smoothed, peak_ratios, smooth
+from motionc.smooth import STRETCH_MAX, TORQUE_SHARE, Smoothed, smooth
 from motionc.solver import global_ik, passes, reach_orientation
 from motionc.solver.backends import InterpretedStepper, stepper
 from motionc.solver.options import SolverOptions
@@ -277,7 +277,7 @@ class Compiler:
             sm = smooth(kp.time, sol.q, robot.limits, dynamics=self.dynamics, **opts_s)
             timings["smooth_s"] = time.perf_counter() - t_s
             timings["total_s"] += timings["smooth_s"]
-            pv, pa, pj = peak_ratios(sm.samples.q, 1.0 / sm.rate, robot.limits)
+            pv, pa, pj = sm.peak_ratios(robot.limits)
             summ.update({
                 "control_rate": sm.rate, "limits_policy": sm.policy, "duration_s": float(sm.time[-1]),
                 "time_added_s": sm.time_added, "max_deviation_rad": sm.max_deviation,
@@ -355,7 +355,7 @@ def to_trajectory(c: Compiled) -> Trajectory:
         n = len(r.joint_names)
         st = Stream(len(sm.time), {"time": ((), float), "q": ((n,), float), "qd": ((n,), float),
                                    "qdd": ((n,), float), "tau": ((n,), float)},
-                    lambda a, b: sm.rows(a, b, dyn))
+                    lambda a, b: sm.rows(a, b, dyn, stored_tau=True))
         for k in ("time", "q", "qd", "qdd", "tau"):
             d[k] = Column(st, k)
         d["ik/time_in_output"] = c.smoothed.knot_time

@@ -38,7 +38,7 @@ each would re-derive it.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from functools import cached_property
 
 import numpy as np
@@ -367,16 +367,29 @@ class Smoothed:
     time_stretch: float = 1.0  # uniform slow-down applied after the bounded search left a force over (1: none)
     samples_force_over: int = 0  # output samples with a force over its effort limit
     samples_gravity_over: int = 0  # of those, samples where gravity alone exceeds the limit (no timing helps)
+    # the last whole-clip verification of these samples: "peaks" (`peak_ratios`) and, with dynamics,
+    # "tau" ((M, n) float32); None where it was not kept
+    kept: dict | None = field(default=None, repr=False, compare=False)
 
-    def rows(self, a: int, b: int, dynamics: Dynamics | None = None) -> dict[str, np.ndarray]:
+    def rows(self, a: int, b: int, dynamics: Dynamics | None = None, stored_tau: bool = False
+             ) -> dict[str, np.ndarray]:
         """Samples a..b-1: time (s), q (rad), qd (rad/s), qdd (rad/s^2) and, with dynamics (these or
-        the ones smoothing used), tau (N m, inverse dynamics of (q, qd, qdd))."""
+        the ones smoothing used), tau (N m, inverse dynamics of (q, qd, qdd)). `stored_tau`: tau as a
+        float32 file stores it, from the verification's own pass where it was kept (no second one)."""
         q, qd, qdd = self.samples.rows(a, b)
         out = {"time": self.time[a:b], "q": q, "qd": qd, "qdd": qdd}
         dyn = dynamics or self.dynamics
-        if dyn is not None:
+        if stored_tau and self.kept is not None and "tau" in self.kept and dyn is self.dynamics:
+            out["tau"] = self.kept["tau"][a:b]
+        elif dyn is not None:
             out["tau"] = dyn.inverse(q, qd, qdd)
         return out
+
+    def peak_ratios(self, lim: JointLimits) -> tuple[float, float, float]:
+        """`peak_ratios` of the samples (from the verification's pass where it was kept)."""
+        if self.kept is not None and "peaks" in self.kept:
+            return tuple(self.kept["peaks"])
+        return peak_ratios(self.samples.q, 1.0 / self.rate, lim)
 
     # whole arrays, for short clips and tests (a long output is read with `rows`)
     @cached_property
@@ -966,24 +979,34 @@ def _fixable(S: Samples, hot: np.ndarray, dyn: Dynamics) -> tuple[np.ndarray, np
     return hot[keep], r[keep]
 
 
-def _violations(S: Samples, dt, lim: JointLimits, dyn: Dynamics | None, lo: int = 0, hi: int | None = None):
+def _violations(S: Samples, dt, lim: JointLimits, dyn: Dynamics | None, lo: int = 0, hi: int | None = None,
+                keep: dict | None = None):
     """Over the samples lo..hi-1 (default: all), in chunks: which break a velocity, acceleration or
     jerk limit (finite differences; a sample's index is the first of its stencil), per-sample torque
     ratios (None without dynamics), each joint's largest |jerk| (rad/s^3) and largest excursion past
-    a position limit (rad, <= 0 inside); the arrays are (hi - lo,)."""
+    a position limit (rad, <= 0 inside); the arrays are (hi - lo,). `keep` (a dict, over all samples
+    only): filled with what the output's users would compute again, "peaks" (`peak_ratios` of the
+    samples) and, with dynamics, "tau" ((L, n) float32, the joint forces as the file stores them)."""
     L, n = len(S), S.n
     lo, hi = max(0, lo), L if hi is None else min(L, hi)
     tol = 1.0 + 1e-9
     bad = np.zeros(max(hi - lo, 0), dtype=bool)
     ratio = np.zeros(len(bad)) if dyn is not None else None
     jerk, over = np.zeros(n), np.full(n, -np.inf)
+    keep = keep if keep is not None and lo == 0 and hi == L else None
+    if keep is not None:
+        keep["peaks"] = [0.0, 0.0, 0.0]
+        if dyn is not None:
+            keep["tau"] = np.empty((L, n), dtype=np.float32)
     for a in range(lo, hi, CHUNK):
         b = min(hi, a + CHUNK)
         q, qd, qdd = S.rows(a, b + 3)
         v, acc, j = fd_derivatives(q, dt)
-        for x, lk in ((v, lim.velocity), (acc, lim.acceleration), (j, lim.jerk)):
+        for i, (x, lk) in enumerate(((v, lim.velocity), (acc, lim.acceleration), (j, lim.jerk))):
             m = min(len(x), b - a)
             bad[a - lo:a - lo + m] |= np.any(np.abs(x[:m]) > lk * tol, axis=1)
+            if keep is not None and m:  # (as `peak_ratios` computes them)
+                keep["peaks"][i] = max(keep["peaks"][i], float((np.abs(x[:m]) / lk).max()))
         m = min(len(j), b - a)
         if m:
             jerk = np.maximum(jerk, np.abs(j[:m]).max(axis=0))
@@ -991,6 +1014,8 @@ def _violations(S: Samples, dt, lim: JointLimits, dyn: Dynamics | None, lo: int 
         over = np.maximum(over, np.maximum(lim.lower - q, q - lim.upper).max(axis=0))
         if dyn is not None:
             tau = dyn.inverse(q, qd, qdd)
+            if keep is not None:
+                keep["tau"][a:b] = tau
             lk = np.where(tau >= 0, dyn.limits.upper, -dyn.limits.lower)
             ratio[a - lo:b - lo] = np.where(np.isfinite(lk), np.abs(tau) / np.maximum(lk, 1e-12), 0.0).max(axis=1)
     return bad, ratio, jerk, over
@@ -1135,6 +1160,7 @@ def smooth(t_ik: np.ndarray, q_ik: np.ndarray, lim: JointLimits, rate: float, po
         res = _full_rounds(*args)
     S, planned, t, tratio, bad, pos_over, repairs, best = (res[k] for k in ("S", "planned", "t", "tratio", "bad",
                                                                              "pos_over", "repairs", "best"))
+    keep = res.get("keep")  # the returned samples' whole-clip verification (its peaks and forces), if kept
     stretch, n_over, n_grav = 1.0, 0, 0
     if best is not None and (bad.any() or tratio.max() > best[0] or (tdyn is not None and best[0] > 1.0)):
         # a later round made it worse (or forces are still over: the stretch starts from the best round)
@@ -1144,6 +1170,7 @@ def smooth(t_ik: np.ndarray, q_ik: np.ndarray, lim: JointLimits, rate: float, po
         if tdyn is not None and best[0] > 1.0:  # the bounded search left a force over: a uniform slow-down
             S, planned, tratio, stretch, n_over, n_grav = _stretch(S, planned, tratio, cfg, dynamics, lim, rate,
                                                                    rest_ends)
+            keep = None
             t = S.Q.t
     if tratio is not None and float(tratio.max()) > 1.0 and n_over == 0:  # e.g. track: counted here
         _, n_over, n_grav = _force_need(S, dynamics)
@@ -1172,4 +1199,5 @@ def smooth(t_ik: np.ndarray, q_ik: np.ndarray, lim: JointLimits, rate: float, po
                     time_added=float(time[-1] - duration0), max_deviation=dev,
                     ruckig_fraction=float(planned.mean()) if len(planned) else 0.0,
                     dynamics=dynamics, peak_torque_ratio=peak_t, static_overload=static, repairs=repairs,
-                    time_stretch=stretch, samples_force_over=n_over, samples_gravity_over=n_grav)
+                    time_stretch=stretch, samples_force_over=n_over, samples_gravity_over=n_grav,
+                    kept=keep or None)

@@ -41,6 +41,7 @@ class Round:
     onref: np.ndarray  # (K+1,) the follower on the reference's own state at the knot
     bad: np.ndarray  # (L,) samples over a velocity, acceleration or jerk limit
     tratio: np.ndarray | None  # (L,) largest force / effort limit of each sample (None: no dynamics)
+    keep: dict | None = None  # a whole-clip verification's `keep` (`smooth._violations`)
 
 
 def first_sample(x, dt: float) -> np.ndarray:
@@ -181,18 +182,23 @@ def local_rounds(t_ik, q_k, v, a, sigma_tau, lim, window, h_ik, tdyn, tau0, rati
     seg_scale = np.ones(K)  # per segment, Ruckig's limits as if slowed by 1 / x (forces over in its plan)
     acc_seg = jerk_seg = None  # (K, n) once a round lowers them: per segment and joint
     wstate: dict = {}
+    pool: list = []  # coefficient arrays (K, 6, n) no round holds any more: refilled in place (a fresh one of
+    # a long clip costs its page faults)
     prev, dirty = None, None
-    repairs, best, best_round = 0, None, 0
+    repairs, best, best_round, best_whole, whole, best_keep = 0, None, 0, True, True, None
     S = planned = tratio = bad = pos_over = None
     for _round in range(sm.ROUNDS_TAU if dynamics is not None else 5):
         if dynamics is not None and _round - best_round > sm.STALL_ROUNDS:
             break
         if scale:
-            Q = S = None  # the previous round's reference and samples go before the next are built
+            if Q is not None and Q.c is not spare and (best is None or best[1].Q.c is not Q.c):
+                pool.append(Q.c)  # the previous round's coefficients, unless the best round holds them
+            Q = S = res = None  # the previous round's reference and samples go before the next are built
+            buf = spare if spare is not None else (pool.pop() if pool else None)
             t, Q, sigma_tau, ratio, segs = sm._warp(t_ik, q_k, v, a, sigma_tau, lim, window, h_ik, tdyn, tau0, None,
-                                                    ratio0, spare, state=wstate,
+                                                    ratio0, buf, state=wstate,
                                                     round_dt=dt if prev is not None else None)
-            spare = None
+            spare = buf = None
             if dirty is not None:
                 dirty[segs] = True
         res = None
@@ -209,19 +215,22 @@ def local_rounds(t_ik, q_k, v, a, sigma_tau, lim, window, h_ik, tdyn, tau0, rati
             for _ in range(4):
                 S, planned, onref = sm._follow(Q, ts, lim, rest_ends, margin, force, 1.0, 1.0, seg_scale, ratio,
                                                acc_seg, jerk_seg)
-                bad, tratio, jerk_peak, pos_over = sm._violations(S, dt, lim, dynamics)
+                kept: dict = {}
+                bad, tratio, jerk_peak, pos_over = sm._violations(S, dt, lim, dynamics, keep=kept)
                 if np.all(pos_over <= 1e-9):
                     break
                 margin = _widen(margin, pos_over, lim)
-            cur = Round(t, M, S.idx, S.over, S.extra, planned, onref, bad, tratio)
-        prev = cur
+            cur = Round(t, M, S.idx, S.over, S.extra, planned, onref, bad, tratio, kept)
+        prev, whole = cur, res is None  # (whole: this round's verification was over the whole clip)
         planned, bad, tratio = cur.planned, cur.bad, cur.tratio
         pos_ok = float(pos_over.max()) <= 1e-9
         if tratio is not None and pos_ok and not bad.any() and (best is None or tratio.max() < best[0]):
+            if best is not None and best[1].Q.c is not Q.c:
+                pool.append(best[1].Q.c)  # the earlier best's coefficients are free now
             best = (float(tratio.max()), S, planned, t, tratio,
                     (margin.copy(), force.copy(), np.ones(n), np.ones(n), seg_scale.copy(),
                      None if acc_seg is None else acc_seg.copy(), None if jerk_seg is None else jerk_seg.copy()))
-            best_round = _round
+            best_round, best_whole, best_keep = _round, whole, cur.keep
         n_ts = cur.M
 
         def seg_of(i, t=t):  # the segment of samples i (only those asked for: no per-sample array)
@@ -289,7 +298,12 @@ def local_rounds(t_ik, q_k, v, a, sigma_tau, lim, window, h_ik, tdyn, tau0, rati
     if use_best:
         _, S, planned, t, tratio, _cfg = best
         bad = np.zeros(len(S), dtype=bool)
-    fb, ft, _, fo = sm._violations(S, dt, lim, dynamics)
+    if (best_whole if use_best else whole):  # verified over the whole clip in its own round
+        return {"S": S, "planned": planned, "t": t, "tratio": tratio, "bad": bad,
+                "pos_over": np.zeros(1) if use_best else pos_over, "repairs": repairs, "best": best,
+                "keep": best_keep if use_best else cur.keep}
+    kept = {}
+    fb, ft, _, fo = sm._violations(S, dt, lim, dynamics, keep=kept)
     if not np.array_equal(fb, bad) or (use_best and float(fo.max()) > 1e-9):
         return None
     if ft is not None and abs(float(ft.max()) - float(tratio.max())) > 1e-9:
@@ -297,4 +311,4 @@ def local_rounds(t_ik, q_k, v, a, sigma_tau, lim, window, h_ik, tdyn, tau0, rati
     if use_best:
         best = (best[0], S, planned, t, ft, best[5])
     return {"S": S, "planned": planned, "t": t, "tratio": ft, "bad": fb, "pos_over": fo, "repairs": repairs,
-            "best": best}
+            "best": best, "keep": kept}
