@@ -48,7 +48,7 @@ def motionc(args: list[str], pythonpath: Path = ROOT, env: dict | None = None, c
 
 
 def motionc_rss(args: list[str], pythonpath: Path = ROOT, env: dict | None = None) -> dict:
-    """As `motionc`, with the child's peak RSS (MB) from wait4."""
+    """As `motionc`, with the child's peak RSS (MB) and CPU time (user + system, s) from wait4."""
     e = {**os.environ, "PYTHONPATH": str(pythonpath), **(env or {})}
     t0 = time.perf_counter()
     with tempfile.TemporaryFile("w+") as fo, tempfile.TemporaryFile("w+") as fe:
@@ -62,7 +62,8 @@ def motionc_rss(args: list[str], pythonpath: Path = ROOT, env: dict | None = Non
         out, err = fo.read(), fe.read()
     if p.returncode != 0:
         raise RuntimeError(f"motionc {' '.join(args)} failed: {err.strip()[-400:]}")
-    return {"wall_s": wall, "rss_mb": ru.ru_maxrss / 1024, "rc": p.returncode, "stdout": out, "stderr": err}
+    return {"wall_s": wall, "cpu_s": ru.ru_utime + ru.ru_stime, "rss_mb": ru.ru_maxrss / 1024, "rc": p.returncode,
+            "stdout": out, "stderr": err}
 
 
 def today_tree(work: Path) -> Path | None:
@@ -140,8 +141,9 @@ def bench_long(shared: Path, work: Path, sizes=(2752, 50_000, 200_000), ic_sizes
                     continue
                 out = work / f"{key}_{n}.{mode}.h5"
                 r = motionc_rss(["compile", str(clip), "-o", str(out), "--force", *extra])
-                row[mode] = {"wall_s": r["wall_s"], "rss_mb": r["rss_mb"], "file_mb": out.stat().st_size / 1e6,
-                             "us_per_frame": r["wall_s"] / n * 1e6}
+                row[mode] = {"wall_s": r["wall_s"], "cpu_s": r["cpu_s"], "rss_mb": r["rss_mb"],
+                             "file_mb": out.stat().st_size / 1e6, "us_per_frame": r["wall_s"] / n * 1e6,
+                             "cpu_us_per_frame": r["cpu_s"] / n * 1e6}
                 m = re.search(r"(\d+) frame\(s\): elbow targets eased", r["stdout"])
                 row["eased_frames"] = int(m.group(1)) if m else 0
                 if mode == "default":  # the same file with today's writer (contiguous, uncompressed, float64)
@@ -237,15 +239,17 @@ def markdown(res: dict) -> str:
                   f"{f['malformed_reported']} | 12 / 13 / True |",
                   f"| /q identical, --jobs 1 vs 2 | {f['identical_q']} | True |", ""]
     if "long" in res:
-        lines += ["| clip | frames | default wall s | us/frame | --no-smooth wall s | default / no-smooth | "
-                  "peak RSS MB | file MB | uncompressed MB | eased frames |",
-                  "| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |"]
+        lines += ["| clip | frames | default wall s | us/frame | CPU us/frame | --no-smooth wall s | "
+                  "default / no-smooth (wall, CPU) | peak RSS MB | file MB | uncompressed MB | eased frames |",
+                  "| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |"]
         for key, name in (("mb", "cmu_mb_01_01"), ("ic", "cmu_iclone_006_15")):
             for r in res["long"][key]:
                 d, ns = r["default"], r.get("no_smooth")
-                lines.append(f"| {name} | {r['frames']} | {d['wall_s']:.1f} | {d['us_per_frame']:.0f} | "
-                             f"{ns['wall_s']:.1f} | {d['wall_s'] / ns['wall_s']:.2f} | " if ns else
-                             f"| {name} | {r['frames']} | {d['wall_s']:.1f} | {d['us_per_frame']:.0f} | - | - | ")
+                cpu = d.get("cpu_us_per_frame", float("nan"))
+                lines.append(f"| {name} | {r['frames']} | {d['wall_s']:.1f} | {d['us_per_frame']:.0f} | {cpu:.0f} | "
+                             + (f"{ns['wall_s']:.1f} | {d['wall_s'] / ns['wall_s']:.2f}, "
+                                f"{d.get('cpu_s', float('nan')) / ns.get('cpu_s', float('nan')):.2f} | "
+                                if ns else "- | - | "))
                 lines[-1] += (f"{d['rss_mb']:.0f} | {d['file_mb']:.1f} | {d['uncompressed_mb']:.1f} | "
                               f"{r['eased_frames']} |")
         lines.append("")
