@@ -754,7 +754,9 @@ def _warp(t_ik, q_k, v, a, sigma_min, lim, window, h_ik, dyn: Dynamics | None = 
     sigma_t = d sigma / dt), so the reference stays consistent: a warped spline, not new noise.
     A segment depends on its two knots only, so after each warp only the segments whose knots moved
     are re-evaluated (ratios and forces). `state`: a dict this function keeps between calls (the
-    profile, ratios and knot times of the last call): a later call re-checks only what moved since,
+    profile, ratios and knot times of the last call; "filled": the array holding the last build's
+    coefficients, or those of the unwarped reference before a first call): a call builds and re-checks
+    only what moved since,
     and with `round_dt` (s) the time each stretch of changed intervals adds is rounded up to whole
     control samples (`_round_bumps`), so that every knot after it moves by whole samples."""
     t0 = t_ik - t_ik[0]
@@ -780,9 +782,18 @@ def _warp(t_ik, q_k, v, a, sigma_min, lim, window, h_ik, dyn: Dynamics | None = 
             t = np.concatenate([[0.0], np.cumsum(np.diff(t0) * (sk[:-1] + sk[1:]) / 2)])
         else:
             t = t0
-        # the previous warp's coefficients are overwritten (only this function holds them)
-        Q = quintic(t, q_k, v / sk[:, None], a / sk[:, None] ** 2 - v * (dsk / sk**3)[:, None], state.get("buf"))
-        state["buf"] = Q.c
+        # the previous warp's coefficients are overwritten (only this function holds them); where they
+        # are the last build's (`filled`), only the segments whose knots moved are built again
+        buf = state.get("buf")
+        if buf is not None and state.get("filled") is buf:
+            for s0, s1 in _runs(state["segs"]):
+                kk = slice(s0, s1 + 2)
+                quintic(t[kk], q_k[kk], v[kk] / sk[kk, None],
+                        a[kk] / sk[kk, None] ** 2 - v[kk] * (dsk[kk] / sk[kk] ** 3)[:, None], buf[s0:s1 + 1])
+            Q = Quintic(t=t, c=buf)
+        else:
+            Q = quintic(t, q_k, v / sk[:, None], a / sk[:, None] ** 2 - v * (dsk / sk**3)[:, None], buf)
+        state["buf"] = state["filled"] = Q.c
         return Q
 
     warp_now = np.any(need > 1.0) or not fresh
@@ -827,6 +838,15 @@ def _warp(t_ik, q_k, v, a, sigma_min, lim, window, h_ik, dyn: Dynamics | None = 
     state.update(r_kin=r_kin, r_tau=r_tau, t=Q.t, buf=None)
     segs = np.unique(np.concatenate(changed)) if changed else np.zeros(0, dtype=np.int64)
     return Q.t, Q, need, r_kin, segs
+
+
+def _runs(idx: np.ndarray) -> list[tuple[int, int]]:
+    """Runs of consecutive integers in sorted `idx`: [(first, last)]."""
+    if idx.size == 0:
+        return []
+    cut = np.flatnonzero(np.diff(idx) > 1)
+    return list(zip(idx[np.concatenate([[0], cut + 1])].tolist(), idx[np.concatenate([cut, [len(idx) - 1]])].tolist(),
+                    strict=True))
 
 
 def _round_bumps(t0: np.ndarray, sk_old: np.ndarray, sk_new: np.ndarray, t_old: np.ndarray, t_new: np.ndarray,

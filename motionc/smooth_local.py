@@ -53,15 +53,6 @@ def first_sample(x, dt: float) -> np.ndarray:
     return i
 
 
-def _runs(idx: np.ndarray) -> list[tuple[int, int]]:
-    """Runs of consecutive integers in sorted `idx`: [(first, last)]."""
-    if idx.size == 0:
-        return []
-    cut = np.flatnonzero(np.diff(idx) > 1)
-    return list(zip(idx[np.concatenate([[0], cut + 1])].tolist(), idx[np.concatenate([cut, [len(idx) - 1]])].tolist(),
-                    strict=True))
-
-
 def refollow(prev: Round, Q: sm.Quintic, ratio: np.ndarray, dirty: np.ndarray, dt: float, rate: float, lim,
              rest_ends: bool, margin: np.ndarray, force: np.ndarray, seg_scale: np.ndarray,
              acc_seg: np.ndarray | None, jerk_seg: np.ndarray | None, dyn):
@@ -75,7 +66,7 @@ def refollow(prev: Round, Q: sm.Quintic, ratio: np.ndarray, dirty: np.ndarray, d
     L_old = prev.M + len(prev.extra)
     on_old = np.flatnonzero(prev.onref)
     wins: list[list[int]] = []
-    for s0, s1 in _runs(np.flatnonzero(dirty)):
+    for s0, s1 in sm._runs(np.flatnonzero(dirty)):
         j = np.searchsorted(on_old, s0, side="right") - 1
         k0 = int(on_old[j]) if j >= 0 else 0
         j = np.searchsorted(on_old, s1 + 1, side="left")
@@ -181,7 +172,7 @@ def local_rounds(t_ik, q_k, v, a, sigma_tau, lim, window, h_ik, tdyn, tau0, rati
     margin = np.full(n, 0.002)
     seg_scale = np.ones(K)  # per segment, Ruckig's limits as if slowed by 1 / x (forces over in its plan)
     acc_seg = jerk_seg = None  # (K, n) once a round lowers them: per segment and joint
-    wstate: dict = {}
+    wstate: dict = {"filled": spare}  # the unwarped reference's coefficients: a build at slow-down 1
     pool: list = []  # coefficient arrays (K, 6, n) no round holds any more: refilled in place (a fresh one of
     # a long clip costs its page faults)
     prev, dirty = None, None
