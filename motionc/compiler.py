@@ -19,7 +19,7 @@ import numpy as np
 
 from motionc import __version__, bounds
 from motionc.errors import MotioncError
-from motionc.export.trajectory import FORMAT, FORMAT_VERSION, Column, Stream, Trajectory
+from motionc.export.trajectory import FORMAT, FORMAT_VERSION, Column, Stream, Trajectory, stored_dtype
 from motionc.metrics import mapped_errors, summarise, summarise_mapped
 from motionc.retarget import RobotTargets, retarget, robot_workspace, swivel_project
 from motionc.robot import Robot
@@ -353,9 +353,12 @@ def to_trajectory(c: Compiled) -> Trajectory:
         # /tau: feed-forward joint forces (N m), inverse dynamics of (q, qd, qdd), base and locked joints held
         dyn = sm.dynamics or robot_dynamics(r)
         n = len(r.joint_names)
+        # a file that stores /tau as float32 gets the forces the smoother's last whole-clip check computed
+        # (the same inverse dynamics of the same samples, rounded as the file rounds them): not a second pass
+        f32_tau = stored_dtype("tau", float) == np.float32
         st = Stream(len(sm.time), {"time": ((), float), "q": ((n,), float), "qd": ((n,), float),
                                    "qdd": ((n,), float), "tau": ((n,), float)},
-                    lambda a, b: sm.rows(a, b, dyn, stored_tau=True))
+                    lambda a, b: sm.rows(a, b, dyn, stored_tau=f32_tau))
         for k in ("time", "q", "qd", "qdd", "tau"):
             d[k] = Column(st, k)
         d["ik/time_in_output"] = c.smoothed.knot_time

@@ -96,8 +96,11 @@ def test_storage_precision_float32_derived_float64_trajectory(ruina, tmp_path, m
     assert all(t.datasets[k].dtype == np.float64 for k in ("q", "qd", "qdd", "tau", "operator/left_wrist_pos"))
     for k in ("q", "time", "ik/q", "targets/left_wrist_pos", "targets/left_wrist_rot"):
         assert np.array_equal(t[k], img[k]), k  # lossless
+    forces = c.smoothed.rows(0, len(c.smoothed.time))["tau"]  # float64, computed afresh (the image's /tau are
+    # the smoother's own forces of these samples, already rounded as the file stores them)
+    assert np.array_equal(img["tau"], forces.astype(np.float32).astype(np.float64))
     for k in ("qd", "qdd", "tau", "operator/left_elbow_pos", "operator/left_wrist_rot"):
-        want = img[k]
+        want = forces if k == "tau" else img[k]
         assert np.array_equal(t[k], want.astype(np.float32).astype(np.float64)), k  # round to nearest
         assert np.all(np.abs(t[k] - want) <= 2.0**-24 * np.abs(want) + 1e-45), k
         assert not np.array_equal(t[k], want), k  # the rounding is real (not float64 stored)
