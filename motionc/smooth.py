@@ -1024,9 +1024,10 @@ def _violations(S: Samples, dt, lim: JointLimits, dyn: Dynamics | None, lo: int 
         v, acc, j = fd_derivatives(q, dt)
         for i, (x, lk) in enumerate(((v, lim.velocity), (acc, lim.acceleration), (j, lim.jerk))):
             m = min(len(x), b - a)
-            bad[a - lo:a - lo + m] |= np.any(np.abs(x[:m]) > lk * tol, axis=1)
+            ax = np.abs(x[:m])
+            bad[a - lo:a - lo + m] |= np.any(ax > lk * tol, axis=1)
             if keep is not None and m:  # (as `peak_ratios` computes them)
-                keep["peaks"][i] = max(keep["peaks"][i], float((np.abs(x[:m]) / lk).max()))
+                keep["peaks"][i] = max(keep["peaks"][i], float((ax / lk).max()))
         m = min(len(j), b - a)
         if m:
             jerk = np.maximum(jerk, np.abs(j[:m]).max(axis=0))
