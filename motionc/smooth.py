@@ -786,10 +786,15 @@ def _warp(t_ik, q_k, v, a, sigma_min, lim, window, h_ik, dyn: Dynamics | None = 
         # are the last build's (`filled`), only the segments whose knots moved are built again
         buf = state.get("buf")
         if buf is not None and state.get("filled") is buf:
-            for s0, s1 in _runs(state["segs"]):
-                kk = slice(s0, s1 + 2)
-                quintic(t[kk], q_k[kk], v[kk] / sk[kk, None],
-                        a[kk] / sk[kk, None] ** 2 - v[kk] * (dsk[kk] / sk[kk] ** 3)[:, None], buf[s0:s1 + 1])
+            segs = state["segs"]
+            if segs.size:  # one pass over the moved segments' knots, packed (a segment of two knots not
+                # adjacent in the clip joins two runs: built and dropped)
+                kn = np.unique(np.concatenate([segs, segs + 1]))
+                s_k = sk[kn]
+                Qp = quintic(t[kn], q_k[kn], v[kn] / s_k[:, None],
+                             a[kn] / s_k[:, None] ** 2 - v[kn] * (dsk[kn] / s_k**3)[:, None])
+                adj = np.diff(kn) == 1
+                buf[kn[:-1][adj]] = Qp.c[adj]
             Q = Quintic(t=t, c=buf)
         else:
             Q = quintic(t, q_k, v / sk[:, None], a / sk[:, None] ** 2 - v * (dsk / sk**3)[:, None], buf)
