@@ -133,7 +133,9 @@ def refollow(prev: Round, Q: sm.Quintic, ratio: np.ndarray, dirty: np.ndarray, d
             tratio[a + shift:b + shift] = prev.tratio[a:b]
 
     for k0, k1, i0o, i1o, i0n, _i1n, Sw, pw, ow in done:
-        keep(pos, i0o, i0n - i0o)
+        if i0n - i0o != shift:  # the samples between two windows moved by one whole number of samples
+            return None
+        keep(pos, i0o, shift)
         idx_p.append(Sw.idx + i0n)
         over_p.append(Sw.over)
         planned[k0:k1], onref[k0:k1 + 1] = pw, ow
