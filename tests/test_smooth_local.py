@@ -159,3 +159,30 @@ def test_local_rounds_keep_every_limit_without_the_fallback(ruina, dyn, monkeypa
     if s.kept is not None:
         np.testing.assert_array_equal(s.kept["tau"], tau.astype(np.float32))
         assert tuple(s.kept["peaks"]) == sm.peak_ratios(s.q, DT, lim)
+
+
+def test_later_rounds_reverify_only_what_is_still_wrong(ruina, dyn, monkeypatch):
+    """A 3 s stretch whose forces need several rounds, then 30 s of holding still: after the first
+    check over the whole clip, each round re-verifies a few hundred samples around the stretch (not
+    the 18k of the clip), and the result is checked over the whole clip once more at the end."""
+    calls = []
+    real = sm._violations
+
+    def counted(S, dt, lim, d, lo=0, hi=None, keep=None):
+        out = real(S, dt, lim, d, lo, hi, keep)
+        calls.append((len(out[0]), len(S)))
+        return out
+
+    monkeypatch.setattr(sm, "_violations", counted)
+    t, q, _, _, lim = _clip(ruina, 0, N=360)
+    q = np.concatenate([q, np.repeat(q[-1:], 3600, axis=0)])
+    t = np.arange(len(q)) / 120.0
+    e = np.abs(dyn.gravity(q)).max(axis=0) / 0.9 * 1.05 + np.random.default_rng(0).uniform(0.5, 20.0, 14)
+    s = sm.smooth(t, q, lim, RATE, dynamics=replace(dyn, limits=replace(dyn.limits, lower=-e, upper=e)))
+    assert s.repairs >= 3 and len(calls) >= 4  # (a round with nothing changed verifies nothing)
+    assert calls[0][0] == calls[0][1] and calls[-1][0] == calls[-1][1] == len(s.samples)  # whole, first and last
+    assert all(n < 0.05 * L for n, L in calls[1:-1])  # the rounds between: windows only
+    vv, aa, jj = sm.fd_derivatives(s.q, DT)
+    for x, lk in ((vv, lim.velocity), (aa, lim.acceleration), (jj, lim.jerk)):
+        assert np.all(np.abs(x) <= lk * (1 + 1e-6))
+    assert np.all(np.abs(dyn.inverse(s.q, s.qd, s.qdd)) <= e * (1 + 1e-9))
