@@ -31,9 +31,9 @@ overrides, and every pass over the samples (verification, forces, the file's `/q
 it in blocks of CHUNK rows (`Smoothed.rows`), so memory does not grow with the clip beyond per-frame
 arrays and a few bytes per sample.
 
-Over 400 lines: the reference, the follower and the verification rounds share the segment and knot
-bookkeeping (segment of each sample, knot states, forced segments, slow-down factors); split apart,
-each would re-derive it.
+Over 400 lines: the reference, the follower, the warp and the verification share the segment and
+knot bookkeeping (segment of each sample, knot states, forced segments, slow-down factors); split
+apart, each would re-derive it. The rounds that drive them are in `smooth_local.py`.
 """
 
 from __future__ import annotations
@@ -1047,100 +1047,6 @@ def _violations(S: Samples, dt, lim: JointLimits, dyn: Dynamics | None, lo: int 
     return bad, ratio, jerk, over
 
 
-def _full_rounds(t_ik, q_k, v, a, sigma_tau, lim, window, h_ik, tdyn, tau0, ratio0, spare, Q, t, scale, dynamics,
-                 rate, rest_ends) -> dict:
-    """The verification rounds, each over the whole clip (re-warp, re-follow, re-verify everything;
-    a joint over its jerk limit, or whose forces stay hot, plans gentler everywhere): the reference
-    `smooth_local.local_rounds` is checked against, and its fallback. Returns the last round's
-    samples, planned segments, knot times, force ratios, breaches and position excursions, the
-    number of repairs and the best round (`best`: lowest force peak within every kinematic limit)."""
-    dt = 1.0 / rate
-    K = len(t) - 1
-    ratio = ratio0
-    force = np.zeros(K, dtype=bool)
-    margin = np.full(len(lim.lower), 0.002)
-    # Ruckig's states at a target are exact to ~1e-8 rad, which the third finite difference at 2 ms
-    # amplifies to ~1e-3 of a 2000 rad/s^3 limit: a joint still over its jerk limit plans with 0.5% less
-    jerk_share = np.ones(len(lim.lower))
-    acc_share = np.ones(len(lim.lower))  # lowered for joints whose forces stay hot (Ruckig's segments)
-    seg_scale = np.ones(K)  # per segment, Ruckig's limits as if slowed by 1 / x (forces over in its plan)
-    repairs = 0
-    best = None  # the round with the lowest force peak among those within every kinematic limit
-    best_round = 0
-    # with dynamics, up to ROUNDS_TAU rounds while the force peak still improves (cmu clips: <= 4;
-    # random clips whose forces Ruckig's segments raise: up to ~20; 12 rounds left 5 of 40 over a limit)
-    for _round in range(ROUNDS_TAU if dynamics is not None else 5):
-        if dynamics is not None and _round - best_round > STALL_ROUNDS:
-            break
-        if scale:
-            Q = S = None  # the previous round's reference and samples go before the next are built
-            t, Q, sigma_tau, ratio, _ = _warp(t_ik, q_k, v, a, sigma_tau, lim, window, h_ik, tdyn, tau0, None, ratio0,
-                                           spare)
-            spare = None  # later rounds' references get their own (an earlier round's may be kept as the best)
-        M = int(np.floor(t[-1] * rate + 1e-9)) + 1
-        ts = np.arange(M) * dt
-        for _ in range(4):  # (the verification's pass over the samples also gives their position excursions)
-            S, planned, _ = _follow(Q, ts, lim, rest_ends, margin, force, jerk_share, acc_share, seg_scale, ratio)
-            bad, tratio, jerk_peak, pos_over = _violations(S, dt, lim, dynamics)
-            if np.all(pos_over <= 1e-9):
-                break
-            # joints that overshot: a wider margin (at most a fifth of the range)
-            margin = np.minimum(np.where(pos_over > 1e-9, 4 * (margin + pos_over), margin),
-                                0.2 * (lim.upper - lim.lower))
-        pos_ok = float(pos_over.max()) <= 1e-9
-        if tratio is not None and pos_ok and not bad.any() and (best is None or tratio.max() < best[0]):
-            best = (float(tratio.max()), S, planned, t, tratio,
-                    (margin.copy(), force.copy(), jerk_share.copy(), acc_share.copy(), seg_scale.copy(), None, None))
-            best_round = _round
-        n_ts = len(ts)
-
-        def seg_of(i, t=t):  # the segment of samples i (only those asked for: no per-sample array)
-            return np.clip(np.searchsorted(t, i * dt, side="right") - 1, 0, K - 1)
-
-        fix_t = np.zeros(K, dtype=bool)
-        if scale and tratio is not None:
-            hot = np.flatnonzero(tratio > HOT_SHARE)  # half the room kept for the controller
-            hot = hot[hot < n_ts]
-            if hot.size:  # only the joints whose gravity is within HOT_SHARE: slowing cannot help the others
-                hot, r_hot = _fixable(S, hot, dynamics)
-            if hot.size:
-                k = seg_of(hot)
-                grow = np.ones(K)
-                np.maximum.at(grow, k, np.sqrt(r_hot / TORQUE_SHARE) * 1.02)
-                grow = np.maximum(grow, np.maximum(np.roll(grow, 1), np.roll(grow, -1)))  # and neighbours
-                # the hot intervals' needs (the warp spreads them), grown for forces to at most STRETCH_MAX
-                sigma_tau = np.minimum(sigma_tau * grow, np.maximum(sigma_tau, STRETCH_MAX))
-                # Ruckig's segments use the kinematic limits whatever the timing: a hot one (and the one
-                # before it, whose chase it continues) plans with limits scaled as a slow-down would
-                pl = planned[k]
-                if pl.any():
-                    seg_scale = _scale_planned(seg_scale, k[pl], S, hot[pl], dynamics)
-                if pl.any() and best is not None and best_round != _round:
-                    # no lower peak this round (the breach moved to another chase): the joints over their
-                    # limits there plan gentler everywhere
-                    tau_hot = dynamics.inverse(*S.at(hot[pl]))
-                    b = np.where(tau_hot >= 0, dynamics.limits.upper, -dynamics.limits.lower)
-                    hot_j = np.any(np.abs(tau_hot) > HOT_SHARE * b, axis=0)
-                    acc_share = np.where(hot_j, acc_share * 0.8, acc_share)
-                fix_t[k] = True
-        if bad.any():
-            over_j = jerk_peak > lim.jerk * (1 + 1e-9)
-            if len(S) >= 4:
-                jerk_share = np.where(over_j, jerk_share * 0.995, jerk_share)
-            idx = np.flatnonzero(bad)
-            idx = np.unique(np.clip(np.concatenate([idx + o for o in range(-1, 4)]), 0, len(S) - 1))
-            ks = seg_of(idx[idx < n_ts])
-            newly = ~force[ks]
-            if not newly.any() and not fix_t.any() and not (len(S) >= 4 and over_j.any()):
-                break
-            force[ks] = True
-        if not bad.any() and not fix_t.any():
-            break
-        repairs += 1
-    return {"S": S, "planned": planned, "t": t, "tratio": tratio, "bad": bad, "pos_over": pos_over,
-            "repairs": repairs, "best": best}
-
-
 def smooth(t_ik: np.ndarray, q_ik: np.ndarray, lim: JointLimits, rate: float, policy: str = "time-scale",
            rest_ends: bool = False, window: float = 0.1, dynamics: Dynamics | None = None) -> Smoothed:
     """Resample the IK solution (N frames) at `rate` Hz within the joint limits; with `dynamics`,
@@ -1174,16 +1080,14 @@ def smooth(t_ik: np.ndarray, q_ik: np.ndarray, lim: JointLimits, rate: float, po
     # in C, rather than held next to the warped one: the first warp refills its coefficients' array)
     args = (t_ik, q_k, v, a, sigma_tau, lim, window, h_ik, tdyn, tau0, ratio0, Q.c if scale else None, Q, t, scale,
             dynamics, rate, rest_ends)
-    res = None
-    if LOCAL_ROUNDS:
-        from motionc.smooth_local import local_rounds
+    from motionc import smooth_local as rounds
 
-        res = local_rounds(*args)
+    res = rounds.local_rounds(*args) if LOCAL_ROUNDS else None
     if res is None:  # the whole clip's check disagreed with the windows' (not expected): every round over all of it
         if scale:
             Q = None  # (its coefficients' array was the first warp's)
         args = (*args[:11], None, Q if Q is not None else quintic(t, q_k, v, a), *args[13:])
-        res = _full_rounds(*args)
+        res = rounds.full_rounds(*args)
     S, planned, t, tratio, bad, pos_over, repairs, best = (res[k] for k in ("S", "planned", "t", "tratio", "bad",
                                                                              "pos_over", "repairs", "best"))
     keep = res.get("keep")  # the returned samples' whole-clip verification (its peaks and forces), if kept

@@ -13,6 +13,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 import motionc.smooth as sm
+import motionc.smooth_local as smooth_local
 from motionc.robot import JointLimits
 from motionc.smooth_local import Round, first_sample, refollow
 
@@ -141,7 +142,7 @@ def test_local_rounds_keep_every_limit_without_the_fallback(ruina, dyn, monkeypa
     def no_fallback(*a, **k):
         raise AssertionError("local rounds fell back to whole-clip rounds")
 
-    monkeypatch.setattr(sm, "_full_rounds", no_fallback)
+    monkeypatch.setattr(smooth_local, "full_rounds", no_fallback)
     t, q, v, a, lim = _clip(ruina, seed, N=360)
     e = np.abs(dyn.gravity(q)).max(axis=0) / 0.9 * 1.05 + np.random.default_rng(seed).uniform(0.5, 20.0, 14)
     d = replace(dyn, limits=replace(dyn.limits, lower=-e, upper=e))
