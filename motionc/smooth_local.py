@@ -105,6 +105,8 @@ def refollow(prev: Round, Q: sm.Quintic, ratio: np.ndarray, dirty: np.ndarray, d
                                         None if jerk_seg is None else jerk_seg[k0:k1])
                 if k1 == K or ow[-1]:
                     break
+            elif k1 == K:  # fewer than 2 samples from k0 to the clip's end: a whole-clip round
+                return None
             # not back on the reference at k1: on to a later knot where the old follower was
             j = np.searchsorted(on_old, k1 + grow, side="left")
             k1 = int(on_old[j]) if j < len(on_old) else K
