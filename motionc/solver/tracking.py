@@ -31,25 +31,47 @@ class IKSolution:
 
 def start_pose(stepper: InterpretedStepper, t0: np.ndarray, seed: int = 0) -> tuple[np.ndarray, float]:
     """A start configuration for frame 0's targets: multi-start (calibration pose plus seeded random
-    configurations), each converged without velocity limits; of those within 5 mm of the lowest wrist
-    error, the one nearest the calibration pose (normalised by joint range) wins."""
+    configurations), each converged without velocity limits; then per arm (the arms' joints are
+    disjoint): of the starts whose wrist is within 5 mm of that arm's lowest position error, the one
+    nearest the calibration pose (normalised by joint range). Each arm picks its own start: a start
+    that leaves one arm stuck at a limit would otherwise veto the other arm's solution (and a start
+    whose arms both converged can be one in an odd branch, joints at their limits, from which the
+    whole clip tracks badly). The combined pose is converged once more (the collision rows between
+    the arms act there) and kept if it is no worse than the best single start."""
     r = stepper.robot
     rng = np.random.default_rng(seed)
     lo, hi = r.limits.lower, r.limits.upper
     cands = np.vstack([r.q_calibration, rng.uniform(lo, hi, (START_CANDIDATES - 1, r.nq))])
-    T = np.broadcast_to(t0, (START_CANDIDATES, START_ITERATIONS, t0.size))
-    Q = stepper.run_last(cands, np.ascontiguousarray(T), 1.0, 1e6)
+    Q = _converge(stepper, cands, t0)
+    err = _side_errors(stepper, Q, t0)  # (2, K) m
+    dev = ((Q - r.q_calibration) / (hi - lo)) ** 2  # (K, n)
+    # the old single-start choice: among the starts within 5 mm of the best summed error, the nearest
+    # the calibration pose
+    total = err.sum(axis=0)
+    best = int(np.argmin(np.where(total <= total.min() + START_TOLERANCE, dev.sum(axis=1), np.inf)))
+    q = Q[best].copy()
+    for i, s in enumerate(SIDES):
+        j = r.arm_indices(s)
+        k = int(np.argmin(np.where(err[i] <= err[i].min() + START_TOLERANCE, dev[:, j].sum(axis=1), np.inf)))
+        q[j] = Q[k, j]
+    if np.array_equal(q, Q[best]):
+        return Q[best], float(total[best])
+    q = _converge(stepper, q[None], t0)[0]
+    e = float(_side_errors(stepper, q[None], t0).sum())
+    return (q, e) if e <= total[best] + START_TOLERANCE else (Q[best], float(total[best]))
+
+
+def _converge(stepper: InterpretedStepper, Q0: np.ndarray, t0: np.ndarray) -> np.ndarray:
+    """Configurations (K, n) after START_ITERATIONS steps towards frame targets t0 (30,) without velocity limits."""
+    T = np.broadcast_to(t0, (len(Q0), START_ITERATIONS, t0.size))
+    return stepper.run_last(np.ascontiguousarray(Q0), np.ascontiguousarray(T), 1.0, 1e6)
+
+
+def _side_errors(stepper: InterpretedStepper, Q: np.ndarray, t0: np.ndarray) -> np.ndarray:
+    """(2, K) wrist position errors (m) of configurations Q (K, n) to frame targets t0 (30,), per side (SIDES)."""
     out = stepper.poses(Q)
-    err = np.zeros(START_CANDIDATES)
-    for s in SIDES:
-        p = np.asarray(out[layout.FK_OUTPUTS.index(f"{s}_wrist_pos")]).T
-        err += np.linalg.norm(p - t0[layout.SLICES[f"{s}_wrist_pos"]], axis=1)
-    dev = np.sum(((Q - r.q_calibration) / (hi - lo)) ** 2, axis=1)
-    # among the starts within 5 mm of the best, the one nearest the calibration pose: a start in an
-    # odd branch (joints at their limits) makes the whole clip track badly
-    eligible = err <= err.min() + START_TOLERANCE
-    best = int(np.argmin(np.where(eligible, dev, np.inf)))
-    return Q[best], float(err[best])
+    return np.stack([np.linalg.norm(np.asarray(out[layout.FK_OUTPUTS.index(f"{s}_wrist_pos")]).T
+                                    - t0[layout.SLICES[f"{s}_wrist_pos"]], axis=1) for s in SIDES])
 
 
 def static_ik(stepper: InterpretedStepper, targets: np.ndarray, q_init: np.ndarray,
