@@ -76,11 +76,12 @@ def robots(shared: Path, work: Path) -> dict:
 
 def measure(robot, clip: Path, work: Path) -> dict:
     opts = SolverOptions.from_robot(robot)
-    times = []
+    times, cpu = [], []
     for _ in range(REPEATS):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         c = compile_clip(clip, robot, opts)
         times.append(time.perf_counter() - t0)
+        cpu.append(time.process_time() - c0)
     path = write_trajectory(work / f"{robot.name}-{clip.stem}.h5", to_trajectory(c))
     with _quiet_stderr():  # urdfdom complains about unnamed materials
         r = recompute(path)
@@ -89,7 +90,8 @@ def measure(robot, clip: Path, work: Path) -> dict:
     row = {"frames": n, "wrist_mean_mm": 1e3 * w.mean(), "wrist_p99_mm": 1e3 * np.percentile(w, 99),
            "wrist_max_mm": 1e3 * w.max(), "limit_violation_rad": r["limit_violation"],
            "frames_clamped": c.summary["frames_clamped"], "frames_unreachable": c.summary["frames_unreachable"],
-           "compile_s": statistics.median(times), "compile_ms_per_frame": 1e3 * statistics.median(times) / n}
+           "compile_s": statistics.median(times), "compile_ms_per_frame": 1e3 * statistics.median(times) / n,
+           "compile_cpu_ms_per_frame": 1e3 * statistics.median(cpu) / n}
     if "left_wrist_pos_mapped" in r:
         far = np.maximum(r["left_wrist_pos_mapped"], r["right_wrist_pos_mapped"]) > 0.05
         wm = np.concatenate([r[f"{s}_wrist_pos_mapped"] for s in SIDES])
@@ -117,20 +119,24 @@ def measure(robot, clip: Path, work: Path) -> dict:
                 "full_hqp_wrist_mm": 1e3 * c.summary["wrist_pos_err_mean"],
                 "full_qp_wrist_mm": 1e3 * cq.summary["wrist_pos_err_mean"],
                 "full_hqp_wrist_mapped_mm": 1e3 * c.summary.get("wrist_pos_err_mapped_mean", np.nan),
-                "full_qp_wrist_mapped_mm": 1e3 * cq.summary.get("wrist_pos_err_mapped_mean", np.nan)})
+                "full_qp_wrist_mapped_mm": 1e3 * cq.summary.get("wrist_pos_err_mapped_mean", np.nan),
+                "full_hqp_wrist_mapped_p99_mm": 1e3 * c.summary.get("wrist_pos_err_mapped_p99", np.nan),
+                "full_qp_wrist_mapped_p99_mm": 1e3 * cq.summary.get("wrist_pos_err_mapped_p99", np.nan)})
     return row
 
 
 def markdown(rows: list[dict]) -> str:
     L = ["| robot | clip | frames | wrist mean / p99 / max mm | >50 mm from mapped | limit viol. rad | clamped | "
-         "unreachable | ms/frame | loops: HQP/QP elbow mm | loops: HQP/QP wrist mm | loops: HQP/QP wrist deg | "
+         "unreachable | ms/frame (CPU) | loops: HQP/QP elbow mm | loops: HQP/QP wrist mm | loops: HQP/QP wrist deg | "
          "eased | compiles: HQP/QP elbow mm | compiles: HQP/QP wrist to mapped mm |",
          "| --- | --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |"]
     for r in rows:
         far = f"{r['far_from_mapped_pct']:.1f} %" if "far_from_mapped_pct" in r else "n/a"
         L.append(f"| {r['robot']} | {r['clip']} | {r['frames']} | {r['wrist_mean_mm']:.3f} / {r['wrist_p99_mm']:.2f} / "
                  f"{r['wrist_max_mm']:.2f} | {far} | {r['limit_violation_rad']:.1e} | {r['frames_clamped']} | "
-                 f"{r['frames_unreachable']} | {r['compile_ms_per_frame']:.2f} | {r['hqp_elbow_mm']:.1f} / "
+                 f"{r['frames_unreachable']} | {r['compile_ms_per_frame']:.2f} "
+                 f"({r.get('compile_cpu_ms_per_frame', np.nan):.2f}) | "
+                 f"{r['hqp_elbow_mm']:.1f} / "
                  f"{r['qp_elbow_mm']:.1f} ({r['hqp_elbow_mm'] / max(r['qp_elbow_mm'], 1e-9):.2f}) | "
                  f"{r['hqp_wrist_mm']:.2f} / {r['qp_wrist_mm']:.2f} | {r['hqp_rot_deg']:.2f} / {r['qp_rot_deg']:.2f} | "
                  f"{r['frames_elbow_eased']} | {r['full_hqp_elbow_mm']:.1f} / "
