@@ -85,6 +85,26 @@ def test_spread_jumps_keeps_the_velocity_limits():
     assert not r3.any() and np.array_equal(Q3, Q2)
 
 
+def test_spread_jumps_per_group_leaves_the_other_arm_on_its_path():
+    """With joint groups (the arms), a jump of one group is ramped in that group's joints only: the
+    other group's joints, moving within their limits, keep their path, every step stays within the
+    limits, and a jump in each group is ramped in each (own windows)."""
+    N = 30
+    t = np.arange(N, dtype=float)
+    Q = np.stack([np.where(t >= 10, 5.0, 0.0), np.where(t >= 10, -2.0, 0.0), 0.5 * np.sin(t / 4),
+                  np.where(t >= 20, 3.0, 0.0)], axis=1)
+    step = np.ones(4)
+    groups = [np.array([0, 1]), np.array([2, 3])]
+    Q2, ramped = spread_jumps(Q, step, groups)
+    assert np.all(np.abs(np.diff(Q2, axis=0)) <= step + 1e-9)
+    assert np.array_equal(Q2[:, :2], spread_jumps(Q[:, :2], step[:2])[0])  # group 1 as on its own
+    assert np.array_equal(Q2[:, 2:], spread_jumps(Q[:, 2:], step[2:])[0])
+    assert np.array_equal(Q2[:18, 2], Q[:18, 2]) and np.array_equal(Q2[:, 2][~ramped], Q[:, 2][~ramped])
+    assert ramped[8:12].all() and ramped[19:21].all() and not ramped[13:18].any()
+    Q_all, r_all = spread_jumps(Q, step)  # all joints together: joint 2 ramped around frame 10 too
+    assert not np.array_equal(Q_all[8:12, 2], Q[8:12, 2])
+
+
 @pytest.fixture(scope="module")
 def st(ruina):
     # the global pass runs without collision avoidance (with it, the local pass: compiler.Compiler)

@@ -113,11 +113,20 @@ def ranking(E: np.ndarray, lower: np.ndarray | None = None, tol: float = 0.0) ->
     return np.lexsort((np.where(near, lower, E), ~near))
 
 
-def spread_jumps(Q: np.ndarray, step_max: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def spread_jumps(Q: np.ndarray, step_max: np.ndarray, groups: list[np.ndarray] | None = None
+                 ) -> tuple[np.ndarray, np.ndarray]:
     """Steps of Q (N, n) beyond the velocity limits (|dq| > step_max, rad per frame) replaced by a
     linear joint-space ramp over as many frames around the step as keep every step within the
-    limits (the window grows on alternate sides; clipped at the clip's ends). Returns the new
-    solution and the (N,) mask of frames on a ramp."""
+    limits (the window grows on alternate sides; clipped at the clip's ends). `groups`: index arrays
+    of joints ramped on their own (each arm: a jump of one arm leaves the other on its path); None:
+    all joints together. Returns the new solution and the (N,) mask of frames on a ramp."""
+    if groups is not None:
+        Q, ramped = Q.copy(), np.zeros(len(Q), dtype=bool)
+        rest = np.setdiff1d(np.arange(Q.shape[1]), np.concatenate(groups)) if groups else np.arange(Q.shape[1])
+        for j in [g for g in (*groups, rest) if len(g)]:
+            Q[:, j], rj = spread_jumps(Q[:, j], step_max[j])
+            ramped |= rj
+        return Q, ramped
     Q = Q.copy()
     N = len(Q)
     ramped = np.zeros(N, dtype=bool)

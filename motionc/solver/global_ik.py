@@ -289,7 +289,7 @@ def repair(stepper, T: np.ndarray, Q: np.ndarray, q_start: np.ndarray, frame_tim
                         lower_errors(stepper, Qn, T[b:c]).mean() <= lower_errors(stepper, Q[b:c], T[b:c]).mean():
                     Q[b:c] = Qn
     repaired &= wanted | np.any(Q != Q0, axis=1)  # a frame searched for its lower levels only: where changed
-    Q, ramped = spread_jumps(np.clip(Q, lo, hi), step_max)
+    Q, ramped = spread_jumps(np.clip(Q, lo, hi), step_max, [r.arm_indices(s) for s in SIDES])
     if ramped.any():  # ramp frames miss their targets
         repaired |= ramped
         unreachable |= ramped & (wrist_errors(stepper, Q, T) > tol)
