@@ -16,6 +16,8 @@ has no `robot init`), for the "no worse than today" rows. `MOTIONC_BENCH_ROBOTS`
 `MOTIONC_BENCH_CLIPS` (comma-separated names as in the table) measure a subset:
 
     MOTIONC_BENCH_ROBOTS="H1-2 MJCF" MOTIONC_BENCH_CLIPS=cmu_iclone_006_15.bvh python benchmarks/robots.py
+
+`MOTIONC_BENCH_ROBOTS=tiny_humanoid` adds the tests' made-up humanoid (not in the default rows).
 """
 
 from __future__ import annotations
@@ -45,6 +47,9 @@ from tests.recompute import recompute  # noqa: E402
 
 SHARED_MODELS = {"H1-2 MJCF": "unitree_h1_2/h1_2_handless_nomesh.xml", "H1-2 URDF": "unitree_h1_2/h1_2_handless.urdf",
                  "RB-Y1": "rainbow_rby1/rby1a_1.2_nomesh.xml"}
+# measured only when MOTIONC_BENCH_ROBOTS names them: the tests' made-up humanoid (this checkout's file)
+EXTRA_MODELS = {"tiny_humanoid": Path(__file__).resolve().parent.parent / "tests" / "robots" / "tiny_humanoid"
+                / "tiny_humanoid.xml"}
 CLIPS = ["cmu_mb_01_01.bvh", "cmu_max_131_03.bvh", "cmu_iclone_006_15.bvh"]
 REPEATS = int(os.environ.get("MOTIONC_BENCH_REPEATS", "1"))
 
@@ -59,17 +64,20 @@ def _subset(var: str, names: list[str]) -> list[str]:
 
 
 def robots(shared: Path, work: Path) -> dict:
-    chosen = _subset("MOTIONC_BENCH_ROBOTS", ["Ruina", *SHARED_MODELS])
+    chosen = _subset("MOTIONC_BENCH_ROBOTS", ["Ruina", *SHARED_MODELS, *EXTRA_MODELS])
+    if not os.environ.get("MOTIONC_BENCH_ROBOTS"):
+        chosen = [c for c in chosen if c not in EXTRA_MODELS]
     out = {"Ruina": load_robot("ruina")} if "Ruina" in chosen else {}
     try:
         from motionc.robot.onboard import init_robot
     except ImportError:  # a checkout without `robot init`
         return out
-    for name, rel in SHARED_MODELS.items():
+    models = {**{k: shared / "robots" / v for k, v in SHARED_MODELS.items()}, **EXTRA_MODELS}
+    for name, path in models.items():
         if name not in chosen:
             continue
         folder = work / name.replace(" ", "_")
-        init_robot(shared / "robots" / rel, folder)
+        init_robot(path, folder)
         out[name] = load_robot(folder)
     return out
 
