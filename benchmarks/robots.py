@@ -7,7 +7,10 @@ re-checked with Pinocchio from the file alone (tests/recompute.py): wrist error 
 violations, compile time per frame; then the paper's comparison on the same final targets from the
 same start (raw frame loops): HQP elbow error / wrist-only QP elbow error, and both wrist errors;
 and the same for whole compiles with each solver (every pass, the global IK included), the wrist
-measured against the mapped targets (the tracked ones differ where a pass clamped).
+measured against the mapped targets (the tracked ones differ where a pass clamped). Issue 18's "wrist
+no worse" reads the last column: the mean over both wrists and every frame of the distance from the
+achieved wrist (FK of the IK solution) to the mapped target, HQP compile minus wrist-only QP compile
+(same config, clip, start-pose search and passes; only the solver differs).
 
     MOTIONC_SHARED=../shared nice .venv/bin/python benchmarks/robots.py   # prints the Markdown table
 
@@ -136,7 +139,7 @@ def measure(robot, clip: Path, work: Path) -> dict:
 def markdown(rows: list[dict]) -> str:
     L = ["| robot | clip | frames | wrist mean / p99 / max mm | >50 mm from mapped | limit viol. rad | clamped | "
          "unreachable | ms/frame (CPU) | loops: HQP/QP elbow mm | loops: HQP/QP wrist mm | loops: HQP/QP wrist deg | "
-         "eased | compiles: HQP/QP elbow mm | compiles: HQP/QP wrist to mapped mm |",
+         "eased | compiles: HQP/QP elbow mm | compiles: HQP/QP wrist to mapped mm (HQP - QP) |",
          "| --- | --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |"]
     for r in rows:
         far = f"{r['far_from_mapped_pct']:.1f} %" if "far_from_mapped_pct" in r else "n/a"
@@ -149,7 +152,8 @@ def markdown(rows: list[dict]) -> str:
                  f"{r['hqp_wrist_mm']:.2f} / {r['qp_wrist_mm']:.2f} | {r['hqp_rot_deg']:.2f} / {r['qp_rot_deg']:.2f} | "
                  f"{r['frames_elbow_eased']} | {r['full_hqp_elbow_mm']:.1f} / "
                  f"{r['full_qp_elbow_mm']:.1f} ({r['full_hqp_elbow_mm'] / max(r['full_qp_elbow_mm'], 1e-9):.2f}) | "
-                 f"{r['full_hqp_wrist_mapped_mm']:.2f} / {r['full_qp_wrist_mapped_mm']:.2f} |")
+                 f"{r['full_hqp_wrist_mapped_mm']:.2f} / {r['full_qp_wrist_mapped_mm']:.2f} "
+                 f"({r['full_hqp_wrist_mapped_mm'] - r['full_qp_wrist_mapped_mm']:+.3f}) |")
     return "\n".join(L)
 
 
