@@ -186,7 +186,7 @@ class Compiler:
         t_build = time.perf_counter()
         if on_start:
             on_start(len(kp.frames))
-        tr = passes.track(st, targets, clip.frame_time, progress)
+        tr = passes.track(st, targets, clip.frame_time, progress, self.clearance)
         rcfg = robot.config.retarget
         reach_tol = rcfg.reach_tol
         ws = self.workspace

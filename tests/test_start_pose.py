@@ -65,3 +65,25 @@ def test_rby1_hqp_wrist_no_worse_than_the_wrist_only_qp(shared, tmp_path):
     assert h["elbow_pos_err_mean"] <= 0.5 * q["elbow_pos_err_mean"], (h, q)
     assert h["frames_unreachable"] <= 0.05 * h["frames"] and h["fraction_far_from_mapped"] <= 0.01, h
     assert h["wrist_pos_err_mean"] < 1e-3 and h["wrist_pos_err_max"] < 20e-3, h
+
+
+def test_start_clear_of_the_collision_pairs_when_one_is(ruina):
+    """Given a clearance function, the start is one it counts as clear when any start is: here a
+    made-up one that calls every configuration touching whose left shoulder joint is within 0.05 rad
+    of the start chosen without it; with none clear (every configuration touching), the choice is
+    the one without clearance."""
+    st = stepper(ruina, SolverOptions.from_robot(ruina))
+    rng = np.random.default_rng(5)
+    lo, hi = ruina.limits.lower, ruina.limits.upper
+    t = _targets(st, rng.uniform(lo + 0.2 * (hi - lo), lo + 0.8 * (hi - lo), (1, ruina.nq)))[0]
+    q_free, _ = start_pose(st, t)
+    j = int(ruina.arm_indices("left")[0])
+
+    def clearance(Q):
+        return np.where(np.abs(np.atleast_2d(Q)[:, j] - q_free[j]) < 0.05, -0.01, 0.01)
+
+    q, err = start_pose(st, t, clearance=clearance)
+    assert clearance(q[None])[0] > 0, (q[j], q_free[j])
+    assert np.isfinite(err)
+    q_none, _ = start_pose(st, t, clearance=lambda Q: np.full(len(np.atleast_2d(Q)), -0.01))
+    assert np.array_equal(q_none, q_free)

@@ -42,9 +42,10 @@ class WristFirstParams:
 
 
 def track(st: InterpretedStepper, targets: RobotTargets, frame_time: float,
-          progress: Callable[[int], None] | None = None) -> Tracked:
-    """Track `targets` from a start pose: solution, achieved poses and errors."""
-    sol = solve_clip(st, targets.packed(), frame_time, progress)
+          progress: Callable[[int], None] | None = None, clearance=None) -> Tracked:
+    """Track `targets` from a start pose (clear of the collision pairs, given their `clearance`,
+    `tracking.start_pose`): solution, achieved poses and errors."""
+    sol = solve_clip(st, targets.packed(), frame_time, progress, clearance)
     ach = achieved_poses(st, sol.q)
     return Tracked(targets, sol, ach, tracking_errors(ach, targets))
 

@@ -18,6 +18,8 @@ from motionc.solver.backends import InterpretedStepper
 START_CANDIDATES = 12
 START_ITERATIONS = 40
 START_TOLERANCE = 0.005  # m
+START_CLEARANCE_TOL = 1e-3  # m: a start this far inside a collision pair's d_safe still counts as clear
+# (global_ik.CLEARANCE_TOL, the same for the reachability pass's candidates)
 
 
 @dataclass(frozen=True)
@@ -29,7 +31,8 @@ class IKSolution:
     slack: np.ndarray  # (N,) m, the largest collision-constraint slack used in the frame (0: none)
 
 
-def start_pose(stepper: InterpretedStepper, t0: np.ndarray, seed: int = 0) -> tuple[np.ndarray, float]:
+def start_pose(stepper: InterpretedStepper, t0: np.ndarray, seed: int = 0,
+               clearance=None) -> tuple[np.ndarray, float]:
     """A start configuration for frame 0's targets: multi-start (calibration pose plus seeded random
     configurations), each converged without velocity limits; then per arm (the arms' joints are
     disjoint): of the starts whose wrist is within 5 mm of that arm's lowest position error, the one
@@ -37,16 +40,24 @@ def start_pose(stepper: InterpretedStepper, t0: np.ndarray, seed: int = 0) -> tu
     that leaves one arm stuck at a limit would otherwise veto the other arm's solution (and a start
     whose arms both converged can be one in an odd branch, joints at their limits, from which the
     whole clip tracks badly). The combined pose is converged once more (the collision rows between
-    the arms act there) and kept if it is no worse than the best single start."""
+    the arms act there) and kept if it is no worse than the best single start.
+    `clearance(Q (K, n)) -> (K,)` m (`robot.collision.clearance_function`), if given: only starts
+    clear of the collision pairs (within START_CLEARANCE_TOL) are chosen, when there are any (a start
+    touching the robot itself makes the tracker start on its slack, and the reachability pass then
+    replaces those frames by collision-free candidates far from the targets)."""
     r = stepper.robot
     rng = np.random.default_rng(seed)
     lo, hi = r.limits.lower, r.limits.upper
     cands = np.vstack([r.q_calibration, rng.uniform(lo, hi, (START_CANDIDATES - 1, r.nq))])
     Q = _converge(stepper, cands, t0)
     err = _side_errors(stepper, Q, t0)  # (2, K) m
+    clear = np.ones(len(Q), dtype=bool) if clearance is None else clearance(Q) >= -START_CLEARANCE_TOL
+    screened = bool(clear.any())  # none clear: chosen as without clearance
+    clear |= not screened
+    err = np.where(clear, err, np.inf)
     dev = ((Q - r.q_calibration) / (hi - lo)) ** 2  # (K, n)
-    # the old single-start choice: among the starts within 5 mm of the best summed error, the nearest
-    # the calibration pose
+    # the single-start choice: among the starts within 5 mm of the best summed error, the nearest the
+    # calibration pose
     total = err.sum(axis=0)
     best = int(np.argmin(np.where(total <= total.min() + START_TOLERANCE, dev.sum(axis=1), np.inf)))
     q = Q[best].copy()
@@ -58,7 +69,10 @@ def start_pose(stepper: InterpretedStepper, t0: np.ndarray, seed: int = 0) -> tu
         return Q[best], float(total[best])
     q = _converge(stepper, q[None], t0)[0]
     e = float(_side_errors(stepper, q[None], t0).sum())
-    return (q, e) if e <= total[best] + START_TOLERANCE else (Q[best], float(total[best]))
+    ok = e <= total[best] + START_TOLERANCE
+    if ok and clearance is not None and screened:
+        ok = bool(clearance(q[None])[0] >= -START_CLEARANCE_TOL)
+    return (q, e) if ok else (Q[best], float(total[best]))
 
 
 def _converge(stepper: InterpretedStepper, Q0: np.ndarray, t0: np.ndarray) -> np.ndarray:
@@ -83,9 +97,9 @@ def static_ik(stepper: InterpretedStepper, targets: np.ndarray, q_init: np.ndarr
 
 
 def solve_clip(stepper: InterpretedStepper, targets: np.ndarray, frame_time: float,
-               progress: Callable[[int], None] | None = None) -> IKSolution:
-    """Joint positions for every frame of `targets` (N, 30)."""
-    q0, e0 = start_pose(stepper, targets[0])
+               progress: Callable[[int], None] | None = None, clearance=None) -> IKSolution:
+    """Joint positions for every frame of `targets` (N, 30); `clearance`: see `start_pose`."""
+    q0, e0 = start_pose(stepper, targets[0], clearance=clearance)
     Q = stepper.run(q0, targets, frame_time, 1.0, progress)
     return IKSolution(q=Q, q_start=q0, start_error=e0, failed=stepper.last_failed.copy(),
                       slack=stepper.last_slack.copy())
