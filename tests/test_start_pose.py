@@ -1,4 +1,4 @@
-"""The clip's start pose (motionc.solver.tracking.start_pose): each arm picks its own start."""
+"""The clip's start pose (motionc.solver.tracking.start_pose) and what it decides on RB-Y1."""
 
 from __future__ import annotations
 
@@ -10,7 +10,7 @@ from motionc.metrics import achieved_poses
 from motionc.robot import SIDES
 from motionc.solver.backends import stepper
 from motionc.solver.options import SolverOptions
-from motionc.solver.tracking import START_TOLERANCE, start_pose
+from motionc.solver.tracking import start_pose
 
 
 def _targets(st, Q: np.ndarray) -> np.ndarray:
@@ -20,37 +20,13 @@ def _targets(st, Q: np.ndarray) -> np.ndarray:
                        {s: ach[f"{s}_elbow_pos"] for s in SIDES})
 
 
-def test_each_arm_starts_whatever_the_other_arm_is_asked(ruina):
-    """The left arm's start depends on the left arm's targets only: with the same left targets and
-    different right ones, the left joints of the start are the same (a single start chosen by the
-    summed error of both arms picked another left branch in one of these six cases), and each wrist
-    starts within START_TOLERANCE of its reachable target."""
-    st = stepper(ruina, SolverOptions.from_robot(ruina))
-    rng = np.random.default_rng(3)
-    lo, hi = ruina.limits.lower, ruina.limits.upper
-    left = ruina.arm_indices("left")
-    for _ in range(6):
-        T = _targets(st, rng.uniform(lo + 0.2 * (hi - lo), lo + 0.8 * (hi - lo), (3, ruina.nq)))
-        starts = []
-        for k in (1, 2):  # frame 0's left targets, frame k's right targets
-            t = T[0].copy()
-            for key in ("right_wrist_pos", "right_wrist_rot", "right_elbow_pos"):
-                t[layout.SLICES[key]] = T[k][layout.SLICES[key]]
-            q, err = start_pose(st, t)
-            ach = achieved_poses(st, q[None])
-            for s in SIDES:
-                assert np.linalg.norm(ach[f"{s}_wrist_pos"][0] - t[layout.SLICES[f"{s}_wrist_pos"]]) < START_TOLERANCE
-            assert err < 2 * START_TOLERANCE
-            starts.append(q)
-        assert np.abs(starts[0][left] - starts[1][left]).max() < 1e-6
-
-
 @pytest.mark.slow
 def test_rby1_hqp_wrist_no_worse_than_the_wrist_only_qp(shared, tmp_path):
     """RB-Y1 (robot init, unedited) on cmu_mb_01_01: the HQP's whole compile lands its wrists as near
     the mapped targets (eq. 2) as the wrist-only QP's (mean over both wrists and all frames; it was
     1.91 against 0.30 mm when the HQP's start left its left arm in a branch that lagged on 2574 of
-    2751 frames), with at most half the QP's elbow error and few frames out of reach."""
+    2751 frames and the reachability pass's ramps out of it missed by up to 254 mm), with at most
+    half the QP's elbow error and few frames out of reach (docs/benchmarks.md)."""
     from motionc.compiler import compile_clip
     from motionc.robot import load_robot
     from motionc.robot.onboard import init_robot

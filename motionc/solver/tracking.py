@@ -34,45 +34,28 @@ class IKSolution:
 def start_pose(stepper: InterpretedStepper, t0: np.ndarray, seed: int = 0,
                clearance=None) -> tuple[np.ndarray, float]:
     """A start configuration for frame 0's targets: multi-start (calibration pose plus seeded random
-    configurations), each converged without velocity limits; then per arm (the arms' joints are
-    disjoint): of the starts whose wrist is within 5 mm of that arm's lowest position error, the one
-    nearest the calibration pose (normalised by joint range). Each arm picks its own start: a start
-    that leaves one arm stuck at a limit would otherwise veto the other arm's solution (and a start
-    whose arms both converged can be one in an odd branch, joints at their limits, from which the
-    whole clip tracks badly). The combined pose is converged once more (the collision rows between
-    the arms act there) and kept if it is no worse than the best single start.
+    configurations), each converged without velocity limits; of those within 5 mm of the lowest
+    summed wrist error, the one nearest the calibration pose (normalised by joint range) wins: a
+    start in an odd branch (joints at their limits) makes the whole clip track badly.
     `clearance(Q (K, n)) -> (K,)` m (`robot.collision.clearance_function`), if given: only starts
     clear of the collision pairs (within START_CLEARANCE_TOL) are chosen, when there are any (a start
     touching the robot itself makes the tracker start on its slack, and the reachability pass then
-    replaces those frames by collision-free candidates far from the targets)."""
+    replaces those frames by collision-free candidates far from the targets). Each arm picking its
+    own start (the arms' joints are disjoint) was measured and left out: docs/benchmarks.md, "The
+    HQP's wrist no worse than the wrist-only QP's"."""
     r = stepper.robot
     rng = np.random.default_rng(seed)
     lo, hi = r.limits.lower, r.limits.upper
     cands = np.vstack([r.q_calibration, rng.uniform(lo, hi, (START_CANDIDATES - 1, r.nq))])
     Q = _converge(stepper, cands, t0)
-    err = _side_errors(stepper, Q, t0)  # (2, K) m
-    clear = np.ones(len(Q), dtype=bool) if clearance is None else clearance(Q) >= -START_CLEARANCE_TOL
-    screened = bool(clear.any())  # none clear: chosen as without clearance
-    clear |= not screened
-    err = np.where(clear, err, np.inf)
-    dev = ((Q - r.q_calibration) / (hi - lo)) ** 2  # (K, n)
-    # the single-start choice: among the starts within 5 mm of the best summed error, the nearest the
-    # calibration pose
-    total = err.sum(axis=0)
-    best = int(np.argmin(np.where(total <= total.min() + START_TOLERANCE, dev.sum(axis=1), np.inf)))
-    q = Q[best].copy()
-    for i, s in enumerate(SIDES):
-        j = r.arm_indices(s)
-        k = int(np.argmin(np.where(err[i] <= err[i].min() + START_TOLERANCE, dev[:, j].sum(axis=1), np.inf)))
-        q[j] = Q[k, j]
-    if np.array_equal(q, Q[best]):
-        return Q[best], float(total[best])
-    q = _converge(stepper, q[None], t0)[0]
-    e = float(_side_errors(stepper, q[None], t0).sum())
-    ok = e <= total[best] + START_TOLERANCE
-    if ok and clearance is not None and screened:
-        ok = bool(clearance(q[None])[0] >= -START_CLEARANCE_TOL)
-    return (q, e) if ok else (Q[best], float(total[best]))
+    err = _side_errors(stepper, Q, t0).sum(axis=0)  # (K,) m
+    if clearance is not None:
+        clear = clearance(Q) >= -START_CLEARANCE_TOL
+        if clear.any():  # none clear: chosen as without clearance
+            err = np.where(clear, err, np.inf)
+    dev = np.sum(((Q - r.q_calibration) / (hi - lo)) ** 2, axis=1)
+    best = int(np.argmin(np.where(err <= err.min() + START_TOLERANCE, dev, np.inf)))
+    return Q[best], float(err[best])
 
 
 def _converge(stepper: InterpretedStepper, Q0: np.ndarray, t0: np.ndarray) -> np.ndarray:
