@@ -332,3 +332,33 @@ def test_repair_lower_finds_the_elbows_branch_keeping_the_wrists(ruina, st):
     assert wrist_errors(st, g.q, T).sum() <= e0.sum() + 1e-3
     assert lower_errors(st, g.q, T).mean() < 0.3 * l0.mean(), (lower_errors(st, g.q, T).mean(), l0.mean())
     assert np.all(np.abs(np.diff(g.q, axis=0)) <= ruina.limits.velocity * dt * (1 + 1e-6))
+
+
+def test_sweeps_in_lockstep_run_once_from_where_they_meet(ruina, st):
+    """`stepper.sweep`: equal starts (to SAME_START) share one sweep, and sweeps that meet are swept
+    once from there (fewer steps than sweeping each start on its own); every start's result equals
+    its own sweep to the static IK's accuracy; a start that never meets the others is swept on its
+    own; without merging and early stop it is the plain frame loop, bit for bit."""
+    from motionc.solver.global_ik import CONVERGED, SAME_START
+
+    rng = np.random.default_rng(3)
+    Qt = ruina.q_calibration[None] + np.linspace(0.0, 0.3, 8)[:, None] * rng.uniform(0.5, 1.0, ruina.nq)
+    ach = achieved_poses(st, Qt)
+    T = layout.pack(*[{s: ach[f"{s}_{k}"] for s in ("left", "right")} for k in ("wrist_pos", "wrist_rot", "elbow_pos")])
+    q = ruina.q_calibration
+    far = rng.uniform(ruina.limits.lower, ruina.limits.upper)
+    starts = np.array([q, q + 0.3 * SAME_START, q + 0.05, far])
+    out = st.sweep(starts, T, 6, 1.0, 1e6, CONVERGED, SAME_START)
+    merged = st.last_sweep_steps
+    assert out.shape == (8, 4, ruina.nq)
+    alone, steps = [], []
+    for x in starts:
+        alone.append(st.sweep(x[None], T, 6, 1.0, 1e6, CONVERGED, -1.0)[:, 0])
+        steps.append(st.last_sweep_steps)
+    assert merged < sum(steps)  # the first three share (most of) one sweep
+    assert merged >= steps[0] + steps[3]  # the far start never met them: swept on its own
+    for j in range(4):
+        assert np.abs(out[:, j] - alone[j]).max() < 100 * SAME_START
+    np.testing.assert_array_equal(out[:, 0], out[:, 1])  # equal starts: one sweep
+    plain = st.run(q, np.repeat(T, 6, axis=0), 1.0, 1e6)[5::6]
+    np.testing.assert_array_equal(st.sweep(q[None], T, 6, 1.0, 1e6, -1.0, -1.0)[:, 0], plain)

@@ -128,6 +128,58 @@ class InterpretedStepper:
         return out.reshape(self.n, B, M)[:, :, -1].T
 
 
+    def run_until(self, Q0: np.ndarray, targets: np.ndarray, dt: float, vscale: float,
+                  tol: float) -> tuple[np.ndarray, np.ndarray]:
+        """As `run_last`, each start stopped at the first step that moves no joint by more than `tol`
+        (rad): (last configurations (B, n), converged (B,) bool: stopped so)."""
+        B, M = targets.shape[0], targets.shape[1]
+        Q = np.array(Q0, dtype=float, copy=True)
+        conv = np.zeros(B, dtype=bool)
+        for k in range(M):  # one step for every start still running, as many times as the runs are long
+            run = np.flatnonzero(~conv)
+            if not run.size:
+                break
+            Qn = self.run_last(Q[run], np.ascontiguousarray(targets[run, k:k + 1]), dt, vscale)
+            conv[run] = np.abs(Qn - Q[run]).max(axis=1) <= tol
+            Q[run] = Qn
+        return Q, conv
+
+    def sweep(self, starts: np.ndarray, targets: np.ndarray, iterations: int, dt: float, vscale: float,
+              tol: float, same: float) -> np.ndarray:
+        """Static IK frame after frame over (M, 30) targets from each of (S, n) starts, up to `iterations`
+        steps per frame (stopped early as in `run_until`), each frame from the previous one's result:
+        (M, S, n). In lockstep: before each frame, a start within `same` (rad, every joint; < 0:
+        never) of an earlier one still swept follows that one from there on. `last_sweep_steps`: the
+        steps taken."""
+        M, S = targets.shape[0], len(starts)
+        out = np.empty((M, S, self.n))
+        cur = np.array(starts, dtype=float, copy=True)
+        follow = np.arange(S)
+        self.last_sweep_steps = 0
+        for k in range(M):
+            for r in range(S):
+                if follow[r] == r and same >= 0:
+                    lead = [i for i in range(r) if follow[i] == i and np.abs(cur[r] - cur[i]).max() <= same]
+                    follow[r] = lead[0] if lead else r
+            run = np.flatnonzero(follow == np.arange(S))
+            Tk = np.repeat(targets[k][None, None], iterations, axis=1)
+            for r in run:  # one start at a time: its steps, until converged
+                q = cur[r][None]
+                for _ in range(iterations):
+                    qn = self.run_last(q, np.ascontiguousarray(Tk[:, :1]), dt, vscale)
+                    self.last_sweep_steps += 1
+                    done = np.abs(qn - q).max() <= tol
+                    q = qn
+                    if done:
+                        break
+                cur[r] = q[0]
+            roots = follow.copy()
+            while np.any(roots[roots] != roots):
+                roots = roots[roots]
+            out[k] = cur[roots]
+        return out
+
+
 class CompiledStepper(InterpretedStepper):
     """The generated C step; a whole clip is one call into C. A cached build needs no symbolic
     construction at all: `step` and `fk` are `casadi.external` Functions of the library."""
@@ -151,6 +203,14 @@ class CompiledStepper(InterpretedStepper):
         self.lib.motionc_run_batch.argtypes = [ctypes.c_int, ctypes.c_int, ctypes.c_double, ctypes.c_double,
                                                ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p]
         self.lib.motionc_run_batch.restype = ctypes.c_int
+        self.lib.motionc_run_batch_until.argtypes = [ctypes.c_int, ctypes.c_int, ctypes.c_double, ctypes.c_double,
+                                                     ctypes.c_void_p, ctypes.c_void_p, ctypes.c_double,
+                                                     ctypes.c_void_p, ctypes.c_void_p]
+        self.lib.motionc_run_batch_until.restype = ctypes.c_int
+        self.lib.motionc_sweep_batch.argtypes = [ctypes.c_int, ctypes.c_int, ctypes.c_int, ctypes.c_double,
+                                                 ctypes.c_double, ctypes.c_void_p, ctypes.c_void_p, ctypes.c_double,
+                                                 ctypes.c_double, ctypes.c_void_p, ctypes.c_void_p]
+        self.lib.motionc_sweep_batch.restype = ctypes.c_int
         self._clearance_c = getattr(self.lib, "motionc_clearance_frames", None)  # with collision pairs only
         if self._clearance_c is not None:
             self._clearance_c.argtypes = [ctypes.c_int, ctypes.c_void_p, ctypes.c_void_p]
@@ -237,6 +297,47 @@ class CompiledStepper(InterpretedStepper):
         self.failed_steps += failed
         return out
 
+    def run_until(self, Q0: np.ndarray, targets: np.ndarray, dt: float, vscale: float,
+                  tol: float) -> tuple[np.ndarray, np.ndarray]:
+        """As `run_until` of the interpreter, all starts in one C call (`motionc_run_batch_until`)."""
+        B, M = targets.shape[0], targets.shape[1]
+        Q0 = np.ascontiguousarray(Q0, dtype=np.float64)
+        T = np.ascontiguousarray(targets, dtype=np.float64)
+        out, conv = np.empty((B, self.n)), np.zeros(B, dtype=np.intc)
+        if B == 0:
+            return out, conv.astype(bool)
+        failed = self.lib.motionc_run_batch_until(B, M, float(dt), float(vscale), Q0.ctypes.data, T.ctypes.data,
+                                                  float(tol), out.ctypes.data, conv.ctypes.data)
+        self._check(failed, "motionc_run_batch_until", f"{B} x {M} frames")
+        return out, conv.astype(bool)
+
+    def sweep(self, starts: np.ndarray, targets: np.ndarray, iterations: int, dt: float, vscale: float,
+              tol: float, same: float) -> np.ndarray:
+        """As `sweep` of the interpreter, in one C call (`motionc_sweep_batch`)."""
+        M = targets.shape[0]
+        Q0 = np.ascontiguousarray(starts, dtype=np.float64)
+        T = np.ascontiguousarray(targets, dtype=np.float64)
+        S = Q0.shape[0]
+        out = np.empty((S, M, self.n))
+        steps = ctypes.c_long(0)
+        self.last_sweep_steps = 0
+        if M == 0 or S == 0:
+            return out.transpose(1, 0, 2)
+        failed = self.lib.motionc_sweep_batch(S, M, int(iterations), float(dt), float(vscale), Q0.ctypes.data,
+                                              T.ctypes.data, float(tol), float(same), out.ctypes.data,
+                                              ctypes.byref(steps))
+        self._check(failed, "motionc_sweep_batch", f"{S} starts x {M} frames x {iterations} iterations")
+        self.last_sweep_steps = steps.value
+        return out.transpose(1, 0, 2)
+
+    def _check(self, failed: int, name: str, what: str) -> None:
+        if failed == -2:
+            raise MotioncError(f"{name} refused its arguments ({what}, or a non-finite start configuration)",
+                               self.build.library)
+        if failed < 0:
+            raise MemoryError(f"{name}: out of memory")
+        self.failed_steps += failed
+
 
 def _hqp(robot: Robot, opts: SolverOptions, **kw) -> HQP:
     """The symbolic HQP (CasADi): built only for the interpreter or a library not cached yet."""
@@ -251,4 +352,3 @@ def stepper(robot: Robot, opts: SolverOptions, backend: str = "compiled") -> Int
     if backend == "compiled":
         return CompiledStepper(robot, opts)
     raise MotioncError(f"unknown backend '{backend}' (compiled or interpreted)", "--backend")
-

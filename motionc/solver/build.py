@@ -3,12 +3,13 @@
 `build(hqp)` writes `motionc_step.c/.h` for the configured robot and solver options, adds the
 runtime (`runtime/motionc_clip.c`: the frame loop; `runtime/motionc_search.c`: batched runs and,
 with collision pairs, the generated clearance `motionc_clearance.c` over many configurations, for
-the global IK), compiles them with the system C compiler
-(`-O3 -fPIC -shared`) and caches the library under the user cache directory, keyed by a hash of
-everything that changes the code; build.json records the library's sha256 and size, checked before
-the library is loaded (a damaged entry is rebuilt). Concurrent builds of one key are safe and done once:
-builders take turns on a lock (`native.build_lock`), the first builds in its own temporary folder and
-renames it into place, the others then find it whole and load it.
+the global IK; with DAQP, `runtime/motionc_alloc.c`: the allocation cache of `ALLOC_WRAP`),
+compiles them with the system C compiler (`-O3 -fPIC -shared`) and caches the library under the
+user cache directory, keyed by a hash of everything that changes the code; build.json records the
+library's sha256 and size, checked before the library is loaded (a damaged entry is rebuilt).
+Concurrent builds of one key are safe and done once: builders take turns on a lock
+(`native.build_lock`), the first builds in its own temporary folder and renames it into place, the
+others then find it whole and load it.
 The steppers that run the library are in `motionc.solver.backends`.
 """
 
@@ -74,6 +75,12 @@ def casadi_version() -> str:
     return casadi.__version__
 
 
+# DAQP allocates and frees its workspace on every solve and times setup and solve: within the
+# library, malloc/free/calloc/realloc and clock_gettime go to runtime/motionc_alloc.c (a small-block
+# cache and a clock nothing reads: ~15 % of a collision-avoiding step, results bit for bit the same)
+ALLOC_WRAP = "-Wl," + ",".join(f"--wrap={f}" for f in ("malloc", "free", "calloc", "realloc", "clock_gettime"))
+
+
 def qp_build_inputs(qpsol: str) -> tuple[list[str], list[Path]]:
     """(include flags, static libraries) the QP solver's generated code needs."""
     if qpsol == "daqp":
@@ -85,6 +92,12 @@ def qp_build_inputs(qpsol: str) -> tuple[list[str], list[Path]]:
     return [], []
 
 
+def alloc_inputs(qpsol: str) -> tuple[list[str], list[Path]]:
+    """(link flags, C sources) of the allocation cache (`ALLOC_WRAP`) for the cached library: with
+    DAQP only (the embeddable bundle links the plain solver)."""
+    return ([ALLOC_WRAP], [RUNTIME_DIR / "motionc_alloc.c"]) if qpsol == "daqp" else ([], [])
+
+
 
 def build_key(robot: Robot, opts: SolverOptions) -> str:
     """Hash of everything that changes the generated code or its build."""
@@ -93,7 +106,7 @@ def build_key(robot: Robot, opts: SolverOptions) -> str:
     for part in (r.model_file.read_bytes(), r.config_file.read_bytes(), opts.key().encode(),
                  casadi_version().encode(), " ".join(CFLAGS).encode(), compiler_id(compiler()).encode(),
                  (RUNTIME_DIR / "motionc_clip.c").read_bytes(), (RUNTIME_DIR / "motionc_clip.h").read_bytes(),
-                 (RUNTIME_DIR / "motionc_search.c").read_bytes(),
+                 (RUNTIME_DIR / "motionc_search.c").read_bytes(), (RUNTIME_DIR / "motionc_alloc.c").read_bytes(),
                  *[p.read_bytes() for p in _CODE_SOURCES], CODEGEN_VERSION.encode(),
                  Path(opts.scene).read_bytes() if opts.scene else b""):
         h.update(hashlib.sha256(part).digest())
@@ -186,8 +199,9 @@ def build(hqp: HQP) -> Build:
         write_sources(hqp, tmp)
         search, flags = write_search_sources(hqp, tmp)
         inc, libs = qp_build_inputs(hqp.opts.qpsol)
-        cmd = [compiler(), *CFLAGS, *flags, *inc, "-o", str(tmp / LIB_NAME), str(tmp / "motionc_step.c"),
-               str(tmp / "motionc_clip.c"), *map(str, search), *map(str, libs), "-lm"]
+        wrap, alloc = alloc_inputs(hqp.opts.qpsol)
+        cmd = [compiler(), *CFLAGS, *flags, *inc, *wrap, "-o", str(tmp / LIB_NAME), str(tmp / "motionc_step.c"),
+               str(tmp / "motionc_clip.c"), *map(str, search), *map(str, alloc), *map(str, libs), "-lm"]
         run_compiler(cmd, "the generated step")
         (tmp / "build.json").write_text(json.dumps({"key": key, "command": cmd, "casadi": casadi_version(),
                                                     "robot": hqp.robot.name, "options": hqp.opts.key()}))

@@ -70,6 +70,12 @@ LOWER_TOL = 0.05  # m: frames whose lower levels are this far off (`lower_errors
 SAME_START = 1e-6  # rad: sweep starts this close on every joint are one start (the static IK converges
 # to about this: 12 iterations leave up to ~1e-6 rad of motion)
 MERGE_STAGES = 3  # `candidates` checks for starts that met after each third of its iterations
+CONVERGED = 1e-9  # rad: a sweep's frame whose last static-IK step moved no joint by more than this is
+# converged: the sweep goes on to the next frame (its remaining steps would move it by about as little;
+# SAME_START is 1000x). Not a proof of a fixed point (a QP's active set can switch a step later), so the
+# multi-start (`candidates`) runs every start all ITERATIONS: stopping there too (10 % fewer steps,
+# candidates within 8e-10 rad on Ruina) flipped RB-Y1's wrist-only QP compile of cmu_iclone_006_15
+# to another branch (elbow 143.0 -> 117.7 mm)
 
 
 @dataclass(frozen=True)
@@ -130,24 +136,27 @@ def candidates(stepper, T: np.ndarray, seeds: np.ndarray, iterations: int = ITER
 def sweeps(stepper, T: np.ndarray, C: np.ndarray, E: np.ndarray, q_before: np.ndarray | None = None,
            q_after: np.ndarray | None = None, seeds: int = SWEEP_SEEDS,
            iterations: int = SWEEP_ITERATIONS, lower: np.ndarray | None = None,
-           tol: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+           tol: float = 0.0, converged: float = CONVERGED) -> tuple[np.ndarray, np.ndarray]:
     """Continuous candidates for a stretch of M frames: from the tracked configuration before it
     (the tracker's own branch, now without velocity limits) and from each of the `seeds` best
     candidates of its first frame (`ranking`, with `lower` (M, K) and `tol` if given), static IK
-    frame after frame, each warm-started from the previous frame's result; the same backwards from
-    the configuration after it and the last frame's best.
+    frame after frame, each warm-started from the previous frame's result (a frame's iterations stop
+    once converged: `converged` rad, `CONVERGED`); the same backwards from the configuration after it
+    and the last frame's best. Sweeps that meet (within SAME_START, every joint, before a frame) are
+    swept once from there: the best candidates of a frame are often one IK solution reached from
+    several seeds, and sweeps from distinct starts mostly meet within a frame or two
+    (`stepper.sweep`, all of them in lockstep in one call).
     Returns the candidates (M, K + 2 (seeds + 1), n) (multi-start, forward, backward) and their
     wrist errors."""
     M, K0, n = C.shape
     K = min(seeds, K0)
-    Tf = np.ascontiguousarray(np.repeat(T, iterations, axis=0))
-    Tb = np.ascontiguousarray(np.repeat(T[::-1], iterations, axis=0))
+    Tf, Tb = np.ascontiguousarray(T), np.ascontiguousarray(T[::-1])
     first = ranking(E[0], None if lower is None else lower[0], tol)
     last = ranking(E[-1], None if lower is None else lower[-1], tol)
     fw_from = [q_before if q_before is not None else C[0, first[0]]] + list(C[0, first[:K]])
     bw_from = [q_after if q_after is not None else C[-1, last[0]]] + list(C[-1, last[:K]])
-    fw = _distinct_runs(lambda q: stepper.run(q, Tf, 1.0, 1e6)[iterations - 1::iterations], fw_from)
-    bw = _distinct_runs(lambda q: stepper.run(q, Tb, 1.0, 1e6)[iterations - 1::iterations][::-1], bw_from)
+    fw = stepper.sweep(np.array(fw_from), Tf, iterations, 1.0, 1e6, converged, SAME_START)
+    bw = stepper.sweep(np.array(bw_from), Tb, iterations, 1.0, 1e6, converged, SAME_START)[::-1]
     K += 1
     out = np.concatenate([fw, bw], axis=1)
     e = wrist_errors(stepper, out.reshape(-1, n), np.repeat(T, 2 * K, axis=0)).reshape(M, 2 * K)
