@@ -91,7 +91,9 @@ def branch(C: np.ndarray, E: np.ndarray, q_before: np.ndarray | None, q_after: n
     J = np.where(ok[0], nc[0] + (0.0 if q_before is None else cost(C[0], q_before)), big)
     back = np.zeros((M, K), dtype=int)
     for m in range(1, M):
-        step = cost(C[m][:, None, :], C[m - 1][None, :, :]) + J[None, :]  # (K now, K before)
+        if (m - 1) % TRAVEL_CHUNK == 0:  # the travel costs of the next frames' transitions, at once
+            moves = _transition_costs(C, m, min(M, m + TRAVEL_CHUNK), cost)
+        step = moves[(m - 1) % TRAVEL_CHUNK] + J[None, :]  # (K now, K before)
         back[m] = np.argmin(step, axis=1)
         J = np.where(ok[m], nc[m] + step[np.arange(K), back[m]], big)
     if q_after is not None:
@@ -101,6 +103,15 @@ def branch(C: np.ndarray, E: np.ndarray, q_before: np.ndarray | None, q_after: n
     for m in range(M - 1, 0, -1):
         idx[m - 1] = back[m, idx[m]]
     return idx
+
+
+TRAVEL_CHUNK = 256  # frames whose transition costs `branch` computes in one array ((chunk, K, K, n) values)
+
+
+def _transition_costs(C: np.ndarray, m0: int, m1: int, cost) -> np.ndarray:
+    """(m1 - m0, K, K) `cost` of every move from a candidate of frame m - 1 to one of frame m, m0 <= m < m1
+    ([.., now, before]: the same values as frame by frame)."""
+    return cost(C[m0:m1][:, :, None, :], C[m0 - 1:m1 - 1][:, None, :, :])
 
 
 def ranking(E: np.ndarray, lower: np.ndarray | None = None, tol: float = 0.0) -> np.ndarray:
@@ -134,11 +145,14 @@ def spread_jumps(Q: np.ndarray, step_max: np.ndarray, groups: list[np.ndarray] |
     def over(a: int, b: int) -> bool:  # does a ramp from Q[a] to Q[b] (b - a steps) exceed the limits?
         return bool(np.any(np.abs(Q[b] - Q[a]) > (b - a) * step_max * (1 + 1e-9)))
 
+    # the steps over the limits, all at once (a ramp changes only frames before its end b, and the scan
+    # goes on after b: the steps still ahead keep their verdict)
+    ahead = np.flatnonzero(np.any(np.abs(np.diff(Q, axis=0)) > 1 * step_max * (1 + 1e-9), axis=1)) + 1
     k = 1
-    while k < N:
-        if not over(k - 1, k):
-            k += 1
+    for k0 in ahead.tolist():
+        if k0 < k or not over(k0 - 1, k0):
             continue
+        k = k0
         a, b, left = k - 1, k, True
         while over(a, b) and (a > 0 or b < N - 1):
             if (left and a > 0) or b == N - 1:
