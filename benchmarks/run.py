@@ -175,24 +175,28 @@ def bench_collision(robot, clips: list[Path], work: Path, counted: tuple[str, ..
 def bench_avoidance_compile(robot, clips: list[Path], out_dir: Path, repeats: int = 3) -> list[dict]:
     """Issue 13: the whole compile as `motionc compile CLIP` runs it (smoothing to the control rate,
     write) with the robot's default self-collision avoidance against without it, same process,
-    interleaved, warm caches; medians of `repeats`."""
+    interleaved, warm caches; medians of `repeats`, wall clock and CPU time (`time.process_time`: less
+    sensitive to other load on the machine)."""
     opts = {on: SolverOptions.from_robot(robot, collision=on) for on in (False, True)}
     out = []
     for clip in clips:
         for on in (False, True):
             compile_clip(clip, robot, opts[on], smoothing={})  # warm-up: builds, workspace
-        ts, solve = {False: [], True: []}, {False: [], True: []}
+        ts, cpu, solve = {False: [], True: []}, {False: [], True: []}, {False: [], True: []}
         for _ in range(repeats):
             for on in (False, True):
-                t0 = time.perf_counter()
+                t0, c0 = time.perf_counter(), time.process_time()
                 c = compile_clip(clip, robot, opts[on], smoothing={})
                 write_trajectory(out_dir / f"{clip.stem}.avoid{int(on)}.h5", to_trajectory(c))
                 ts[on].append(time.perf_counter() - t0)
+                cpu[on].append(time.process_time() - c0)
                 solve[on].append(c.timings["solve_s"])
         r = {"clip": clip.name, "frames": c.summary["frames"], "repeats": repeats,
              "total_s_off": statistics.median(ts[False]), "total_s_on": statistics.median(ts[True]),
+             "cpu_s_off": statistics.median(cpu[False]), "cpu_s_on": statistics.median(cpu[True]),
              "solve_s_off": statistics.median(solve[False]), "solve_s_on": statistics.median(solve[True])}
         r["ratio"] = r["total_s_on"] / r["total_s_off"]
+        r["cpu_ratio"] = r["cpu_s_on"] / r["cpu_s_off"]
         out.append(r)
     return out
 
@@ -200,10 +204,12 @@ def bench_avoidance_compile(robot, clips: list[Path], out_dir: Path, repeats: in
 def print_avoidance(rows: list[dict]) -> None:
     print("Whole compile (as `motionc compile CLIP`: solve, smoothing, write) with the default self-collision "
           f"avoidance against without it, same run, interleaved, median of {rows[0]['repeats'] if rows else 0}:\n")
-    print("| clip | frames | total s off | total s on | ratio | solve s off | solve s on |")
-    print("| --- | ---: | ---: | ---: | ---: | ---: | ---: |")
+    print("| clip | frames | total s off | total s on | ratio | CPU s off / on | CPU ratio | solve s off "
+          "| solve s on |")
+    print("| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |")
     for r in rows:
         print(f"| {r['clip']} | {r['frames']} | {r['total_s_off']:.3f} | {r['total_s_on']:.3f} | {r['ratio']:.2f} | "
+              f"{r['cpu_s_off']:.3f} / {r['cpu_s_on']:.3f} | {r['cpu_ratio']:.2f} | "
               f"{r['solve_s_off']:.3f} | {r['solve_s_on']:.3f} |")
 
 
