@@ -37,6 +37,7 @@ class InterpretedStepper:
             # a QP ending without success raises, so the frame fails as in the generated C (motionc.solver.hqp)
             self.hqp = hqp or _hqp(robot, opts, error_on_fail=True)
         self._maps: dict[int, ca.Function] = {}
+        self._batches: dict[tuple[int, int], ca.Function] = {}
 
     @property
     def step(self) -> ca.Function:
@@ -120,7 +121,9 @@ class InterpretedStepper:
     def run_last(self, Q0: np.ndarray, targets: np.ndarray, dt: float, vscale: float) -> np.ndarray:
         """Batch (B, n) starts, each run over its own (M, 30) targets (B, M, 30): last configurations."""
         B, M = targets.shape[0], targets.shape[1]
-        f = self._accum(M).map(B)
+        if (M, B) not in self._batches:  # the global IK calls it with a few shapes, many times
+            self._batches[M, B] = self._accum(M).map(B)
+        f = self._batches[M, B]
         try:
             out = np.asarray(f(Q0.T, targets.transpose(2, 0, 1).reshape(N_TARGET, B * M), dt, vscale)[0])
         except RuntimeError:  # a QP ended without success somewhere: each start on its own
@@ -162,17 +165,14 @@ class InterpretedStepper:
                     lead = [i for i in range(r) if follow[i] == i and np.abs(cur[r] - cur[i]).max() <= same]
                     follow[r] = lead[0] if lead else r
             run = np.flatnonzero(follow == np.arange(S))
-            Tk = np.repeat(targets[k][None, None], iterations, axis=1)
-            for r in run:  # one start at a time: its steps, until converged
-                q = cur[r][None]
-                for _ in range(iterations):
-                    qn = self.run_last(q, np.ascontiguousarray(Tk[:, :1]), dt, vscale)
-                    self.last_sweep_steps += 1
-                    done = np.abs(qn - q).max() <= tol
-                    q = qn
-                    if done:
-                        break
-                cur[r] = q[0]
+            for _ in range(iterations):  # one step for every start still iterated on this frame
+                if not run.size:
+                    break
+                qn = self.run_last(cur[run], np.repeat(targets[k][None, None], run.size, axis=0), dt, vscale)
+                self.last_sweep_steps += run.size
+                done = np.abs(qn - cur[run]).max(axis=1) <= tol
+                cur[run] = qn
+                run = run[~done]
             roots = follow.copy()
             while np.any(roots[roots] != roots):
                 roots = roots[roots]
