@@ -291,17 +291,6 @@ def test_generated_clearance_and_batch_runs_match_the_interpreter(ruina):
     Q0 = Q[6:12]
     a, b = i.run_last(Q0, Tm, 1.0, 1e6), c.run_last(Q0, Tm, 1.0, 1e6)
     assert np.abs(a - b).max() < 1e-9 and np.abs(a - Q0).max() > 1e-3  # the runs moved
-    # the early-stopping batch: never stopping, it is `run_last` bit for bit; stopping, it agrees with the
-    # interpreter's, and the runs it stopped moved no joint by more than tol in their last step
-    full, conv = c.run_until(Q0, Tm, 1.0, 1e6, -1.0)
-    np.testing.assert_array_equal(full, b)
-    assert not conv.any()
-    Tl = np.repeat(T[:, None], 30, axis=1)
-    (x, cx), (y, cy) = c.run_until(Q0, Tl, 1.0, 1e6, 1e-7), i.run_until(Q0, Tl, 1.0, 1e6, 1e-7)
-    np.testing.assert_array_equal(cx, cy)
-    assert cx.any() and np.abs(x - y).max() < 1e-9
-    for k in np.flatnonzero(cx):
-        assert np.abs(c.run_last(x[k:k + 1], Tl[k:k + 1, :1], 1.0, 1e6) - x[k]).max() <= 1e-6
     # sweeps: the generated one equals the interpreter's, both with starts that meet
     S = np.stack([Q0[0], Q0[0] + 1e-9, Q0[1]])
     sw_c, sw_i = c.sweep(S, T, 4, 1.0, 1e6, 1e-9, 1e-6), i.sweep(S, T, 4, 1.0, 1e6, 1e-9, 1e-6)

@@ -3,11 +3,9 @@
  * embeddable bundle). Units: rad, m; configurations nq values, targets MOTIONC_TARGET_SIZE values.
  *
  * motionc_run_batch: n_runs independent short runs of motionc_run_clip (one workspace for all).
- * motionc_run_batch_until: the same, each run stopped at the first step that moves no joint by more
- *   than tol (a converged static IK: its remaining steps would move it by about as little).
  * motionc_sweep_batch: per start, static IK frame after frame (up to `iterations` steps per frame,
- *   stopped early as above), each frame warm-started from the previous frame's result; starts that
- *   meet are swept once.
+ *   stopped at the first step that moves no joint by more than tol), each frame warm-started from the
+ *   previous frame's result; starts that meet are swept once.
  * motionc_clearance_frames: per configuration, the smallest margin d - d_safe (m) over the robot's
  *   collision pairs (the generated motionc_clearance, the same capsules the step's rows keep apart);
  *   only in a library built with collision pairs (-DMOTIONC_WITH_CLEARANCE). */
@@ -107,41 +105,9 @@ static int bad_args(int n_runs, int n_frames, double dt, double vscale, const do
   return 0;
 }
 
-/* As motionc_run_batch, but run r stops at the first step that moves no joint by more than tol (rad;
- * tol < 0: never, which is motionc_run_batch). converged[r] = 1 where run r stopped so (0 where it took
- * all n_frames steps without). Returns the failed steps over all runs; MOTIONC_EINVAL (nothing
- * written); MOTIONC_ENOMEM. */
-int motionc_run_batch_until(int n_runs, int n_frames, double dt, double vscale, const double* q0,
-                            const double* targets, double tol, double* q_last, int* converged) {
-  int r, failed = 0, nq = motionc_nq();
-  double *a, *b;
-  motionc_workspace* ws;
-  if (bad_args(n_runs, n_frames, dt, vscale, q0, nq) || tol - tol != 0.0) return MOTIONC_EINVAL;
-  if (n_runs == 0) return 0;
-  if (!q0 || !targets || !q_last || !converged) return MOTIONC_EINVAL;
-  ws = motionc_alloc();
-  a = (double*)malloc(sizeof(double) * (size_t)nq);
-  b = (double*)malloc(sizeof(double) * (size_t)nq);
-  if (!ws || !a || !b) {
-    motionc_free(ws);
-    free(a);
-    free(b);
-    return MOTIONC_ENOMEM;
-  }
-  for (r = 0; r < n_runs; ++r) {
-    memcpy(a, q0 + (size_t)r * nq, sizeof(double) * (size_t)nq);
-    steps_until(ws, nq, a, b, targets + (size_t)r * n_frames * MOTIONC_TARGET_SIZE, n_frames, dt, vscale, tol,
-                &failed, converged + r);
-    memcpy(q_last + (size_t)r * nq, a, sizeof(double) * (size_t)nq);
-  }
-  motionc_free(ws);
-  free(a);
-  free(b);
-  return failed;
-}
-
 /* Sweeps: start r (r < n_runs) goes from q0[r] through the n_frames targets (shared by all starts),
- * up to `iterations` steps per frame, stopped early on tol as in motionc_run_batch_until; q_out[r, k]
+ * up to `iterations` steps per frame, a frame's steps stopped at the first that moves no joint by more
+ * than tol (rad; tol < 0: never) or fails (it would fail again); q_out[r, k]
  * (n_runs x n_frames x nq) receives its configuration after frame k, the start of frame k + 1. The
  * starts run in lockstep: before each frame, a run within `same` (rad, every joint; same < 0: never)
  * of an earlier run still iterated follows that one from there on (takes its configurations: the

@@ -131,26 +131,11 @@ class InterpretedStepper:
         return out.reshape(self.n, B, M)[:, :, -1].T
 
 
-    def run_until(self, Q0: np.ndarray, targets: np.ndarray, dt: float, vscale: float,
-                  tol: float) -> tuple[np.ndarray, np.ndarray]:
-        """As `run_last`, each start stopped at the first step that moves no joint by more than `tol`
-        (rad): (last configurations (B, n), converged (B,) bool: stopped so)."""
-        B, M = targets.shape[0], targets.shape[1]
-        Q = np.array(Q0, dtype=float, copy=True)
-        conv = np.zeros(B, dtype=bool)
-        for k in range(M):  # one step for every start still running, as many times as the runs are long
-            run = np.flatnonzero(~conv)
-            if not run.size:
-                break
-            Qn = self.run_last(Q[run], np.ascontiguousarray(targets[run, k:k + 1]), dt, vscale)
-            conv[run] = np.abs(Qn - Q[run]).max(axis=1) <= tol
-            Q[run] = Qn
-        return Q, conv
-
     def sweep(self, starts: np.ndarray, targets: np.ndarray, iterations: int, dt: float, vscale: float,
               tol: float, same: float) -> np.ndarray:
         """Static IK frame after frame over (M, 30) targets from each of (S, n) starts, up to `iterations`
-        steps per frame (stopped early as in `run_until`), each frame from the previous one's result:
+        steps per frame (a frame's steps stop at the first that moves no joint by more than `tol`
+        rad), each frame from the previous one's result:
         (M, S, n). In lockstep: before each frame, a start within `same` (rad, every joint; < 0:
         never) of an earlier one still swept follows that one from there on. `last_sweep_steps`: the
         steps taken."""
@@ -203,10 +188,6 @@ class CompiledStepper(InterpretedStepper):
         self.lib.motionc_run_batch.argtypes = [ctypes.c_int, ctypes.c_int, ctypes.c_double, ctypes.c_double,
                                                ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p]
         self.lib.motionc_run_batch.restype = ctypes.c_int
-        self.lib.motionc_run_batch_until.argtypes = [ctypes.c_int, ctypes.c_int, ctypes.c_double, ctypes.c_double,
-                                                     ctypes.c_void_p, ctypes.c_void_p, ctypes.c_double,
-                                                     ctypes.c_void_p, ctypes.c_void_p]
-        self.lib.motionc_run_batch_until.restype = ctypes.c_int
         self.lib.motionc_sweep_batch.argtypes = [ctypes.c_int, ctypes.c_int, ctypes.c_int, ctypes.c_double,
                                                  ctypes.c_double, ctypes.c_void_p, ctypes.c_void_p, ctypes.c_double,
                                                  ctypes.c_double, ctypes.c_void_p, ctypes.c_void_p]
@@ -296,20 +277,6 @@ class CompiledStepper(InterpretedStepper):
             raise MemoryError("motionc_run_batch: out of memory")
         self.failed_steps += failed
         return out
-
-    def run_until(self, Q0: np.ndarray, targets: np.ndarray, dt: float, vscale: float,
-                  tol: float) -> tuple[np.ndarray, np.ndarray]:
-        """As `run_until` of the interpreter, all starts in one C call (`motionc_run_batch_until`)."""
-        B, M = targets.shape[0], targets.shape[1]
-        Q0 = np.ascontiguousarray(Q0, dtype=np.float64)
-        T = np.ascontiguousarray(targets, dtype=np.float64)
-        out, conv = np.empty((B, self.n)), np.zeros(B, dtype=np.intc)
-        if B == 0:
-            return out, conv.astype(bool)
-        failed = self.lib.motionc_run_batch_until(B, M, float(dt), float(vscale), Q0.ctypes.data, T.ctypes.data,
-                                                  float(tol), out.ctypes.data, conv.ctypes.data)
-        self._check(failed, "motionc_run_batch_until", f"{B} x {M} frames")
-        return out, conv.astype(bool)
 
     def sweep(self, starts: np.ndarray, targets: np.ndarray, iterations: int, dt: float, vscale: float,
               tol: float, same: float) -> np.ndarray:
