@@ -48,6 +48,7 @@ from motionc.robot import JointLimits
 from motionc.robot.effort import Dynamics
 
 POLICIES = ("time-scale", "track")
+MARGIN = 0.002  # rad: the reference's knots and Ruckig's targets stay this far inside the position limits
 RUCKIG_SHARE = 0.999999  # of each limit, given to Ruckig (less would let a reference at the limit run away)
 TORQUE_SHARE = 0.9  # of each effort limit, planned for: the rest is the controller's feedback and friction
 HOT_SHARE = (1.0 + TORQUE_SHARE) / 2  # forces above this share of a limit are slowed for ("hot"): half the room
@@ -270,6 +271,22 @@ def smoothing_spline(x: np.ndarray, y: np.ndarray, lam: float) -> tuple[np.ndarr
     return g, d, gamma
 
 
+def clip_knots(q: np.ndarray, v: np.ndarray, a: np.ndarray, lim: JointLimits, margin: float = None
+               ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Knot states (N, n) kept `margin` (rad, default MARGIN; at most a quarter of the range) inside
+    the position limits: a knot beyond is put there at rest (zero velocity and acceleration for that
+    joint), so the reference holds the joint there instead of arriving with the spline's velocity at a
+    knot moved under it (a kink no follower can take: the follower's targets, clipped the same way,
+    were then off the reference, and Ruckig chased them in synchronised plans that lagged every
+    joint, up to 0.4 rad on H1-2's wrist-pitch limits)."""
+    m = np.minimum(MARGIN if margin is None else margin, (lim.upper - lim.lower) / 4)
+    lo, hi = lim.lower + m, lim.upper - m
+    out = (q < lo) | (q > hi)
+    if not out.any():
+        return q, v, a
+    return np.clip(q, lo, hi), np.where(out, 0.0, v), np.where(out, 0.0, a)
+
+
 def knot_derivatives(t: np.ndarray, q: np.ndarray, rest_ends: bool) -> tuple[np.ndarray, np.ndarray]:
     """Three-point finite-difference velocity and acceleration at each knot (non-uniform t)."""
     N = len(t)
@@ -443,21 +460,52 @@ def _ruckig_limits(lim: JointLimits, jerk_share: np.ndarray, acc_share: np.ndarr
                        lim.jerk * np.minimum(jerk_share, RUCKIG_SHARE))
 
 
+def brake_distance(v: np.ndarray, a: np.ndarray, A: np.ndarray, J: np.ndarray) -> np.ndarray:
+    """How far (rad, >= 0) a joint at velocity v (rad/s) and acceleration a (rad/s^2), both signed
+    towards a limit, still travels towards it when it brakes to rest as fast as |acceleration| <= A
+    and |jerk| <= J allow: jerk -J down to -a_m, a hold at -A if a_m reaches A, jerk +J up to 0 at
+    v = 0, a_m^2 = (2 J v + a^2) / 2 (exact, elementwise). A joint already braking (a < 0) with
+    v < a^2 / 2J stops while its deceleration ramps out: the first root of v + a t + J t^2 / 2. A
+    joint moving away (v < 0) is counted from v = 0 where a > 0 (an upper bound: its own braking
+    from v < 0 travels less), and travels 0 where a <= 0."""
+    v, a = np.broadcast_arrays(np.asarray(v, float), np.asarray(a, float))
+    A, J = np.broadcast_to(A, v.shape), np.broadcast_to(J, v.shape)
+    v = np.where(a > 0, np.maximum(v, 0.0), v)
+    away = (v <= 0) & (a <= 0)
+    v = np.maximum(v, 0.0)
+    early = (a < 0) & (v < a * a / (2 * J))  # stops while the deceleration ramps out
+    with np.errstate(invalid="ignore"):
+        te = (-a - np.sqrt(np.maximum(a * a - 2 * J * v, 0.0))) / J
+    d_early = v * te + a * te**2 / 2 + J * te**3 / 6
+    am = np.minimum(np.sqrt(np.maximum((2 * J * v + a * a) / 2, 0.0)), A)
+    t1 = np.maximum(a + am, 0.0) / J
+    v1 = v + a * t1 - J * t1**2 / 2
+    d = v * t1 + a * t1**2 / 2 - J * t1**3 / 6
+    t3 = am / J
+    t2 = np.maximum(v1 - am * t3 / 2, 0.0) / np.maximum(A, 1e-300)  # the hold: what the last ramp leaves
+    d += v1 * t2 - am * t2**2 / 2
+    v2 = v1 - am * t2
+    d += v2 * t3 - am * t3**2 / 2 + J * t3**3 / 6
+    return np.where(away, 0.0, np.maximum(np.where(early, d_early, d), 0.0))
+
+
 def _feasible_target(p, v, acc, lim: JointLimits):
     """(v, a) at positions p clipped to a state Ruckig can reach and leave: |v| <= v_max, |a| <= a_max,
-    |v| + a^2 / (2 j_max) <= v_max, and a velocity towards a position limit that brakes to rest before
-    it (distance v t_j + v^2 / (2 a_max), t_j = a_max / j_max: jerk-limited braking from zero
-    acceleration, v counted once the acceleration is ramped to zero; such a target's acceleration is
-    zeroed). Returns the state and whether it had to change."""
+    |v| + a^2 / (2 j_max) <= v_max, and a joint moving towards a position limit must be able to brake
+    to rest before it: its exact jerk-limited braking distance from (v, a) (`brake_distance`, a
+    deceleration already under way counted) within 90% of the room left; else its velocity is capped
+    to what brakes from zero acceleration (distance v t_j + v^2 / (2 a_max), t_j = a_max / j_max, an
+    upper bound) and its acceleration zeroed. Returns the state and whether it had to change."""
     A, J = lim.acceleration, lim.jerk  # Ruckig's limits (`_ruckig_limits`)
     vcap, acap = lim.velocity * 0.999999, A * 0.999999
     tv = np.clip(v, -vcap, vcap)
     tj = A / J
-    brake = [0.9 * A * (np.sqrt(tj**2 + 2 * np.maximum(d, 0.0) / A) - tj) for d in (lim.upper - p, p - lim.lower)]
+    room_up, room_lo = np.maximum(lim.upper - p, 0.0), np.maximum(p - lim.lower, 0.0)
+    brake = [0.9 * A * (np.sqrt(tj**2 + 2 * d / A) - tj) for d in (room_up, room_lo)]
     room = np.sqrt(2 * J * np.maximum(vcap - np.abs(tv), 0.0)) * 0.999
     ta = np.clip(np.clip(acc, -acap, acap), -room, room)
-    v_eff = tv + ta * np.abs(ta) / (2 * J)  # the velocity once the acceleration is ramped to zero
-    braked = (v_eff > brake[0]) | (v_eff < -brake[1])
+    braked = ((brake_distance(tv, ta, A, J) > 0.9 * room_up)
+              | (brake_distance(-tv, -ta, A, J) > 0.9 * room_lo))
     tv = np.where(braked, np.clip(tv, -brake[1], brake[0]), tv)
     ta = np.where(braked, 0.0, ta)
     return tv, ta, np.any((tv != v) | (ta != acc), axis=-1)  # per row (knot)
@@ -1065,7 +1113,7 @@ def smooth(t_ik: np.ndarray, q_ik: np.ndarray, lim: JointLimits, rate: float, po
     t = t_ik - t_ik[0]
     h_ik = float(np.median(np.diff(t)))
     q_k, v, a = spline_knots(t, q_k, window, rest_ends)
-    q_k = np.clip(q_k, lim.lower, lim.upper)
+    q_k, v, a = clip_knots(q_k, v, a, lim)
     Q = quintic(t, q_k, v, a)
     duration0 = t[-1]
     K = len(t) - 1

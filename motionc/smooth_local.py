@@ -177,7 +177,7 @@ def local_rounds(t_ik, q_k, v, a, sigma_tau, lim, window, h_ik, tdyn, tau0, rati
     n = len(lim.lower)
     ratio = ratio0
     force = np.zeros(K, dtype=bool)
-    margin = np.full(n, 0.002)
+    margin = np.full(n, sm.MARGIN)
     seg_scale = np.ones(K)  # per segment, Ruckig's limits as if slowed by 1 / x (forces over in its plan)
     acc_seg = jerk_seg = None  # (K, n) once a round lowers them: per segment and joint
     wstate: dict = {"filled": spare}  # the unwarped reference's coefficients: a build at slow-down 1
@@ -324,7 +324,7 @@ def full_rounds(t_ik, q_k, v, a, sigma_tau, lim, window, h_ik, tdyn, tau0, ratio
     K = len(t) - 1
     ratio = ratio0
     force = np.zeros(K, dtype=bool)
-    margin = np.full(len(lim.lower), 0.002)
+    margin = np.full(len(lim.lower), sm.MARGIN)
     # Ruckig's states at a target are exact to ~1e-8 rad, which the third finite difference at 2 ms
     # amplifies to ~1e-3 of a 2000 rad/s^3 limit: a joint still over its jerk limit plans with 0.5% less
     jerk_share = np.ones(len(lim.lower))
