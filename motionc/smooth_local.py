@@ -57,6 +57,34 @@ def first_sample(x, dt: float) -> np.ndarray:
     return i
 
 
+LAG_TOL = 0.01  # rad: a Ruckig chase lagging its reference by more than this at a knot is slowed down
+LAG_GROW = 1.3  # per round, the slow-down added to such a chase (from two segments before it to its end)
+
+
+def lag_grow(S: sm.Samples, planned: np.ndarray, dt: float) -> np.ndarray | None:
+    """Per segment (K,), the factor to grow the slow-down by where the follower lags its reference
+    by more than LAG_TOL at a knot (the first sample at or after it; copied segments are the
+    reference itself): LAG_GROW over each such chase of Ruckig-planned segments and the two before it
+    (where a chase starts, the reference left the follower no room to catch up: slower, it has).
+    None where no chase lags."""
+    K = len(planned)
+    ends = np.flatnonzero(planned) + 1  # knots Ruckig aimed for
+    i = first_sample(S.Q.t[ends], dt)
+    keep = i < S.M
+    ends, i = ends[keep], i[keep]
+    if not ends.size:
+        return None
+    lag = np.abs(S.at(i)[0] - S.Q.evaluate(i * dt, 0)).max(axis=1)
+    late = set((ends[lag > LAG_TOL] - 1).tolist())
+    if not late:
+        return None
+    grow = np.ones(K)
+    for a, b in sm._runs(np.flatnonzero(planned)):
+        if any(a <= k <= b for k in late):
+            grow[max(0, a - 2):b + 1] = LAG_GROW
+    return grow
+
+
 def refollow(prev: Round, Q: sm.Quintic, ratio: np.ndarray, dirty: np.ndarray, dt: float, rate: float, lim,
              rest_ends: bool, margin: np.ndarray, force: np.ndarray, seg_scale: np.ndarray,
              acc_seg: np.ndarray | None, jerk_seg: np.ndarray | None, dyn):
@@ -265,6 +293,11 @@ def local_rounds(t_ik, q_k, v, a, sigma_tau, lim, window, h_ik, tdyn, tau0, rati
                     acc_seg[mask] *= 0.8
                     dirty |= mask.any(axis=1)
                 fix_t[k] = True
+        if scale and not bad.any():  # a chase that lags its reference: slower there, so it catches up
+            lg = lag_grow(S, planned, dt)
+            if lg is not None:
+                sigma_tau = np.minimum(sigma_tau * lg, np.maximum(sigma_tau, sm.STRETCH_MAX))
+                fix_t |= lg > 1.0
         if bad.any():
             idx = np.flatnonzero(bad)
             over_any = False
@@ -389,6 +422,11 @@ def full_rounds(t_ik, q_k, v, a, sigma_tau, lim, window, h_ik, tdyn, tau0, ratio
                     hot_j = np.any(np.abs(tau_hot) > sm.HOT_SHARE * b, axis=0)
                     acc_share = np.where(hot_j, acc_share * 0.8, acc_share)
                 fix_t[k] = True
+        if scale and not bad.any():  # a chase that lags its reference: slower there (as `local_rounds`)
+            lg = lag_grow(S, planned, dt)
+            if lg is not None:
+                sigma_tau = np.minimum(sigma_tau * lg, np.maximum(sigma_tau, sm.STRETCH_MAX))
+                fix_t |= lg > 1.0
         if bad.any():
             over_j = jerk_peak > lim.jerk * (1 + 1e-9)
             if len(S) >= 4:
