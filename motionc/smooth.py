@@ -21,10 +21,12 @@
      time added.
 3. `rest_ends`: the reference starts and ends at rest (zero knot velocity and acceleration), and
    Ruckig brings the robot to rest at the last position.
-Position limits: the reference is kept inside the joint limits (clipped knots, and a check of the
-samples); Ruckig's targets let each joint brake before its limits and plans whose extrema leave them
-are re-planned. With `dynamics`, time-scale also slows down for the joint forces, and the output is
-verified sample by sample (docs/smoothing.md).
+Position limits: the reference is kept inside the joint limits (knots beyond MARGIN held there at
+rest, `clip_knots`, and a check of the samples); Ruckig's targets let each joint brake before its
+limits (`brake_distance`, exact) and plans whose extrema leave them are re-planned. Under time-scale
+a chase that lags its reference is slowed down (`smooth_local.lag_grow`). With `dynamics`,
+time-scale also slows down for the joint forces, and the output is verified sample by sample
+(docs/smoothing.md).
 
 The output is never held whole: `Samples` is the reference with the samples Ruckig planned as
 overrides, and every pass over the samples (verification, forces, the file's `/q /qd /qdd /tau`) reads
