@@ -19,6 +19,7 @@ import hashlib
 import json
 import os
 import shutil
+import sys
 import time
 from dataclasses import dataclass
 from functools import lru_cache
@@ -94,8 +95,11 @@ def qp_build_inputs(qpsol: str) -> tuple[list[str], list[Path]]:
 
 def alloc_inputs(qpsol: str) -> tuple[list[str], list[Path]]:
     """(link flags, C sources) of the allocation cache (`ALLOC_WRAP`) for the cached library: with
-    DAQP only (the embeddable bundle links the plain solver)."""
-    return ([ALLOC_WRAP], [RUNTIME_DIR / "motionc_alloc.c"]) if qpsol == "daqp" else ([], [])
+    DAQP only (the embeddable bundle links the plain solver), and only where the linker is GNU ld or
+    lld on Linux (`--wrap`; Apple's ld64 has no such option: there the library links the plain solver)."""
+    if qpsol != "daqp" or not sys.platform.startswith("linux"):
+        return [], []
+    return [ALLOC_WRAP], [RUNTIME_DIR / "motionc_alloc.c"]
 
 
 
