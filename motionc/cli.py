@@ -388,7 +388,12 @@ def codegen(robot_spec, output, solver, qpsol, clip, avoid, scene, force):
         if c is not None:
             write_csv(tmp / "targets.csv", TARGET_COLUMNS, c.targets.packed())
             write_csv(tmp / "q0.csv", list(robot.joint_names), c.solution.q_start)
-            write_csv(tmp / "expected_q.csv", list(robot.joint_names), c.solution.q)
+            # the frame loop the example runs (the compile's passes, e.g. the global IK's repairs,
+            # are not part of the step: where they acted, c.solution.q differs from it)
+            from motionc.solver.backends import stepper
+
+            q_loop = stepper(robot, opts).run(c.solution.q_start, c.targets.packed(), c.clip.frame_time)
+            write_csv(tmp / "expected_q.csv", list(robot.joint_names), q_loop)
     click.echo(f"wrote {output}/ (robot {robot.name}, {opts.solver}, {opts.qpsol}); build it with:")
     click.echo(f"  cmake -S {output} -B {output}/build && cmake --build {output}/build")
     if c is not None:
