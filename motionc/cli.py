@@ -22,6 +22,11 @@ from motionc.errors import MotioncError
 SOLVERS = ("qp", "wqp", "hqp-original", "hqp-nullspace")
 QP_BACKENDS = ("daqp", "qrqp")
 
+# One BLAS thread unless the user says otherwise (before numpy loads it): the linear algebra here is per
+# frame and small (n ~ 14), where OpenBLAS's threads cost more than they give (smoothing 0.135 -> 0.085 s
+# wall on cmu_mb_01_01, same results), and a corpus already runs one process per core.
+for _v in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS"):
+    os.environ.setdefault(_v, "1")
 # Offscreen rendering without a display: MuJoCo picks its OpenGL backend when it is first imported.
 if not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
     os.environ.setdefault("MUJOCO_GL", "egl")

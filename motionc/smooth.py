@@ -238,7 +238,7 @@ def smoothing_spline(x: np.ndarray, y: np.ndarray, lam: float) -> tuple[np.ndarr
     tridiagonal, (R + lam Q^T Q) gamma = Q^T y gives the interior second derivatives gamma (zero at
     the ends) and f(x) = y - lam Q gamma; one banded Cholesky solve for every column (vectorised:
     scipy's builds its penalty in a Python loop over the knots, 2 s of a 200k-frame clip)."""
-    from scipy.linalg import solveh_banded
+    from motionc.lapack import solveh_banded  # scipy's LAPACK routine without scipy.linalg's import
 
     x = np.asarray(x, dtype=float)
     y = np.asarray(y, dtype=float)
@@ -255,7 +255,7 @@ def smoothing_spline(x: np.ndarray, y: np.ndarray, lam: float) -> tuple[np.ndarr
         j = min(m, i + CHUNK)
         rhs[i:j] = qa[i:j, None] * y[i:j] + qb[i:j, None] * y[i + 1:j + 1] + qc[i:j, None] * y[i + 2:j + 2]
     gamma = np.zeros_like(y)
-    gamma[1:-1] = solveh_banded(ab, rhs, check_finite=False, overwrite_ab=True, overwrite_b=True)
+    gamma[1:-1] = solveh_banded(ab, rhs)
     del rhs
     g = y.copy()  # y - lam Q gamma
     d = np.empty_like(y)
