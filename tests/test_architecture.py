@@ -118,19 +118,19 @@ def test_compile_module_loads_no_mujoco_or_casadi():
 
 @pytest.mark.parametrize("avoid", [["--no-avoid-collisions"], []])
 def test_compile_with_warm_caches_loads_only_what_it_needs(tmp_path, avoid):
-    """A compile of a clip for a robot seen before (compiled step, workspace and effort limits cached),
-    with or without collision avoidance (Ruina's default: on), loads neither MuJoCo (effort limits are
-    cached) nor CasADi (the step is the cached C library, and so is the global pass's clearance
-    check: runtime/motionc_search.c): the import set of the compile path is pinned. The first run
-    fills the caches."""
+    """A compile of a clip for a robot seen before (compiled step, workspace, effort limits, robot data
+    and RNEA parameters cached), with or without collision avoidance (Ruina's default: on), loads
+    neither MuJoCo (effort limits are cached) nor CasADi (the step is the cached C library, and so is
+    the global pass's clearance check: runtime/motionc_search.c) nor Pinocchio (motionc.robot.robot_cache)
+    nor scipy (motionc.lapack): the import set of the compile path is pinned. The first run fills the
+    caches."""
     env = {"MOTIONC_CACHE": os.environ.get("MOTIONC_CACHE", str(tmp_path / "cache"))}
     argv = ["compile", str(ROOT / "mocap" / "box_lift.bvh"), "-o", str(tmp_path / "a.h5"), "--force", *avoid]
     rc, _, out = _loaded_after(argv, env)
     assert rc == 0, out
     rc, mods, out = _loaded_after(argv, env)
     assert rc == 0 and "frames" in out
-    assert "mujoco" not in mods and "casadi" not in mods, mods
-    assert {"numpy", "pinocchio", "h5py"} <= set(mods)  # what it does need: the check is not vacuous
+    assert mods == ["h5py", "numpy"], mods  # what it does need: the check is not vacuous
     assert (tmp_path / "a.h5").is_file()
 
 

@@ -244,16 +244,23 @@ def _tree(model) -> dict | None:
     return {k: np.ascontiguousarray(v, dtype=np.int64 if k in ints else float) for k, v in b.items()}
 
 
-def _c_rnea(model):
-    """(Q, Qd, Qdd) -> RNEA forces (M, nv) by runtime/motionc_rnea.c, or None (a joint it does not
-    model, no C compiler, a build failure, or results that disagree with `pin.rnea`)."""
-    import ctypes
-
-    import pinocchio as pin
-
+def _rnea_params(model) -> dict | None:
+    """What runtime/motionc_rnea.c needs of a Pinocchio model (`_tree`, gravity, armature) plus its
+    joint damping and friction, as float64/int64 arrays; None where the C evaluator does not apply."""
     tree = _tree(model) if model.nq == model.nv and model.njoints > 1 else None
     if tree is None:
         return None
+    return {**tree, "gravity": np.ascontiguousarray(model.gravity.linear, dtype=float),
+            "armature": np.asarray(model.armature, dtype=float).copy(),
+            "damping": np.asarray(model.damping, dtype=float).copy(),
+            "friction": np.asarray(model.friction, dtype=float).copy()}
+
+
+def _rnea_from(p: dict):
+    """(Q, Qd, Qdd) -> RNEA forces (M, nv) by runtime/motionc_rnea.c on `_rnea_params`, or None (no
+    C compiler, a build failure)."""
+    import ctypes
+
     try:
         from motionc.native import build_helper
 
@@ -263,15 +270,14 @@ def _c_rnea(model):
     f = lib.motionc_rnea
     f.restype = None
     f.argtypes = [ctypes.c_long] * 3 + [ctypes.c_void_p] * 16
-    nb, nv = len(tree["kind"]), model.nv
-    g = np.ascontiguousarray(model.gravity.linear, dtype=float)
-    arm = np.asarray(model.armature, dtype=float).copy()
+    tree = {k: p[k] for k in _TREE_KEYS}
+    nb, nv = len(tree["kind"]), len(p["armature"])
+    g, arm = p["gravity"], p["armature"]
     work = np.empty(nb * 42)
-    keys = ("parent", "R0", "p0", "kind", "axis", "mass", "com", "inertia", "iv")
 
     def rnea(Q, Qd, Qdd, gravity: bool = False):
         """RNEA forces (M, nv); with `gravity`, (forces, gravity forces) from the same pass."""
-        ptrs = [tree[k].ctypes.data for k in keys]  # `tree` is kept alive by this closure
+        ptrs = [tree[k].ctypes.data for k in _TREE_KEYS]  # `tree` is kept alive by this closure
         Q, Qd, Qdd = (np.ascontiguousarray(x, dtype=float) for x in (Q, Qd, Qdd))
         out = np.empty_like(Q)
         grav = np.empty_like(Q) if gravity else None
@@ -280,30 +286,65 @@ def _c_rnea(model):
         out += arm * Qdd
         return (out, grav) if gravity else out
 
+    return rnea
+
+
+_TREE_KEYS = ("parent", "R0", "p0", "kind", "axis", "mass", "com", "inertia", "iv")
+
+
+def _c_rnea(model):
+    """(Q, Qd, Qdd) -> RNEA forces (M, nv) by runtime/motionc_rnea.c, or None (a joint it does not
+    model, no C compiler, a build failure, or results that disagree with `pin.rnea`)."""
+    p = _rnea_params(model)
+    rnea = None if p is None else _rnea_from(p)
+    return rnea if rnea is not None and _agrees_with_pinocchio(model, rnea) else None
+
+
+def _agrees_with_pinocchio(model, rnea) -> bool:
+    """The C evaluator's forces (and gravity forces) equal `pin.rnea`'s at random states (to 1e-9)."""
+    import pinocchio as pin
+
+    nv = model.nv
     rng = np.random.default_rng(0)
     X = [rng.uniform(-2.0, 2.0, (3, nv)) for _ in range(3)]
     data = model.createData()
     ref = np.array([pin.rnea(model, data, *(x[i] for x in X)) for i in range(3)])
     gref = np.array([pin.rnea(model, data, X[0][i], np.zeros(nv), np.zeros(nv)) for i in range(3)])
     got, grav = rnea(*X, gravity=True)
-    ok = all(np.allclose(a, b, rtol=1e-9, atol=1e-9) for a, b in ((rnea(*X), ref), (got, ref), (grav, gref)))
-    return rnea if ok else None
+    return all(np.allclose(a, b, rtol=1e-9, atol=1e-9) for a, b in ((rnea(*X), ref), (got, ref), (grav, gref)))
 
 
 def robot_dynamics(robot, native: bool = True) -> Dynamics:
     """Pinocchio RNEA on the reduced model (armature included), plus the model's viscous joint damping
     (`damping * qd`, a force the actuator must overcome); Coulomb friction is not in `inverse`: where it is
     a large share of a limit, the limit is lowered for it (`planning_limits`). `native`:
-    the C evaluator where it applies (`_c_rnea`), else Pinocchio's batch (or per-sample) RNEA."""
-    import pinocchio as pin
+    the C evaluator where it applies (`_c_rnea`; its parameters cached per robot once it agreed with
+    Pinocchio, so no Pinocchio is loaded for a robot seen before), else Pinocchio's batch (or
+    per-sample) RNEA."""
+    from motionc.robot import robot_cache
 
-    model = robot.model
-    data = model.createData()
-    damping = np.asarray(model.damping, dtype=float).copy()
-    fast = _c_rnea(model) if native else None
-    # otherwise batches go to Pinocchio's own loop (one thread: a corpus runs one process per core),
-    # bit for bit pin.rnea without a Python call per sample
-    pool = pin.ModelPool(model, 1) if fast is None and hasattr(pin, "rneaInParallel") else None
+    p, entry = robot_cache.read_dynamics(robot, (*_TREE_KEYS, "gravity", "armature", "damping", "friction"),
+                                         _TREE_KEYS) if native else (None, None)
+    fast = _rnea_from(p) if p is not None else None
+    if fast is not None:
+        damping, friction = p["damping"], p["friction"]
+        pool = model = data = None
+    else:
+        import pinocchio as pin
+
+        model = robot.model
+        data = model.createData()
+        damping = np.asarray(model.damping, dtype=float).copy()
+        friction = np.asarray(model.friction, dtype=float)
+        p = _rnea_params(model) if native else None
+        fast = None if p is None else _rnea_from(p)
+        if fast is not None and not _agrees_with_pinocchio(model, fast):
+            fast = None
+        if fast is not None:
+            robot_cache.write_dynamics(entry, p)
+        # otherwise batches go to Pinocchio's own loop (one thread: a corpus runs one process per core),
+        # bit for bit pin.rnea without a Python call per sample
+        pool = pin.ModelPool(model, 1) if fast is None and hasattr(pin, "rneaInParallel") else None
 
     def inverse(Q, Qd, Qdd):
         Q, Qd, Qdd = (np.atleast_2d(np.asarray(x, dtype=float)) for x in (Q, Qd, Qdd))
@@ -311,6 +352,8 @@ def robot_dynamics(robot, native: bool = True) -> Dynamics:
             out = fast(Q, Qd, Qdd)
             out += damping * Qd
             return out
+        import pinocchio as pin
+
         if pool is not None and len(Q) > 1:
             tau = np.empty((model.nv, len(Q)), order="F")
             pin.rneaInParallel(1, pool, *(np.asfortranarray(x.T) for x in (Q, Qd, Qdd)), tau)
@@ -327,8 +370,7 @@ def robot_dynamics(robot, native: bool = True) -> Dynamics:
         out += damping * Qd
         return out, g
 
-    return Dynamics(planning_limits(effort_limits(robot.model_file, robot.joint_names, robot.config),
-                                    np.asarray(model.friction, dtype=float)),
+    return Dynamics(planning_limits(effort_limits(robot.model_file, robot.joint_names, robot.config), friction),
                     inverse, damping, with_gravity if fast is not None else None)
 
 

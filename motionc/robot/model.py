@@ -3,6 +3,11 @@
 `load_robot(spec)` accepts a bundled robot's name (`ruina`), a folder holding `robot.toml`, or a path
 to a TOML file. The Pinocchio model is reduced to the arms' joints: every other joint is locked at
 the value in `[locked]` (or its neutral value), as the paper locks the hip and waist.
+
+What a compile needs of a robot that the model gives (joint names, limits, locked and calibration
+configurations) is cached under `$MOTIONC_CACHE/robot/`, keyed by the config's and the model's bytes
+(with its MJCF includes), once every check of the model against the config has passed: a robot seen
+before loads without Pinocchio, and `Robot.model` / `Robot.full_model` build the models on first use.
 """
 
 from __future__ import annotations
@@ -12,16 +17,20 @@ import os
 import sys
 import tempfile
 from contextlib import contextmanager
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
-import pinocchio as pin
 
 from motionc.errors import MotioncError
 from motionc.layout import SIDES
+from motionc.robot import robot_cache
 from motionc.robot.config import RobotConfig
 from motionc.robot.registry import model_path, read_config, with_key_line
+
+if TYPE_CHECKING:
+    import pinocchio as pin
 
 LIMIT_TOL = 1e-6  # rad (m): a locked or calibration value further outside the joint's limits is refused
 
@@ -47,17 +56,32 @@ class JointLimits:
     jerk: np.ndarray  # (n,) rad/s^3
 
 
+class Models:
+    """A robot's Pinocchio models, built on first use (`_build`: the same models whether the robot
+    was loaded from the cache or not)."""
+
+    def __init__(self, cfg: RobotConfig, cfg_file: Path, model_file: Path, built: tuple | None = None):
+        self.cfg, self.cfg_file, self.model_file, self._built = cfg, cfg_file, model_file, built
+
+    def get(self) -> tuple[pin.Model, pin.Model]:
+        """(full, reduced)."""
+        if self._built is None:
+            full, model, _ = _build(self.cfg, self.cfg_file, self.model_file)
+            self._built = (full, model)
+        return self._built
+
+
 @dataclass
 class Robot:
-    """A loaded robot: config, full and reduced Pinocchio models, limits, calibration pose."""
+    """A loaded robot: config, full and reduced Pinocchio models (loaded on first use), limits,
+    calibration pose."""
 
     name: str
     folder: Path
     config_file: Path
     model_file: Path
     config: RobotConfig  # the typed robot.toml (motionc.robot.config)
-    full_model: pin.Model  # every joint
-    model: pin.Model  # reduced: only the arms' joints are free
+    models: Models = field(repr=False, compare=False)  # `full_model` (every joint), `model` (reduced)
     root_frame: str
     arms: dict[str, Arm]
     locked: dict[str, float]  # joint name -> value (rad) for 1-DOF joints; full config below
@@ -66,10 +90,21 @@ class Robot:
     limits: JointLimits
     q_calibration: np.ndarray  # (n,) rad
     control_rate: float  # Hz
+    cache_key: str = ""  # sha256 of config and model bytes (motionc.robot.effort keys its dynamics by it)
+
+    @property
+    def full_model(self) -> pin.Model:
+        """Every joint of the model."""
+        return self.models.get()[0]
+
+    @property
+    def model(self) -> pin.Model:
+        """Reduced: only the arms' joints are free (the others locked at `q_locked_full`)."""
+        return self.models.get()[1]
 
     @property
     def nq(self) -> int:
-        return self.model.nq
+        return len(self.limits.lower)
 
     def arm_indices(self, side: str) -> np.ndarray:
         """Indices into q of one arm's joints."""
@@ -106,6 +141,8 @@ def _quiet_stderr():
 
 
 def _load_model(model_file: Path) -> pin.Model:
+    import pinocchio as pin
+
     if not model_file.is_file():
         raise MotioncError("robot model file not found", model_file)
     suffix = model_file.suffix.lower()
@@ -176,6 +213,8 @@ def _check_arms(cfg: RobotConfig, full: pin.Model, path: Path) -> None:
 
 def _locked_configuration(cfg: RobotConfig, full: pin.Model, path: Path) -> np.ndarray:
     """The full configuration that locks every non-arm joint: [locked] values, else neutral."""
+    import pinocchio as pin
+
     names = list(full.names)
     q_full = pin.neutral(full)
     lo, hi = full.lowerPositionLimit, full.upperPositionLimit
@@ -270,18 +309,14 @@ def commandable_range(model_file: Path, joint_names, lower: np.ndarray, upper: n
     return lo, hi
 
 
-def _load(cfg: RobotConfig, cfg_file: Path) -> Robot:
-    """The robot of a parsed config: its model loaded, checked against it and reduced."""
-    model_file = model_path(cfg, cfg_file)
-    if not _is_file(model_file):
-        raise MotioncError(f"'model': robot model file not found: {str(model_file)[:200]}", cfg_file)
-    if model_file.suffix.lower() not in (".urdf", ".xml"):
-        raise MotioncError(f"'model': must be MJCF (.xml) or URDF (.urdf): {model_file}", cfg_file)
+def _build(cfg: RobotConfig, cfg_file: Path, model_file: Path) -> tuple[pin.Model, pin.Model, dict]:
+    """(full model, reduced model, derived data) of a parsed config: the model loaded, checked against
+    the config and reduced. Raises MotioncError on the first check that fails."""
+    import pinocchio as pin
+
     full = _load_model(model_file)
     _check_arms(cfg, full, cfg_file)
-    arms = {s: Arm(cfg.arms[s].joints, cfg.arms[s].shoulder_frame, cfg.arms[s].elbow_frame,
-                   cfg.arms[s].wrist_frame) for s in SIDES}
-    active = [j for side in SIDES for j in arms[side].joints]
+    active = [j for side in SIDES for j in cfg.arms[side].joints]
 
     # Lock every joint that is not an arm joint, at its [locked] value or its neutral value.
     q_full = _locked_configuration(cfg, full, cfg_file)
@@ -291,8 +326,6 @@ def _load(cfg: RobotConfig, cfg_file: Path) -> Robot:
 
     joint_names = tuple(model.names[i] for i in range(1, model.njoints))
     n = model.nq
-    vel, acc, jerk = (np.array([cfg.joint_limit(j, k) for j in joint_names], dtype=float)
-                      for k in ("velocity", "acceleration", "jerk"))
     lower = model.lowerPositionLimit.copy()
     upper = model.upperPositionLimit.copy()
     if not (np.all(np.isfinite(lower)) and np.all(np.isfinite(upper)) and np.all(lower < upper)):
@@ -309,21 +342,45 @@ def _load(cfg: RobotConfig, cfg_file: Path) -> Robot:
         q_cal[i] = v
     q_cal = np.clip(q_cal, lower, upper)  # unnamed joints (0) outside their range, and rounding
     _check_mjcf_names(cfg, model_file, cfg_file)
+    data = {"joint_names": joint_names, "locked": locked, "q_full": q_full, "lower": lower, "upper": upper,
+            "q_cal": q_cal}
+    return full, model, data
 
+
+def _load(cfg: RobotConfig, cfg_file: Path) -> Robot:
+    """The robot of a parsed config: from the cache when this config and model passed every check
+    before, else its model loaded, checked and reduced (`_build`), and the result cached."""
+    model_file = model_path(cfg, cfg_file)
+    if not _is_file(model_file):
+        raise MotioncError(f"'model': robot model file not found: {str(model_file)[:200]}", cfg_file)
+    if model_file.suffix.lower() not in (".urdf", ".xml"):
+        raise MotioncError(f"'model': must be MJCF (.xml) or URDF (.urdf): {model_file}", cfg_file)
+    key, entry = robot_cache.entry(cfg_file, model_file)
+    d = robot_cache.read(entry)
+    models = Models(cfg, cfg_file, model_file)
+    if d is None:
+        full, model, d = _build(cfg, cfg_file, model_file)
+        models = Models(cfg, cfg_file, model_file, (full, model))
+        robot_cache.write(entry, d)
+    arms = {s: Arm(cfg.arms[s].joints, cfg.arms[s].shoulder_frame, cfg.arms[s].elbow_frame,
+                   cfg.arms[s].wrist_frame) for s in SIDES}
+    joint_names = d["joint_names"]
+    vel, acc, jerk = (np.array([cfg.joint_limit(j, k) for j in joint_names], dtype=float)
+                      for k in ("velocity", "acceleration", "jerk"))
     return Robot(
         name=cfg.name or cfg_file.parent.name,
         folder=cfg_file.parent,
         config_file=cfg_file,
         model_file=model_file,
         config=cfg,
-        full_model=full,
-        model=model,
+        models=models,
         root_frame=cfg.root_frame,
         arms=arms,
-        locked=locked,
-        q_locked_full=q_full,
+        locked=d["locked"],
+        q_locked_full=d["q_full"],
         joint_names=joint_names,
-        limits=JointLimits(lower, upper, vel, acc, jerk),
-        q_calibration=q_cal,
+        limits=JointLimits(d["lower"], d["upper"], vel, acc, jerk),
+        q_calibration=d["q_cal"],
         control_rate=cfg.control_rate,
+        cache_key=key,
     )
