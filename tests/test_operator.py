@@ -334,3 +334,69 @@ def test_a_joint_map_whose_neck_is_below_the_pelvis_is_one_line(tmp_path):
     m = load_joint_map(jm)
     with pytest.raises(MotioncError, match="below the pelvis"):
         operator_keypoints(c, m, infer_scale(c, m)[0])
+
+
+MIRROR_CASES = [("cmu_mb_01_01.bvh", "cmu_motionbuilder"), ("cmu_max_131_03.bvh", "cmu_3dsmax"),
+                ("cmu_iclone_006_15.bvh", "cc_base"), ("box_lift.bvh", "motionc"), ("cross_chest.bvh", "motionc"),
+                ("ellipse.bvh", "motionc")]
+
+
+def _mirrored_map(tmp_path: Path, skeleton: str) -> Path:
+    """The convention's joint map with every left_* and right_* role key swapped (a consistently
+    mirrored skeleton: hips, shoulders, arms and hands all on the other side)."""
+    src = (ROOT / "motionc" / "sources" / "skeletons" / f"{skeleton}.toml").read_text()
+    out = []
+    for line in src.splitlines():
+        for a, b in (("left_", "right_"), ("right_", "left_")):
+            if line.startswith(a):
+                line = b + line[len(a):]
+                break
+        out.append(line)
+    jm = tmp_path / f"{skeleton}.mirrored.toml"
+    jm.write_text("\n".join(out).replace("detect", "# detect"))
+    return jm
+
+
+@pytest.mark.parametrize("name, skeleton", MIRROR_CASES)
+def test_a_fully_mirrored_joint_map_is_one_line(request, tmp_path, name, skeleton):
+    """Every left/right role swapped keeps the skeleton consistent (the shoulders on their own side of
+    the hip line, `check_sides` passes) but turns the pelvis frame around (forward backwards): the
+    feet show it (toes behind the ankles in that frame). The convention's own map is decided (not
+    skipped) and passes; the mirrored one is refused in one line naming the clip, exit 2, no output."""
+    from motionc.sources import keypoints as kpm
+
+    path = ROOT / "mocap" / name if not name.startswith("cmu") else request.getfixturevalue("shared") / "mocap" / name
+    c = read_bvh(path)
+    good = load_joint_map(ROOT / "motionc" / "sources" / "skeletons" / f"{skeleton}.toml")
+    decided = []
+    orig = kpm.check_handedness
+
+    def spy(*a):
+        decided.append(orig(*a))
+        return decided[-1]
+
+    request.getfixturevalue("monkeypatch").setattr(kpm, "check_handedness", spy)
+    operator_keypoints(c, good, infer_scale(c, good)[0])
+    assert decided == [True]
+    jm = _mirrored_map(tmp_path, skeleton)
+    bad = load_joint_map(jm)
+    assert bad.joints["left_hip"] == good.joints["right_hip"] and bad.joints["left_wrist"] == good.joints["right_wrist"]
+    with pytest.raises(MotioncError, match="left and right are mirrored"):
+        operator_keypoints(c, bad, infer_scale(c, bad)[0])
+    out = tmp_path / "x.h5"
+    p = subprocess.run([sys.executable, "-m", "motionc.cli", "compile", str(path), "--joint-map", str(jm), "-o",
+                        str(out)], capture_output=True, text=True, cwd=ROOT)
+    assert p.returncode == 2 and len(p.stderr.strip().splitlines()) == 1 and name in p.stderr, p.stderr
+    assert "mirrored" in p.stderr and not out.exists()
+
+
+def test_feet_undecidable_without_legs():
+    """An upper-body map (the shoulders standing in for the hips) gives no feet: no decision."""
+    from motionc.sources.keypoints import feet_joints
+
+    c = read_bvh(ROOT / "mocap" / "box_lift.bvh")
+    m = detect_joint_map(c)
+    J = {r: c.skeleton.index(n) for r, n in m.joints.items()}
+    assert feet_joints(c.skeleton.parents, c.skeleton.offsets, J) is not None
+    J2 = {**J, "left_hip": J["left_shoulder"], "right_hip": J["right_shoulder"]}
+    assert feet_joints(c.skeleton.parents, c.skeleton.offsets, J2) is None

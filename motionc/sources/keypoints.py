@@ -28,6 +28,7 @@ import numpy as np
 
 from motionc.errors import MotioncError, read_toml
 from motionc.sources.bvh import Clip, forward_kinematics, joint_poses, position_channels_absolute, rest_positions
+from motionc.sources.handedness import check_handedness, feet_joints
 
 SKELETON_DIR = Path(str(files("motionc.sources").joinpath("skeletons")))  # package data
 SIDES = ("left", "right")
@@ -330,11 +331,14 @@ def operator_keypoints(clip: Clip, jmap: JointMap, scale: float, drop_rest_frame
         nat = (R_n, X_n, (A_pel if R_n is None else R_n[J["pelvis"]] @ A_pel)[:, 0])
     hand_axes = {s: _hand_axes(clip, J, s, ref, nat, notes) for s in SIDES}
     sub = clip if frames is None else replace(clip, motion=clip.motion[frames])
-    uniq = list(dict.fromkeys(J.values()))
-    Jg = {role: uniq.index(v) for role, v in J.items()}  # role -> row of the poses
+    fj = feet_joints(clip.skeleton.parents, clip.skeleton.offsets, J)  # for `check_handedness`
+    Jx = {**J, **{f"{s}_{k}": v for s, ae in (fj or {}).items() for k, v in zip(("ankle", "toe"), ae, strict=True)}}
+    uniq = list(dict.fromkeys(Jx.values()))
+    Jg = {role: uniq.index(v) for role, v in Jx.items()}  # role -> row of the poses
     F = sub.n_frames
     wrist_pos, elbow_pos, shoulder_pos = ({s: np.empty((F, 3)) for s in SIDES} for _ in range(3))
     wrist_rot = {s: np.empty((F, 3, 3)) for s in SIDES}
+    feet = {s: np.empty((F, 3)) for s in SIDES} if fj else {}
     absolute = position_channels_absolute(sub, scale)  # from the first frame, for every chunk
     for a in range(0, F, KEYPOINT_CHUNK):  # poses of a chunk of frames at a time: memory O(chunk), not O(F)
         b = min(F, a + KEYPOINT_CHUNK)
@@ -346,6 +350,8 @@ def operator_keypoints(clip: Clip, jmap: JointMap, scale: float, drop_rest_frame
             wrist_rot[s][a:b] = np.einsum("fba,fbc->fac", R_wp, R_wh)
             for k, out in (("wrist", wrist_pos), ("elbow", elbow_pos), ("shoulder", shoulder_pos)):
                 out[s][a:b] = np.einsum("fba,fb->fa", R_wp, g.p_joint[Jg[f"{s}_{k}"]] - p_wp)
+            if feet:
+                feet[s][a:b] = np.einsum("fba,fb->fa", R_wp, g.p_joint[Jg[f"{s}_toe"]] - g.p_joint[Jg[f"{s}_ankle"]])
         del g
     upper, fore = {}, {}
     rest = rest_positions(clip.skeleton, scale)
@@ -356,6 +362,8 @@ def operator_keypoints(clip: Clip, jmap: JointMap, scale: float, drop_rest_frame
             raise MotioncError(f"{s} arm has a zero-length segment in the rest pose", clip.path)
     check_sides(shoulder_pos, {s: f"joint map '{jmap.name}': {s}_shoulder={jmap.joints[f'{s}_shoulder']}"
                                for s in SIDES}, clip.path)
+    check_handedness(feet, jmap, clip.path)  # after check_sides: a partial swap is named as such
+    del feet
     clip = sub
 
     frames = np.arange(clip.n_frames)
