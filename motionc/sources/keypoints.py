@@ -137,13 +137,12 @@ def detect_joint_map(clip: Clip) -> JointMap:
     """A built-in map whose joints all exist in the clip (preferring the most `detect` names): the
     maps are overrides for the rigs they describe. Otherwise the roles are detected from topology,
     names and geometry (roles.py); MotioncError names the roles that cannot be found."""
-    from motionc.sources.roles import detect_roles
-
     names = set(clip.skeleton.names)
     fits = [m for m in builtin_joint_maps() if all(v in names for v in m.joints.values())]
     if fits:
         fits.sort(key=lambda m: -sum(d in names for d in m.detect))
         return fits[0]
+    from motionc.sources.roles import detect_roles  # only here: a known rig does not load the detector
     joints, reference, hand_reference, why = detect_roles(clip)
     return JointMap(name="auto", joints=joints, detect=(), source="detected", reference=reference,
                     hand_reference=hand_reference, why=tuple(why))
