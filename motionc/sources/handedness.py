@@ -48,8 +48,8 @@ def check_handedness(feet: dict[str, np.ndarray], jmap, source) -> bool:
     """A fully mirrored map (every left role on the body's right) is refused. Its pelvis frame is still a
     proper rotation, with forward (left hip line x up) pointing backwards, and its shoulders still sit
     on their own side of it (`check_sides` passes), so only something front-back asymmetric shows it:
-    the feet, whose toes point forward of the ankles in any human pose. `feet[side]`: (F, 3) per frame,
-    toe end minus ankle (`feet_joints`) in the map's pelvis frame; the median over frames of its x
+    the feet, whose toes point forward of the ankles in any human pose. `feet[side]`: (M, 3) on frames spread over
+    the clip, toe end minus ankle (`feet_joints`) in the map's pelvis frame; the median over them of its x
     component over its length must be positive. Returns whether it decided: not when the feet point
     nowhere in particular (|median| < 0.2, e.g. zero-length feet), nor without legs (upper-body maps:
     undecidable from the geometry, docs/robustness.md). `jmap`: the `keypoints.JointMap` (for the error)."""

@@ -303,6 +303,22 @@ def _hand_axes(clip: Clip, J: dict[str, int], s: str, ref: tuple, nat: tuple, no
     return R_ref[J[f"{s}_elbow"]].T @ A  # the hand's frame if it and any twist joints below the elbow were zero
 
 
+FEET_FRAMES = 256  # frames (evenly spread) the feet are checked on: a median, not per-frame work
+
+
+def _feet(clip: Clip, scale: float, J: dict[str, int], A_pel: np.ndarray, absolute) -> dict[str, np.ndarray]:
+    """Per side (M, 3), toe end minus ankle (`feet_joints`) in the pelvis frame, on up to FEET_FRAMES
+    frames; {} where the map gives no legs."""
+    fj = feet_joints(clip.skeleton.parents, clip.skeleton.offsets, J)
+    if not fj or clip.n_frames == 0:
+        return {}
+    idx = np.unique(np.linspace(0, clip.n_frames - 1, min(clip.n_frames, FEET_FRAMES)).astype(int))
+    rows = [J["pelvis"], *(j for s in SIDES for j in fj[s])]
+    g = joint_poses(replace(clip, motion=clip.motion[idx]), scale, rows, absolute)
+    R_wp = g.R_joint[0] @ A_pel
+    return {s: np.einsum("fba,fb->fa", R_wp, g.p_joint[2 + 2 * i] - g.p_joint[1 + 2 * i]) for i, s in enumerate(SIDES)}
+
+
 KEYPOINT_CHUNK = 1 << 15  # frames whose joint poses are held at a time in `operator_keypoints`
 
 
@@ -330,14 +346,11 @@ def operator_keypoints(clip: Clip, jmap: JointMap, scale: float, drop_rest_frame
         nat = (R_n, X_n, (A_pel if R_n is None else R_n[J["pelvis"]] @ A_pel)[:, 0])
     hand_axes = {s: _hand_axes(clip, J, s, ref, nat, notes) for s in SIDES}
     sub = clip if frames is None else replace(clip, motion=clip.motion[frames])
-    fj = feet_joints(clip.skeleton.parents, clip.skeleton.offsets, J)  # for `check_handedness`
-    Jx = {**J, **{f"{s}_{k}": v for s, ae in (fj or {}).items() for k, v in zip(("ankle", "toe"), ae, strict=True)}}
-    uniq = list(dict.fromkeys(Jx.values()))
-    Jg = {role: uniq.index(v) for role, v in Jx.items()}  # role -> row of the poses
+    uniq = list(dict.fromkeys(J.values()))
+    Jg = {role: uniq.index(v) for role, v in J.items()}  # role -> row of the poses
     F = sub.n_frames
     wrist_pos, elbow_pos, shoulder_pos = ({s: np.empty((F, 3)) for s in SIDES} for _ in range(3))
     wrist_rot = {s: np.empty((F, 3, 3)) for s in SIDES}
-    feet = {s: np.empty((F, 3)) for s in SIDES} if fj else {}
     absolute = position_channels_absolute(sub, scale)  # from the first frame, for every chunk
     for a in range(0, F, KEYPOINT_CHUNK):  # poses of a chunk of frames at a time: memory O(chunk), not O(F)
         b = min(F, a + KEYPOINT_CHUNK)
@@ -349,8 +362,6 @@ def operator_keypoints(clip: Clip, jmap: JointMap, scale: float, drop_rest_frame
             wrist_rot[s][a:b] = np.einsum("fba,fbc->fac", R_wp, R_wh)
             for k, out in (("wrist", wrist_pos), ("elbow", elbow_pos), ("shoulder", shoulder_pos)):
                 out[s][a:b] = np.einsum("fba,fb->fa", R_wp, g.p_joint[Jg[f"{s}_{k}"]] - p_wp)
-            if feet:
-                feet[s][a:b] = np.einsum("fba,fb->fa", R_wp, g.p_joint[Jg[f"{s}_toe"]] - g.p_joint[Jg[f"{s}_ankle"]])
         del g
     upper, fore = {}, {}
     rest = rest_positions(clip.skeleton, scale)
@@ -361,8 +372,7 @@ def operator_keypoints(clip: Clip, jmap: JointMap, scale: float, drop_rest_frame
             raise MotioncError(f"{s} arm has a zero-length segment in the rest pose", clip.path)
     check_sides(shoulder_pos, {s: f"joint map '{jmap.name}': {s}_shoulder={jmap.joints[f'{s}_shoulder']}"
                                for s in SIDES}, clip.path)
-    check_handedness(feet, jmap, clip.path)  # after check_sides: a partial swap is named as such
-    del feet
+    check_handedness(_feet(sub, scale, J, A_pel, absolute), jmap, clip.path)  # after: a partial swap is named so
     clip = sub
 
     frames = np.arange(clip.n_frames)
