@@ -19,7 +19,7 @@ from importlib.resources import files
 from pathlib import Path
 
 from motionc import fsio
-from motionc.cache import cache_dir
+from motionc.cache import atomic_write_bytes, cache_dir
 from motionc.errors import MotioncError
 
 RUNTIME_DIR = Path(str(files("motionc").joinpath("runtime")))  # package data
@@ -34,10 +34,32 @@ def compiler() -> str:
 
 @functools.lru_cache(maxsize=8)
 def compiler_id(cc: str) -> str:
+    """The first line of `cc --version` (cache-key material). Remembered in the user cache per compiler
+    binary (`compilers/`, keyed by its resolved path, size, mtime and inode: an upgrade or another
+    compiler is a new key), so a warm run starts no process for it; a compiler that is not an ELF
+    binary (a wrapper script, whose target could change unseen) is asked every time."""
+    tag = None
     try:
-        return subprocess.run([cc, "--version"], capture_output=True, text=True, timeout=30).stdout.splitlines()[0]
+        exe = Path(shutil.which(cc) or cc).resolve()
+        with open(exe, "rb") as f:
+            if f.read(4) == b"\x7fELF":
+                st = exe.stat()
+                tag = hashlib.sha256(f"{exe}|{st.st_size}|{st.st_mtime_ns}|{st.st_ino}".encode()).hexdigest()[:24]
+        entry = cache_dir("compilers") / f"{tag}.txt" if tag else None
+        if entry is not None and entry.is_file() and (got := entry.read_text()).strip():
+            return got  # exactly the line it stored: the same key material
+    except (OSError, MotioncError):
+        entry = None
+    try:
+        out = subprocess.run([cc, "--version"], capture_output=True, text=True, timeout=30).stdout.splitlines()[0]
     except (OSError, IndexError, subprocess.SubprocessError):
         return cc
+    if entry is not None and out.strip():
+        try:
+            atomic_write_bytes(entry, out.encode())
+        except OSError:
+            pass  # a read-only cache: asked again next time
+    return out
 
 
 def run_compiler(cmd: list[str], what: str) -> None:
