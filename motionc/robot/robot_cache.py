@@ -19,14 +19,17 @@ VERSION = "1"  # bump when `_build` derives its data differently
 
 def entry(cfg_file: Path, model_file: Path) -> tuple[str, Path | None]:
     """(key, cache file or None): sha256 over the config's bytes and the model's (MJCF: with its
-    includes, as `robot.effort` keys what MuJoCo compiles)."""
+    includes, as `robot.effort` keys what MuJoCo compiles); ("", None) where a file cannot be read."""
     from motionc.errors import MotioncError
     from motionc.robot.effort import _mjcf_files
 
     h = hashlib.sha256(f"{VERSION}|{model_file}|".encode())
-    h.update(hashlib.sha256(cfg_file.read_bytes()).digest())
-    for f in _mjcf_files(model_file) if model_file.suffix.lower() == ".xml" else [model_file]:
-        h.update(hashlib.sha256(f.read_bytes()).digest())
+    try:
+        h.update(hashlib.sha256(cfg_file.read_bytes()).digest())
+        for f in _mjcf_files(model_file) if model_file.suffix.lower() == ".xml" else [model_file]:
+            h.update(hashlib.sha256(f.read_bytes()).digest())
+    except OSError:  # unreadable: no cache, the model loader says what is wrong
+        return "", None
     key = h.hexdigest()
     try:
         from motionc.cache import cache_dir
