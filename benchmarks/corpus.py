@@ -37,11 +37,16 @@ def _unpin() -> None:
 def motionc(args: list[str], pythonpath: Path = ROOT, env: dict | None = None, check: bool = False,
             unset: tuple[str, ...] = ()) -> dict:
     """Run `python -m motionc.cli ARGS` (environment: ours plus `env`, less `unset`): wall s, exit code, output."""
+    import resource
+
     e = {k: v for k, v in {**os.environ, "PYTHONPATH": str(pythonpath), **(env or {})}.items() if k not in unset}
+    u0 = resource.getrusage(resource.RUSAGE_CHILDREN)
     t0 = time.perf_counter()
     p = subprocess.run([sys.executable, *SAFE_PATH, "-m", "motionc.cli", *args], cwd=ROOT, env=e, capture_output=True,
                        text=True, preexec_fn=_unpin)
-    res = {"wall_s": time.perf_counter() - t0, "rc": p.returncode, "stdout": p.stdout, "stderr": p.stderr}
+    u1 = resource.getrusage(resource.RUSAGE_CHILDREN)
+    res = {"wall_s": time.perf_counter() - t0, "rc": p.returncode, "stdout": p.stdout, "stderr": p.stderr,
+           "cpu_s": u1.ru_utime + u1.ru_stime - u0.ru_utime - u0.ru_stime}  # the child's user + system CPU
     if check and p.returncode != 0:
         raise RuntimeError(f"motionc {' '.join(args)} failed: {p.stderr.strip()[-400:]}")
     return res
@@ -191,13 +196,16 @@ def bench_startup(shared: Path, work: Path, repeats: int = 5) -> dict:
             run(today)  # its own build of the step, cached (and its .pyc written)
         now, old = [], []
         for _ in range(repeats):
-            now.append(run(now_tree)["wall_s"])
+            now.append(run(now_tree))
             if today:
-                old.append(run(today)["wall_s"])
-        res[f"cli_now{tag}_s"] = statistics.median(now)
+                old.append(run(today))
+        res[f"cli_now{tag}_s"] = statistics.median(r["wall_s"] for r in now)
+        res[f"cli_now{tag}_cpu_s"] = statistics.median(r["cpu_s"] for r in now)
         if old:
-            res[f"cli_today{tag}_s"] = statistics.median(old)
+            res[f"cli_today{tag}_s"] = statistics.median(r["wall_s"] for r in old)
+            res[f"cli_today{tag}_cpu_s"] = statistics.median(r["cpu_s"] for r in old)
             res[f"speedup{tag}"] = res[f"cli_today{tag}_s"] / res[f"cli_now{tag}_s"]
+            res[f"speedup{tag}_cpu"] = res[f"cli_today{tag}_cpu_s"] / res[f"cli_now{tag}_cpu_s"]
     return res
 
 
@@ -260,8 +268,12 @@ def markdown(res: dict) -> str:
                   f"cmu_mb_01_01: {s['cli_now_s']:.2f} s now"
                   + (f", {s['cli_today_s']:.2f} s today ({BASE_REV}): {s['speedup']:.2f}x (criterion >= 2x)"
                      if "speedup" in s else "") + f" (medians of {n}, interleaved)"
+                  + (f"; CPU {s['cli_now_cpu_s']:.2f} s now, {s['cli_today_cpu_s']:.2f} s today, "
+                     f"{s['speedup_cpu']:.2f}x" if "speedup_cpu" in s else "")
                   + (f"; with bytecode caching (.pyc, as installed): {s['cli_now_pyc_s']:.2f} s now, "
                      f"{s['cli_today_pyc_s']:.2f} s today, {s['speedup_pyc']:.2f}x" if "speedup_pyc" in s else "")
+                  + (f" (CPU {s['cli_now_pyc_cpu_s']:.2f} / {s['cli_today_pyc_cpu_s']:.2f} s, "
+                     f"{s['speedup_pyc_cpu']:.2f}x)" if "speedup_pyc_cpu" in s else "")
                   + ".", ""]
     if "sigkill" in res:
         k = res["sigkill"]
