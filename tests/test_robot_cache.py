@@ -84,7 +84,10 @@ def test_corrupt_entries_are_rebuilt(tmp_path, monkeypatch):
     robot_dynamics(ref)
     (entry,) = (tmp_path / "robot").glob("*.json")
     (dyn,) = (tmp_path / "dynamics").glob("*.npz")
-    for bad in (b"", b"{not json", b'{"joint_names": [], "locked": {}}'):
+    good = entry.read_text()
+    flipped = good.replace(repr(float(ref.limits.upper[0])), repr(float(ref.limits.upper[0]) + 0.5), 1)
+    assert flipped != good
+    for bad in (b"", b"{not json", b'{"joint_names": [], "locked": {}}', flipped.encode()):
         entry.write_bytes(bad)
         r = load_robot("ruina")
         assert r.models._built is not None  # not usable: the model again

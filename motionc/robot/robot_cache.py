@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
-VERSION = "1"  # bump when `_build` derives its data differently
+VERSION = "2"  # bump when `_build` derives its data differently (2: the payload's sha256 stored)
 
 
 def entry(cfg_file: Path, model_file: Path) -> tuple[str, Path | None]:
@@ -40,11 +40,16 @@ def entry(cfg_file: Path, model_file: Path) -> tuple[str, Path | None]:
 
 
 def read(entry: Path | None) -> dict | None:
-    """The data `model._build` derived, from a cache entry; None if missing or not one."""
+    """The data `model._build` derived, from a cache entry; None if missing, not one, or damaged (its
+    payload's sha256 is stored beside it)."""
     if entry is None or not entry.is_file():
         return None
     try:
-        d = json.loads(entry.read_text())
+        raw = json.loads(entry.read_text())
+        body = json.dumps(raw["data"], sort_keys=True)
+        if hashlib.sha256(body.encode()).hexdigest() != raw["sha256"]:
+            return None  # damaged (a stray edit, a flipped digit): built from the model again
+        d = raw["data"]
         out = {"joint_names": tuple(str(j) for j in d["joint_names"]),
                "locked": {str(k): float(v) for k, v in d["locked"].items()},
                **{k: np.asarray(d[k], dtype=float) for k in ("q_full", "lower", "upper", "q_cal")}}
@@ -62,8 +67,10 @@ def write(entry: Path | None, d: dict) -> None:
     from motionc.cache import atomic_write_bytes
 
     try:
-        atomic_write_bytes(entry, json.dumps({k: v.tolist() if isinstance(v, np.ndarray) else v
-                                              for k, v in d.items()}).encode())
+        data = {k: v.tolist() if isinstance(v, np.ndarray) else v for k, v in d.items()}
+        body = json.dumps(data, sort_keys=True)
+        atomic_write_bytes(entry, json.dumps({"sha256": hashlib.sha256(body.encode()).hexdigest(),
+                                              "data": data}).encode())
     except OSError:
         pass  # a read-only cache only costs the next run the same work
 
