@@ -25,6 +25,8 @@ FORBIDDEN = {
     "smooth": {"sources", "solver", "retarget", "export", "validate", "compiler", "cli", "corpus"},
     "layout": {"sources", "robot", "solver", "retarget", "export", "validate", "compiler", "smooth", "metrics"},
     "native": {"sources", "robot", "solver", "retarget", "export", "validate", "compiler", "smooth", "metrics"},
+    "lapack": {"sources", "robot", "solver", "retarget", "export", "validate", "compiler", "smooth", "metrics",
+               "native", "fsio", "cache", "cli", "corpus"},
 }
 
 
@@ -71,7 +73,8 @@ def test_packages_import_only_what_the_architecture_allows():
 
 
 @pytest.mark.parametrize("stmt", ["import motionc.bvh", "import motionc.sources", "import motionc.sources.keypoints",
-                                  "import motionc.solver.options", "import motionc.layout"])
+                                  "import motionc.solver.options", "import motionc.layout", "import motionc.lapack",
+                                  "import motionc.robot.robot_cache"])
 def test_light_entry_points_do_not_load_the_solver_stack(stmt):
     code = f"{stmt}; import sys; print(sorted(m for m in ('casadi', 'pinocchio', 'mujoco') if m in sys.modules))"
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT, check=True)
