@@ -17,13 +17,27 @@ import numpy as np
 VERSION = "2"  # bump when `_build` derives its data differently (2: the payload's sha256 stored)
 
 
+def _pinocchio_version() -> str:
+    """The installed Pinocchio wheel's version (its `pin-*.dist-info` on sys.path; found without
+    importing it or importlib.metadata, 30 ms), so an upgrade that parses models differently is a new
+    key; "" where it is installed otherwise (conda)."""
+    import sys
+
+    for d in sys.path:
+        found = sorted(Path(d).glob("pin-*.dist-info")) if d and Path(d).is_dir() else []
+        if found:
+            return found[-1].name[len("pin-"):-len(".dist-info")]
+    return ""
+
+
 def entry(cfg_file: Path, model_file: Path) -> tuple[str, Path | None]:
     """(key, cache file or None): sha256 over the config's bytes and the model's (MJCF: with its
-    includes, as `robot.effort` keys what MuJoCo compiles); ("", None) where a file cannot be read."""
+    includes, as `robot.effort` keys what MuJoCo compiles) and Pinocchio's version; ("", None) where a
+    file cannot be read."""
     from motionc.errors import MotioncError
     from motionc.robot.effort import _mjcf_files
 
-    h = hashlib.sha256(f"{VERSION}|{model_file}|".encode())
+    h = hashlib.sha256(f"{VERSION}|{model_file}|{_pinocchio_version()}|".encode())
     try:
         h.update(hashlib.sha256(cfg_file.read_bytes()).digest())
         for f in _mjcf_files(model_file) if model_file.suffix.lower() == ".xml" else [model_file]:
