@@ -152,3 +152,14 @@ def test_architecture_doc_names_every_package():
     pkgs = sorted(p.name for p in PKG.iterdir() if p.is_dir() and (p / "__init__.py").is_file())
     missing = [p for p in pkgs if f"{p}/" not in doc]
     assert not missing, f"docs/architecture.md does not describe: {missing}"
+
+
+@pytest.mark.parametrize("given, want", [(None, "1"), ("3", "3")])
+def test_cli_runs_blas_single_threaded_unless_told(given, want):
+    """The CLI sets OPENBLAS_NUM_THREADS / OMP_NUM_THREADS to 1 before numpy loads, unless the user set them."""
+    env = {k: v for k, v in os.environ.items() if k not in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS")}
+    if given is not None:
+        env.update(OPENBLAS_NUM_THREADS=given, OMP_NUM_THREADS=given)
+    code = "import os, motionc.cli; print(os.environ['OPENBLAS_NUM_THREADS'], os.environ['OMP_NUM_THREADS'])"
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT, env=env, check=True)
+    assert r.stdout.split() == [want, want]
