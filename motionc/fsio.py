@@ -177,8 +177,9 @@ def clean_stale(folder: Path) -> list[Path]:
     return removed
 
 
-def pause_point(where: str, tmp: Path) -> None:
-    """Test-only: `MOTIONC_TEST_PAUSE_IN_WRITE=SECONDS` pauses here (see the module docstring)."""
+def pause_point(where: str, tmp: Path, held: bool = False) -> None:
+    """Test-only: `MOTIONC_TEST_PAUSE_IN_WRITE=SECONDS` pauses here (see the module docstring).
+    `held`: the pause stands for a library call, signals wait for its end; else a signal ends it."""
     s = os.environ.get(f"MOTIONC_TEST_PAUSE_IN_{where.upper()}")
     if not s:
         return
@@ -187,6 +188,8 @@ def pause_point(where: str, tmp: Path) -> None:
     end = time.monotonic() + float(s)
     while time.monotonic() < end:
         time.sleep(0.02)
+        if not held:
+            check_signal()  # a signal held meanwhile (`deferred_signals`) ends the pause
 
 
 # -- checks of a target path

@@ -149,18 +149,19 @@ def write_trajectory(path: str | Path, traj: Trajectory, force: bool = True, inp
         fd = os.open(tmp, os.O_RDWR | os.O_CREAT | os.O_EXCL, 0o644)
         try:
             fo = fsio.ReservedFile(fd, _size_bound(traj))  # a full disk fails here, before HDF5 writes
+            # held for the file's whole life: HDF5 writes through `fo` whenever one of h5py's objects
+            # is freed, also between our h5py calls, and a KeyboardInterrupt raised in that callback
+            # crashed the process (SIGSEGV); `_fill` raises a held signal from its own code instead
             with fsio.deferred_signals():
                 f = h5py.File(fo, "w", track_order=True)
-            try:
-                _fill(f, traj, tmp, fo)
-            except BaseException:
-                with fsio.deferred_signals():
+                try:
+                    _fill(f, traj, tmp, fo)
+                except BaseException:
                     try:
                         f.close()
                     except Exception:  # noqa: BLE001 - the first error is the one reported
                         pass
-                raise
-            with fsio.deferred_signals():
+                    raise
                 f.close()
             fo.finish()
         finally:
@@ -207,7 +208,8 @@ def _fill(f: h5py.File, traj: Trajectory, tmp: Path, fo: fsio.ReservedFile) -> N
                     arr = arr.astype(stored_dtype(name, arr.dtype), copy=False)  # numpy rounds to nearest
                     f.create_dataset(name, data=arr, **_storage(arr.shape, arr.dtype, arr, name))
             if i == len(traj.datasets) // 2:
-                fsio.pause_point("image", tmp)  # test-only (MOTIONC_TEST_PAUSE_IN_IMAGE), signals held
+                fsio.pause_point("image", tmp, held=True)  # test-only (MOTIONC_TEST_PAUSE_IN_IMAGE), signals held
+        fsio.check_signal()
     with fsio.deferred_signals():
         g = f.create_group("summary")
         for k, v in traj.summary.items():
@@ -226,6 +228,7 @@ def _fill(f: h5py.File, traj: Trajectory, tmp: Path, fo: fsio.ReservedFile) -> N
                 for n, c in cols:
                     dsets[n][a:b] = np.asarray(block[c], dtype=dsets[n].dtype)
             fo.check()
+            fsio.check_signal()  # between blocks, from Python code: a held Ctrl-C ends the write here
             if b > n0:
                 first = None
             a = b
