@@ -149,9 +149,7 @@ def write_trajectory(path: str | Path, traj: Trajectory, force: bool = True, inp
         fd = os.open(tmp, os.O_RDWR | os.O_CREAT | os.O_EXCL, 0o644)
         try:
             fo = fsio.ReservedFile(fd, _size_bound(traj))  # a full disk fails here, before HDF5 writes
-            # held for the file's whole life: HDF5 writes through `fo` whenever one of h5py's objects
-            # is freed, also between our h5py calls, and a KeyboardInterrupt raised in that callback
-            # crashed the process (SIGSEGV); `_fill` raises a held signal from its own code instead
+            # held for the file's life: h5py writes via `fo` when its objects are freed (a raise there: SIGSEGV)
             with fsio.deferred_signals():
                 f = h5py.File(fo, "w", track_order=True)
                 try:
