@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import hashlib
 import os
 import signal
 import subprocess
@@ -130,14 +131,17 @@ def test_sigkill_leaves_the_previous_output(shared, tmp_path):
     r = _cli("compile", str(BOX), "-o", str(out), "--frames", "0:60")
     assert r.returncode == 0
     before = out.read_bytes()
+    # killed while the new file is half written (the test-only pause), not after a sleep: a compile
+    # faster than the sleep had already replaced the output
     p = subprocess.Popen([sys.executable, "-m", "motionc.cli", "compile", str(shared / "mocap" / "cmu_mb_01_01.bvh"),
-                          "-o", str(out), "--force", "--backend", "interpreted", "--rate", "20000"], cwd=ROOT,
-                         stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    time.sleep(2.5)
-    assert p.poll() is None, "the compile ended before it could be killed"
+                          "-o", str(out), "--force", "--rate", "20000"], cwd=ROOT, stdout=subprocess.DEVNULL,
+                         stderr=subprocess.PIPE, text=True, env={**os.environ, "MOTIONC_TEST_PAUSE_IN_WRITE": "60"})
+    t0 = time.monotonic()
+    while "test pause in write" not in p.stderr.readline():
+        assert p.poll() is None and time.monotonic() - t0 < 120, "the compile ended before it could be killed"
     os.kill(p.pid, signal.SIGKILL)
     p.wait(timeout=60)
-    assert out.read_bytes() == before
+    assert hashlib.sha256(out.read_bytes()).digest() == hashlib.sha256(before).digest()
 
 
 def test_determinism(ruina):
