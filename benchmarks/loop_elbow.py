@@ -32,7 +32,8 @@ is in: the strict priority trades the elbow only against the tasks of its own le
   descent     rate2 >= 1 mm/rad: a descent direction the loop has not (yet) taken: a defect if
               `local` and IPOPT go much lower from there, lag behind a nearby optimum if not.
 `local`, IPOPT and `best` say how much each class leaves on the table. Also: the loop with 10
-iterations per frame and without velocity limits (does it lag?), failed steps.
+iterations per frame and without velocity limits (does it lag?), with the elbow alone on its level
+where it shares one (does that level's other task hold it?), failed steps.
 
     MOTIONC_SHARED=../shared nice .venv/bin/python benchmarks/loop_elbow.py "H1-2 MJCF" cmu_iclone_006_15.bvh
 """
@@ -96,15 +97,25 @@ def cone_rate(g, A, at_lo, at_hi, qp) -> float:
 
 
 def variants(robot, opts, q0, T, dt, targets) -> dict:
-    """The HQP loop's elbow error (mm, both arms) with more iterations per frame and no velocity limits:
-    whether the loop lags (iterations, velocity limit) or sits where more steps do not take it."""
+    """The HQP loop's elbow and wrist errors (mm, deg; both arms) with more iterations per frame, no velocity
+    limits, and the elbow alone on its level: whether the loop lags (iterations, velocity limit), or
+    the tasks sharing the elbow's level hold it."""
     out = {}
-    for name, it, vs in (("as_is", opts.iterations, 1.0), ("10_iterations", 10, 1.0), ("no_velocity_limit",
-                         opts.iterations, 1e6), ("10_iterations_no_velocity_limit", 10, 1e6)):
-        st = stepper(robot, replace(opts, iterations=it))
+    runs = [("as_is", opts.iterations, 1.0, opts.levels), ("10_iterations", 10, 1.0, opts.levels),
+            ("no_velocity_limit", opts.iterations, 1e6, opts.levels),
+            ("10_iterations_no_velocity_limit", 10, 1e6, opts.levels)]
+    lv = [i for i, g in enumerate(opts.levels) if "elbow_position" in g]
+    if lv and len(opts.levels[lv[0]]) > 1:  # the elbow shares its level: also with the elbow alone there
+        i = lv[0]
+        rest = tuple(t for t in opts.levels[i] if t != "elbow_position")
+        runs.append(("elbow_alone_on_its_level", opts.iterations, 1.0,
+                     (*opts.levels[:i], ("elbow_position",), rest, *opts.levels[i + 1:])))
+    for name, it, vs, levels in runs:
+        st = stepper(robot, replace(opts, iterations=it, levels=levels))
         e = tracking_errors(achieved_poses(st, st.run(q0, T, dt, vs)), targets)
         out[name] = {k: 1e3 * float(np.concatenate([e[f"{s}_{k}"] for s in SIDES]).mean())
                      for k in ("elbow_pos", "wrist_pos")}
+        out[name]["wrist_rot_deg"] = float(np.degrees(np.concatenate([e[f"{s}_wrist_rot"] for s in SIDES]).mean()))
     return out
 
 
