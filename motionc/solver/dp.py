@@ -10,6 +10,9 @@ Costs, in units of one full-speed step (a joint moving at its velocity limit for
   lower level in m via `orientation_weight`): `lower_cost`, quadratic up to `ELBOW_SCALE`, linear
   above, so that a far-off elbow never buys a jump (whose ramp misses the wrist) by its square.
 Collision (`feasible_mask`): a candidate closer than a pair's d_safe is no candidate.
+Arms apart (`per_arm`): a candidate is a whole configuration, so the branch one arm needs (around a
+collision) can drag the other arm through a jump it did not need, whose ramp misses that wrist; each
+arm's joints are chosen again with the others held, kept only where no frame's wrist ends farther off.
 """
 
 from __future__ import annotations
@@ -124,18 +127,56 @@ def ranking(E: np.ndarray, lower: np.ndarray | None = None, tol: float = 0.0) ->
     return np.lexsort((np.where(near, lower, E), ~near))
 
 
-def spread_jumps(Q: np.ndarray, step_max: np.ndarray, groups: list[np.ndarray] | None = None
-                 ) -> tuple[np.ndarray, np.ndarray]:
+def has_jump(P: np.ndarray, step_max: np.ndarray, q_before: np.ndarray | None = None,
+             q_after: np.ndarray | None = None) -> bool:
+    """Does path P (M, n), joined to q_before / q_after where given, step beyond the velocity limits?"""
+    X = np.concatenate([x for x in (None if q_before is None else q_before[None], P,
+                                    None if q_after is None else q_after[None]) if x is not None])
+    return bool(np.any(np.abs(np.diff(X, axis=0)) > step_max * (1 + 1e-9)))
+
+
+def per_arm(C: np.ndarray, P: np.ndarray, groups: list[np.ndarray], costs, q_before: np.ndarray | None,
+            q_after: np.ndarray | None, step_max: np.ndarray, tol: float, accept) -> np.ndarray:
+    """The branch P (M, n) of candidates C (M, K, n) chosen again one arm at a time: for arm i (joint
+    indices `groups[i]`), the candidates with every other joint held on P and arm i's from each of
+    C (arm i's wrist error, node cost and feasibility from `costs(i, Ci (M, K, n)) -> (E, node, feasible)`),
+    `branch` over arm i's joints alone (the held joints' travel is the same whatever arm i does; a jump
+    of arm i is ramped in arm i's joints only, `spread_jumps`); P's own arm is one of the choices. Each
+    arm's new path is kept where `accept(new, P)` (the strict priority: no frame's wrist farther off).
+    Returns the path (M, n)."""
+    M, K, _ = C.shape
+    rows = np.arange(M)
+    for i, g in enumerate(groups):
+        Ci = np.repeat(P[:, None], K, axis=1)
+        Ci[:, :, g] = C[:, :, g]
+        E, node, feas = costs(i, Ci)
+        pick = branch(Ci[:, :, g], E, None if q_before is None else q_before[g],
+                      None if q_after is None else q_after[g], step_max[g], tol, node, feas)
+        new = Ci[rows, pick]
+        if np.any(new != P) and accept(new, P):
+            P = new
+    return P
+
+
+def spread_jumps(Q: np.ndarray, step_max: np.ndarray, groups: list[np.ndarray] | None = None,
+                 miss=None) -> tuple[np.ndarray, np.ndarray]:
     """Steps of Q (N, n) beyond the velocity limits (|dq| > step_max, rad per frame) replaced by a
     linear joint-space ramp over as many frames around the step as keep every step within the
     limits (the window grows on alternate sides; clipped at the clip's ends). `groups`: index arrays
     of joints ramped on their own (each arm: a jump of one arm leaves the other on its path); None:
-    all joints together. Returns the new solution and the (N,) mask of frames on a ramp."""
+    all joints together. `miss(X (S, w, n), lo) -> (S,)`, if given, is what frames lo..lo+w-1 set to
+    X[i] cost (the wrists' errors, m): of the windows of the grown one's width over the step that
+    keep the limits, the ramp takes the one that costs least (the grown one on a tie).
+    Returns the new solution and the (N,) mask of frames on a ramp."""
     if groups is not None:
         Q, ramped = Q.copy(), np.zeros(len(Q), dtype=bool)
         rest = np.setdiff1d(np.arange(Q.shape[1]), np.concatenate(groups)) if groups else np.arange(Q.shape[1])
         for j in [g for g in (*groups, rest) if len(g)]:
-            Q[:, j], rj = spread_jumps(Q[:, j], step_max[j])
+            def sub(X, lo, j=j):  # the group's ramp frames in the whole configuration (the rest as now)
+                F = np.repeat(Q[None, lo:lo + X.shape[1]], len(X), axis=0)
+                F[:, :, j] = X
+                return miss(F, lo)
+            Q[:, j], rj = spread_jumps(Q[:, j], step_max[j], miss=None if miss is None else sub)
             ramped |= rj
         return Q, ramped
     Q = Q.copy()
@@ -161,6 +202,15 @@ def spread_jumps(Q: np.ndarray, step_max: np.ndarray, groups: list[np.ndarray] |
                 b += 1
             left = not left
         w = np.linspace(0.0, 1.0, b - a + 1)[1:-1, None]
+        if miss is not None and b - a > 1:  # the same width shifted over the step (k - 1, k)
+            starts = [a] + [s for s in range(max(0, k - (b - a)), k) if s != a and s + b - a <= N - 1
+                            and not over(s, s + b - a)]
+            lo, hi = min(starts) + 1, max(starts) + b - a  # every frame some window ramps: compared as a whole
+            X = np.repeat(Q[None, lo:hi], len(starts), axis=0)
+            for i, s in enumerate(starts):
+                X[i, s + 1 - lo:s + b - a - lo] = (1 - w) * Q[s] + w * Q[s + b - a]
+            s = starts[int(np.argmin(miss(X, lo)))]
+            a, b = s, s + b - a
         Q[a + 1:b] = (1 - w) * Q[a] + w * Q[b]
         ramped[a + 1:b] = True
         k = b + 1

@@ -51,9 +51,11 @@ from motionc.solver.dp import (
     CLEARANCE_TOL,
     branch,
     feasible_mask,
+    has_jump,
     jump_frames,
     lower_cost,
     lower_errors,
+    per_arm,
     ranking,
     spread_jumps,
 )
@@ -64,6 +66,7 @@ STARTS = 6  # configurations per lagging frame (tracked, its two neighbours, cal
 ITERATIONS = 12  # static-IK iterations per start
 SWEEP_SEEDS = 3  # sweeps start from this many of the best candidates of a stretch's first/last frame
 SWEEP_ITERATIONS = 6  # static-IK iterations per frame of a sweep (warm-started from the previous frame)
+TOUCH = 1e3  # m: a ramp frame touching the robot costs more than any wrist error (`ramp_miss`)
 ROUNDS = 4  # repair passes (tracking again can lag somewhere new; the last pass does not track again)
 END_STARTS = 24  # more random starts for the first and last frame of a stretch (`tracked_runs`)
 LOWER_TOL = 0.05  # m: frames whose lower levels are this far off (`lower_errors`) are searched too (once)
@@ -87,14 +90,30 @@ class GlobalRepair:
     blocked: np.ndarray | None = None  # (N,) bool, unreachable frames a colliding candidate reaches
 
 
+def side_errors(stepper, Q: np.ndarray, T: np.ndarray) -> np.ndarray:
+    """(len(SIDES), N) each wrist's position error (m) of configurations Q (N, n) to targets T (N, 30)."""
+    out = stepper.poses(Q)
+    return np.stack([np.linalg.norm(np.asarray(out[layout.FK_OUTPUTS.index(f"{s}_wrist_pos")]).T
+                                    - T[:, layout.SLICES[f"{s}_wrist_pos"]], axis=1) for s in SIDES])
+
+
 def wrist_errors(stepper, Q: np.ndarray, T: np.ndarray) -> np.ndarray:
     """(N,) the larger of the two wrists' position errors (m) of configurations Q (N, n) to targets T (N, 30)."""
-    out = stepper.poses(Q)
-    e = np.zeros(len(Q))
-    for s in SIDES:
-        p = np.asarray(out[layout.FK_OUTPUTS.index(f"{s}_wrist_pos")]).T
-        e = np.maximum(e, np.linalg.norm(p - T[:, layout.SLICES[f"{s}_wrist_pos"]], axis=1))
-    return e
+    return side_errors(stepper, Q, T).max(axis=0)
+
+
+def ramp_miss(stepper, T: np.ndarray, clearance=None):
+    """`dp.spread_jumps`'s `miss` for trials X (S, w, n) of frames lo..: with `clearance`, the frames
+    touching the robot itself first (TOUCH per frame), then both wrists' position errors (m) to
+    targets T (N, 30), summed."""
+    def miss(X: np.ndarray, lo: int) -> np.ndarray:
+        S, w, n = X.shape
+        flat = X.reshape(-1, n)
+        e = side_errors(stepper, flat, np.tile(T[lo:lo + w], (S, 1))).sum(axis=0)
+        if clearance is not None:
+            e = e + TOUCH * (clearance(flat) < -CLEARANCE_TOL)
+        return e.reshape(S, w).sum(axis=1)
+    return miss
 
 
 def stretches(mask: np.ndarray) -> list[tuple[int, int]]:
@@ -279,8 +298,12 @@ def repair(stepper, T: np.ndarray, Q: np.ndarray, q_start: np.ndarray, frame_tim
             Ls = lower_errors(stepper, Cs.reshape(-1, n), np.repeat(T[a:b], Ks, axis=0)).reshape(b - a, Ks)
             feas = None if clearance is None else feasible_mask(clearance(Cs.reshape(-1, n)).reshape(b - a, Ks))
             pick = branch(Cs, Es, q_before, q_after, step_max, tol, lower_cost(Ls), feas)
-            Q[a:b] = Cs[np.arange(b - a), pick]
-            unreachable[a:b] = Es[np.arange(b - a), pick] > tol
+            P = Cs[np.arange(b - a), pick]
+            if has_jump(P, step_max, q_before, q_after):  # a ramp: does one arm drag the other through it?
+                P = arms_apart(stepper, Q, T, a, b, Cs, P, q_before, q_after, step_max, tol, clearance)
+            Q[a:b] = P
+            unreachable[a:b] = (Es[np.arange(b - a), pick] if np.array_equal(P, Cs[np.arange(b - a), pick])
+                                else wrist_errors(stepper, P, T[a:b])) > tol
             if feas is not None:
                 blocked[a:b] = unreachable[a:b] & (np.where(feas, np.inf, Es).min(axis=1) <= tol)
             repaired[a:b] = True
@@ -298,11 +321,51 @@ def repair(stepper, T: np.ndarray, Q: np.ndarray, q_start: np.ndarray, frame_tim
                         lower_errors(stepper, Qn, T[b:c]).mean() <= lower_errors(stepper, Q[b:c], T[b:c]).mean():
                     Q[b:c] = Qn
     repaired &= wanted | np.any(Q != Q0, axis=1)  # a frame searched for its lower levels only: where changed
-    Q, ramped = spread_jumps(np.clip(Q, lo, hi), step_max, [r.arm_indices(s) for s in SIDES])
+    Q, ramped = spread_jumps(np.clip(Q, lo, hi), step_max, [r.arm_indices(s) for s in SIDES],
+                             ramp_miss(stepper, T, clearance))
     if ramped.any():  # ramp frames miss their targets
         repaired |= ramped
         unreachable |= ramped & (wrist_errors(stepper, Q, T) > tol)
     return GlobalRepair(Q, repaired, unreachable, done, blocked & unreachable)
+
+
+def arms_apart(stepper, Q: np.ndarray, T: np.ndarray, a: int, b: int, C: np.ndarray, P: np.ndarray,
+               q_before, q_after, step_max: np.ndarray, tol: float, clearance=None) -> np.ndarray:
+    """`dp.per_arm` on the branch P (M, n) that `branch` chose for frames a..b-1 of Q (N, n) (targets T
+    (N, 30)) among candidates C (M, K, n): each arm's own wrist error, the lower levels and the
+    collision pairs of the combined configurations. An arm's new path is kept only where, with the
+    jumps ramped (`spread_jumps`, frames around the stretch included), no frame's wrist (either side)
+    ends more than `tol` farther from its target than with P, and no more frames touch the robot."""
+    r = stepper.robot
+    groups = [r.arm_indices(s) for s in SIDES]
+    M, K, n = C.shape
+    TK = np.repeat(T[a:b], K, axis=0)
+
+    def costs(i, Ci):
+        X = Ci.reshape(-1, n)
+        feas = None if clearance is None else feasible_mask(clearance(X).reshape(M, K))
+        return (side_errors(stepper, X, TK)[i].reshape(M, K), lower_cost(lower_errors(stepper, X, TK).reshape(M, K)),
+                feas)
+
+    def pad(Pn):  # frames either side a ramp of the stretch's jumps may reach (about its jump's ratio)
+        X = np.concatenate(([q_before[None]] if q_before is not None else []) + [Pn] +
+                           ([q_after[None]] if q_after is not None else []))
+        return int(np.ceil((np.abs(np.diff(X, axis=0)) / step_max).max(initial=0.0))) + 2
+
+    def accept(new, old):
+        w = max(pad(new), pad(old))
+        lo, hi = max(0, a - w), min(len(Q), b + w)
+        e, touch = [], []
+        for Pn in (new, old):  # frames lo..hi-1 with the stretch's jumps ramped
+            W = Q[lo:hi].copy()
+            W[a - lo:b - lo] = Pn
+            W = spread_jumps(np.clip(W, r.limits.lower, r.limits.upper), step_max, groups,
+                             ramp_miss(stepper, T[lo:hi], clearance))[0]
+            e.append(side_errors(stepper, W, T[lo:hi]))
+            touch.append(0 if clearance is None else int(np.sum(clearance(W) < -CLEARANCE_TOL)))
+        return not np.any(e[0] > e[1] + tol) and touch[0] <= touch[1]
+
+    return per_arm(C, P, groups, costs, q_before, q_after, step_max, tol, accept)
 
 
 def repair_lower(stepper, T: np.ndarray, Q: np.ndarray, q_start: np.ndarray, frame_time: float, tol: float,
