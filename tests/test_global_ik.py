@@ -15,7 +15,8 @@ from motionc.compiler import compile_clip, to_trajectory
 from motionc.export.trajectory import read_trajectory, write_trajectory
 from motionc.metrics import FAR_FROM_MAPPED, achieved_poses
 from motionc.solver.backends import stepper
-from motionc.solver.global_ik import branch, feasible_mask, repair, spread_jumps, stretches, wrist_errors
+from motionc.solver.dp import spread_jumps
+from motionc.solver.global_ik import branch, feasible_mask, repair, stretches, wrist_errors
 from motionc.solver.options import SolverOptions
 from tests.recompute import recompute
 

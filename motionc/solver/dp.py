@@ -31,6 +31,13 @@ CLEARANCE_TOL = 1e-3  # m: a candidate this far inside a pair's d_safe still cou
 # HQP's dampers approach d_safe asymptotically; validation checks contact, d_safe below the surface)
 
 
+def side_errors(stepper, Q: np.ndarray, T: np.ndarray) -> np.ndarray:
+    """(len(SIDES), N) each wrist's position error (m) of configurations Q (N, n) to targets T (N, 30)."""
+    out = stepper.poses(Q)
+    return np.stack([np.linalg.norm(np.asarray(out[layout.FK_OUTPUTS.index(f"{s}_wrist_pos")]).T
+                                    - T[:, layout.SLICES[f"{s}_wrist_pos"]], axis=1) for s in SIDES])
+
+
 def lower_errors(stepper, Q: np.ndarray, T: np.ndarray) -> np.ndarray:
     """(N,) m: the error of the levels below the first (`stepper.opts.levels[1:]`) of configurations Q
     (N, n) to targets T (N, 30), weighted as the stack weighs its rows (an orientation in m via

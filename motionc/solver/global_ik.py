@@ -40,11 +40,10 @@ touches the robot itself (unreachable because of collision, not because of the l
 
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+from dataclasses import replace
 
 import numpy as np
 
-from motionc import layout
 from motionc.metrics import achieved_poses, tracking_errors
 from motionc.robot import SIDES
 from motionc.solver.dp import (
@@ -55,18 +54,17 @@ from motionc.solver.dp import (
     jump_frames,
     lower_cost,
     lower_errors,
-    per_arm,
     ranking,
-    spread_jumps,
+    side_errors,
 )
 from motionc.solver.passes import Tracked, clamp_to_reached
+from motionc.solver.ramps import GlobalRepair, arms_apart, ramps
 from motionc.solver.tracking import IKSolution
 
 STARTS = 6  # configurations per lagging frame (tracked, its two neighbours, calibration, 2 random)
 ITERATIONS = 12  # static-IK iterations per start
 SWEEP_SEEDS = 3  # sweeps start from this many of the best candidates of a stretch's first/last frame
 SWEEP_ITERATIONS = 6  # static-IK iterations per frame of a sweep (warm-started from the previous frame)
-TOUCH = 1e3  # m: a ramp frame touching the robot costs more than any wrist error (`ramp_miss`)
 ROUNDS = 4  # repair passes (tracking again can lag somewhere new; the last pass does not track again)
 END_STARTS = 24  # more random starts for the first and last frame of a stretch (`tracked_runs`)
 LOWER_TOL = 0.05  # m: frames whose lower levels are this far off (`lower_errors`) are searched too (once)
@@ -81,39 +79,9 @@ CONVERGED = 1e-9  # rad: a sweep's frame whose last static-IK step moved no join
 # to another branch (elbow 143.0 -> 117.7 mm)
 
 
-@dataclass(frozen=True)
-class GlobalRepair:
-    q: np.ndarray  # (N, n) rad, joint solution after repair
-    repaired: np.ndarray  # (N,) bool, frames solved globally
-    unreachable: np.ndarray  # (N,) bool, repaired frames whose best candidate still misses the wrist target
-    rounds: int
-    blocked: np.ndarray | None = None  # (N,) bool, unreachable frames a colliding candidate reaches
-
-
-def side_errors(stepper, Q: np.ndarray, T: np.ndarray) -> np.ndarray:
-    """(len(SIDES), N) each wrist's position error (m) of configurations Q (N, n) to targets T (N, 30)."""
-    out = stepper.poses(Q)
-    return np.stack([np.linalg.norm(np.asarray(out[layout.FK_OUTPUTS.index(f"{s}_wrist_pos")]).T
-                                    - T[:, layout.SLICES[f"{s}_wrist_pos"]], axis=1) for s in SIDES])
-
-
 def wrist_errors(stepper, Q: np.ndarray, T: np.ndarray) -> np.ndarray:
     """(N,) the larger of the two wrists' position errors (m) of configurations Q (N, n) to targets T (N, 30)."""
     return side_errors(stepper, Q, T).max(axis=0)
-
-
-def ramp_miss(stepper, T: np.ndarray, clearance=None):
-    """`dp.spread_jumps`'s `miss` for trials X (S, w, n) of frames lo..: with `clearance`, the frames
-    touching the robot itself first (TOUCH per frame), then both wrists' position errors (m) to
-    targets T (N, 30), summed."""
-    def miss(X: np.ndarray, lo: int) -> np.ndarray:
-        S, w, n = X.shape
-        flat = X.reshape(-1, n)
-        e = side_errors(stepper, flat, np.tile(T[lo:lo + w], (S, 1))).sum(axis=0)
-        if clearance is not None:
-            e = e + TOUCH * (clearance(flat) < -CLEARANCE_TOL)
-        return e.reshape(S, w).sum(axis=1)
-    return miss
 
 
 def stretches(mask: np.ndarray) -> list[tuple[int, int]]:
@@ -224,7 +192,8 @@ def _distinct_runs(run, starts: list[np.ndarray], tol: float = SAME_START) -> np
 
 def repair(stepper, T: np.ndarray, Q: np.ndarray, q_start: np.ndarray, frame_time: float, tol: float,
            starts: int = STARTS, rounds: int = ROUNDS, seed: int = 0, sweep_seeds: int = SWEEP_SEEDS,
-           clearance=None, lower_tol: float | None = None, first: dict | None = None) -> GlobalRepair:
+           clearance=None, lower_tol: float | None = None, first: dict | None = None,
+           place: bool = True) -> GlobalRepair:
     """Steps 1-5 of the module docstring on a tracked clip: targets T (N, 30), solution Q (N, n)
     from q_start. Up to `rounds` passes (re-tracking can lag somewhere new). `repaired` marks every
     frame solved globally (its tracked configuration kept where no candidate did better).
@@ -232,7 +201,7 @@ def repair(stepper, T: np.ndarray, Q: np.ndarray, q_start: np.ndarray, frame_tim
     collision-free candidates are chosen. `lower_tol` (m): frames whose lower levels are farther
     off (`lower_errors`) are searched too. `first`: a dict that gets (or, given a repair of the same
     Q, T and start, lends) the first round's multi-start candidates per frame (`repair_lower`
-    computes them once for both of its repairs)."""
+    computes them once for both of its repairs). `place`: ramps placed where they miss least (`ramps`)."""
     r = stepper.robot
     lo, hi = r.limits.lower, r.limits.upper
     step_max = r.limits.velocity * frame_time
@@ -321,51 +290,8 @@ def repair(stepper, T: np.ndarray, Q: np.ndarray, q_start: np.ndarray, frame_tim
                         lower_errors(stepper, Qn, T[b:c]).mean() <= lower_errors(stepper, Q[b:c], T[b:c]).mean():
                     Q[b:c] = Qn
     repaired &= wanted | np.any(Q != Q0, axis=1)  # a frame searched for its lower levels only: where changed
-    Q, ramped = spread_jumps(np.clip(Q, lo, hi), step_max, [r.arm_indices(s) for s in SIDES],
-                             ramp_miss(stepper, T, clearance))
-    if ramped.any():  # ramp frames miss their targets
-        repaired |= ramped
-        unreachable |= ramped & (wrist_errors(stepper, Q, T) > tol)
-    return GlobalRepair(Q, repaired, unreachable, done, blocked & unreachable)
-
-
-def arms_apart(stepper, Q: np.ndarray, T: np.ndarray, a: int, b: int, C: np.ndarray, P: np.ndarray,
-               q_before, q_after, step_max: np.ndarray, tol: float, clearance=None) -> np.ndarray:
-    """`dp.per_arm` on the branch P (M, n) that `branch` chose for frames a..b-1 of Q (N, n) (targets T
-    (N, 30)) among candidates C (M, K, n): each arm's own wrist error, the lower levels and the
-    collision pairs of the combined configurations. An arm's new path is kept only where, with the
-    jumps ramped (`spread_jumps`, frames around the stretch included), no frame's wrist (either side)
-    ends more than `tol` farther from its target than with P, and no more frames touch the robot."""
-    r = stepper.robot
-    groups = [r.arm_indices(s) for s in SIDES]
-    M, K, n = C.shape
-    TK = np.repeat(T[a:b], K, axis=0)
-
-    def costs(i, Ci):
-        X = Ci.reshape(-1, n)
-        feas = None if clearance is None else feasible_mask(clearance(X).reshape(M, K))
-        return (side_errors(stepper, X, TK)[i].reshape(M, K), lower_cost(lower_errors(stepper, X, TK).reshape(M, K)),
-                feas)
-
-    def pad(Pn):  # frames either side a ramp of the stretch's jumps may reach (about its jump's ratio)
-        X = np.concatenate(([q_before[None]] if q_before is not None else []) + [Pn] +
-                           ([q_after[None]] if q_after is not None else []))
-        return int(np.ceil((np.abs(np.diff(X, axis=0)) / step_max).max(initial=0.0))) + 2
-
-    def accept(new, old):
-        w = max(pad(new), pad(old))
-        lo, hi = max(0, a - w), min(len(Q), b + w)
-        e, touch = [], []
-        for Pn in (new, old):  # frames lo..hi-1 with the stretch's jumps ramped
-            W = Q[lo:hi].copy()
-            W[a - lo:b - lo] = Pn
-            W = spread_jumps(np.clip(W, r.limits.lower, r.limits.upper), step_max, groups,
-                             ramp_miss(stepper, T[lo:hi], clearance))[0]
-            e.append(side_errors(stepper, W, T[lo:hi]))
-            touch.append(0 if clearance is None else int(np.sum(clearance(W) < -CLEARANCE_TOL)))
-        return not np.any(e[0] > e[1] + tol) and touch[0] <= touch[1]
-
-    return per_arm(C, P, groups, costs, q_before, q_after, step_max, tol, accept)
+    return ramps(stepper, T, (np.clip(Q, lo, hi), repaired, unreachable, blocked), done, frame_time, tol,
+                 clearance, place)
 
 
 def repair_lower(stepper, T: np.ndarray, Q: np.ndarray, q_start: np.ndarray, frame_time: float, tol: float,
@@ -376,19 +302,20 @@ def repair_lower(stepper, T: np.ndarray, Q: np.ndarray, q_start: np.ndarray, fra
     the elbows far better). The second is kept where its wrists are no farther from T (summed over
     the clip, within one `tol`), it touches the robot itself in no more frames and its lower levels
     are nearer (mean): the strict priority, over the whole clip. Both share the first round's
-    candidates of the frames both search."""
+    candidates of the frames both search. The two are compared with their jumps ramped over the
+    grown windows; the one kept then has its ramps placed where they miss least (`ramps`)."""
     first: dict = {}
-    rep = repair(stepper, T, Q, q_start, frame_time, tol, clearance=clearance, first=first)
-    if stepper.opts.solver == "qp" or len(stepper.opts.levels) < 2 or \
-            not np.any(lower_errors(stepper, Q, T) > lower_tol):
-        return rep
-    low = repair(stepper, T, Q, q_start, frame_time, tol, clearance=clearance, lower_tol=lower_tol, first=first)
-    touch = (lambda X: 0) if clearance is None else (lambda X: int(np.sum(clearance(X) < -CLEARANCE_TOL)))
-    if wrist_errors(stepper, low.q, T).sum() <= wrist_errors(stepper, rep.q, T).sum() + tol and \
-            touch(low.q) <= touch(rep.q) and \
-            lower_errors(stepper, low.q, T).mean() < lower_errors(stepper, rep.q, T).mean():
-        return low
-    return rep
+    rep = repair(stepper, T, Q, q_start, frame_time, tol, clearance=clearance, first=first, place=False)
+    if stepper.opts.solver != "qp" and len(stepper.opts.levels) > 1 and \
+            np.any(lower_errors(stepper, Q, T) > lower_tol):
+        low = repair(stepper, T, Q, q_start, frame_time, tol, clearance=clearance, lower_tol=lower_tol, first=first,
+                     place=False)
+        touch = (lambda X: 0) if clearance is None else (lambda X: int(np.sum(clearance(X) < -CLEARANCE_TOL)))
+        if wrist_errors(stepper, low.q, T).sum() <= wrist_errors(stepper, rep.q, T).sum() + tol and \
+                touch(low.q) <= touch(rep.q) and \
+                lower_errors(stepper, low.q, T).mean() < lower_errors(stepper, rep.q, T).mean():
+            rep = low
+    return ramps(stepper, T, rep.raw, rep.rounds, frame_time, tol, clearance)  # the choice's ramps placed
 
 
 def reachability(st, tr: Tracked, frame_time: float, tol: float,
