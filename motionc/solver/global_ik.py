@@ -315,7 +315,8 @@ def repair_lower(stepper, T: np.ndarray, Q: np.ndarray, q_start: np.ndarray, fra
                 touch(low.q) <= touch(rep.q) and \
                 lower_errors(stepper, low.q, T).mean() < lower_errors(stepper, rep.q, T).mean():
             rep = low
-    return ramps(stepper, T, rep.raw, rep.rounds, frame_time, tol, clearance)  # the choice's ramps placed
+    out = ramps(stepper, T, rep.raw, rep.rounds, frame_time, tol, clearance)  # the choice's ramps placed
+    return replace(out, raw=None)  # (N, n) less to hold for the rest of the compile
 
 
 def reachability(st, tr: Tracked, frame_time: float, tol: float,
