@@ -123,3 +123,50 @@ def test_spread_jumps_miss_sees_the_whole_configuration_per_group():
 
     spread_jumps(Q, np.array([0.1, 0.1]), ARMS, miss)
     assert got and all(np.all(g == 7.0) for g in got)
+
+
+def test_arms_apart_on_ruina_keeps_the_arm_that_needed_no_jump(ruina):
+    """With Ruina's real kinematics: a stretch whose branch (as the DP might give it) has both arms
+    on other IK branches of the same wrist poses, reached through jumps of 3.5 velocity limits there
+    and back. `arms_apart` puts each arm back where that reaches its wrist as well without the jump
+    (here both: nothing needed the other branches), kept because with the jumps ramped the old
+    branch missed the wrists on the ramps and the new one misses no frame more."""
+    from motionc import layout
+    from motionc.metrics import achieved_poses
+    from motionc.solver.backends import stepper
+    from motionc.solver.global_ik import candidates
+    from motionc.solver.options import SolverOptions
+    from motionc.solver.ramps import arms_apart
+
+    st = stepper(ruina, SolverOptions.from_robot(ruina, collision=False), "compiled")
+    lo, hi = ruina.limits.lower, ruina.limits.upper
+    q0 = lo + 0.5 * (hi - lo)
+    ach = achieved_poses(st, q0[None])
+    T1 = layout.pack(*[{s: ach[f"{s}_{k}"] for s in ("left", "right")}
+                       for k in ("wrist_pos", "wrist_rot", "elbow_pos")])
+    C1, _ = candidates(st, T1, np.random.default_rng(0).uniform(lo, hi, (1, 24, ruina.nq)), 40)
+    e1 = side_errors_(st, C1[0], np.repeat(T1, 24, axis=0))
+    ra = ruina.arm_indices("right")
+    far = (e1.max(axis=0) < 1e-6) & (np.abs(C1[0][:, ra] - q0[ra]).max(axis=1) > 1.0)
+    assert far.any()  # another branch of the right arm reaching both wrists' poses
+    q_alt = C1[0][int(np.argmax(far))]
+    N, a, b, dt = 30, 10, 16, 1 / 30
+    step_max = ruina.limits.velocity * dt
+    assert np.abs(q_alt - q0).max() / step_max[np.argmax(np.abs(q_alt - q0))] > 2  # a jump, ramped
+    T = np.repeat(T1, N, axis=0)
+    Q = np.tile(q0, (N, 1))
+    C = np.stack([np.tile(q0, (b - a, 1)), np.tile(q_alt, (b - a, 1))], axis=1)  # (M, 2, n)
+    P = C[:, 1]
+    out = arms_apart(st, Q, T, a, b, C, P, Q[a - 1], Q[b], step_max, 1e-3)
+    np.testing.assert_array_equal(out[:, ra], np.tile(q0[ra], (b - a, 1)))
+    groups = [ruina.arm_indices(s) for s in ("left", "right")]
+    old, new = Q.copy(), Q.copy()
+    old[a:b], new[a:b] = P, out
+    e_old = side_errors_(st, spread_jumps(old, step_max, groups)[0], T)
+    e_new = side_errors_(st, spread_jumps(new, step_max, groups)[0], T)
+    assert e_old.max() > 0.01 and e_new.max() < 1e-6  # the ramps missed the wrists by over 1 cm
+
+
+def side_errors_(st, Q, T):
+    from motionc.solver.dp import side_errors
+    return side_errors(st, Q, T)

@@ -166,14 +166,16 @@ def per_arm(C: np.ndarray, P: np.ndarray, groups: list[np.ndarray], costs, q_bef
 
 
 def spread_jumps(Q: np.ndarray, step_max: np.ndarray, groups: list[np.ndarray] | None = None,
-                 miss=None) -> tuple[np.ndarray, np.ndarray]:
+                 miss=None, tie: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
     """Steps of Q (N, n) beyond the velocity limits (|dq| > step_max, rad per frame) replaced by a
     linear joint-space ramp over as many frames around the step as keep every step within the
     limits (the window grows on alternate sides; clipped at the clip's ends). `groups`: index arrays
     of joints ramped on their own (each arm: a jump of one arm leaves the other on its path); None:
     all joints together. `miss(X (S, w, n), lo) -> (S,)`, if given, is what frames lo..lo+w-1 set to
     X[i] cost (the wrists' errors, m): of the windows of the grown one's width over the step that
-    keep the limits, the ramp takes the one that costs least (the grown one on a tie).
+    keep the limits, the ramp takes the one that costs least; the grown one unless another costs
+    `tie` (m) less, else of those within `tie` of the least the one nearest the grown (no ramp moved
+    by rounding: a ramp shifted over a uniform stretch costs the same).
     Returns the new solution and the (N,) mask of frames on a ramp."""
     if groups is not None:
         Q, ramped = Q.copy(), np.zeros(len(Q), dtype=bool)
@@ -183,7 +185,7 @@ def spread_jumps(Q: np.ndarray, step_max: np.ndarray, groups: list[np.ndarray] |
                 F = np.repeat(Q[None, lo:lo + X.shape[1]], len(X), axis=0)
                 F[:, :, j] = X
                 return miss(F, lo)
-            Q[:, j], rj = spread_jumps(Q[:, j], step_max[j], miss=None if miss is None else sub)
+            Q[:, j], rj = spread_jumps(Q[:, j], step_max[j], miss=None if miss is None else sub, tie=tie)
             ramped |= rj
         return Q, ramped
     Q = Q.copy()
@@ -216,7 +218,9 @@ def spread_jumps(Q: np.ndarray, step_max: np.ndarray, groups: list[np.ndarray] |
             X = np.repeat(Q[None, lo:hi], len(starts), axis=0)
             for i, s in enumerate(starts):
                 X[i, s + 1 - lo:s + b - a - lo] = (1 - w) * Q[s] + w * Q[s + b - a]
-            s = starts[int(np.argmin(miss(X, lo)))]
+            c = miss(X, lo)
+            near = np.flatnonzero(c <= c.min() + tie)  # within `tie` of the least: the one nearest the grown
+            s = a if c[0] <= c.min() + tie else starts[int(near[np.argmin(np.abs(np.array(starts)[near] - a))])]
             a, b = s, s + b - a
         Q[a + 1:b] = (1 - w) * Q[a] + w * Q[b]
         ramped[a + 1:b] = True

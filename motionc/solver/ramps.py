@@ -52,11 +52,12 @@ def ramps(stepper, T: np.ndarray, raw: tuple, rounds: int, frame_time: float, to
           place: bool = True) -> GlobalRepair:
     """The repair `raw` = (Q (N, n) inside the limits, repaired, unreachable, blocked masks) with its
     jumps ramped (`spread_jumps`, each arm on its own); with `place`, each ramp where it costs the
-    wrists least (`ramp_miss`), else the grown one. Ramp frames that miss their targets are unreachable."""
+    wrists least (`ramp_miss`; moved only for a gain over `tol`, m summed), else the grown one. Ramp
+    frames that miss their targets are unreachable."""
     Q, repaired, unreachable, blocked = (x.copy() for x in raw)
     r = stepper.robot
     Q, ramped = spread_jumps(Q, r.limits.velocity * frame_time, [r.arm_indices(s) for s in SIDES],
-                             ramp_miss(stepper, T, clearance) if place else None)
+                             ramp_miss(stepper, T, clearance) if place else None, tol)
     if ramped.any():  # ramp frames miss their targets
         repaired |= ramped
         unreachable |= ramped & (side_errors(stepper, Q, T).max(axis=0) > tol)
@@ -94,7 +95,7 @@ def arms_apart(stepper, Q: np.ndarray, T: np.ndarray, a: int, b: int, C: np.ndar
             W = Q[lo:hi].copy()
             W[a - lo:b - lo] = Pn
             W = spread_jumps(np.clip(W, r.limits.lower, r.limits.upper), step_max, groups,
-                             ramp_miss(stepper, T[lo:hi], clearance))[0]
+                             ramp_miss(stepper, T[lo:hi], clearance), tol)[0]
             e.append(side_errors(stepper, W, T[lo:hi]))
             touch.append(0 if clearance is None else int(np.sum(clearance(W) < -CLEARANCE_TOL)))
         return not np.any(e[0] > e[1] + tol) and touch[0] <= touch[1]
