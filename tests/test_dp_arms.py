@@ -170,3 +170,23 @@ def test_arms_apart_on_ruina_keeps_the_arm_that_needed_no_jump(ruina):
 def side_errors_(st, Q, T):
     from motionc.solver.dp import side_errors
     return side_errors(st, Q, T)
+
+
+def test_branch_with_copies_picks_as_without_them():
+    """Copies of a frame's candidates (merged starts leave them) change no choice: the DP over
+    candidates with copies returns the first copy's index, the same choice as over the distinct
+    candidates alone, also where costs tie."""
+    rng = np.random.default_rng(5)
+    for _ in range(40):
+        M, n = int(rng.integers(2, 30)), 3
+        base = rng.normal(size=(M, 4, n)).round(1)  # rounded: some ties
+        E = np.abs(rng.normal(size=(M, 4))).round(3) * 1e-3
+        node = rng.random((M, 4)).round(1)
+        order = [0, 1, 0, 2, 1, 3, 3]  # candidate k of C is base[order[k]]
+        first = {o: order.index(o) for o in set(order)}
+        C, Ec, nc = base[:, order], E[:, order], node[:, order]
+        qb = rng.normal(size=n)
+        step = np.full(n, 0.5)
+        got = branch(C, Ec, qb, None, step, 1e-3, nc)
+        want = branch(base, E, qb, None, step, 1e-3, node)
+        assert [first[o] for o in want] == got.tolist()

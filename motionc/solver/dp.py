@@ -98,6 +98,10 @@ def branch(C: np.ndarray, E: np.ndarray, q_before: np.ndarray | None, q_after: n
         return travel_cost(np.abs(a - b) / step_max)
 
     nc = miss + (0.0 if node_cost is None else node_cost)
+    col = _distinct(C, np.broadcast_to(nc, (M, K)), ok)  # each frame's distinct candidates (merged
+    if col is not None:  # starts leave copies); the same choice, first copies first (see `_distinct`)
+        rows = np.arange(M)[:, None]
+        C, nc, ok, K = C[rows, col], np.broadcast_to(nc, (M, K))[rows, col], ok[rows, col], col.shape[1]
     J = np.where(ok[0], nc[0] + (0.0 if q_before is None else cost(C[0], q_before)), big)
     back = np.zeros((M, K), dtype=int)
     for m in range(1, M):
@@ -112,7 +116,26 @@ def branch(C: np.ndarray, E: np.ndarray, q_before: np.ndarray | None, q_after: n
     idx[-1] = int(np.argmin(J))
     for m in range(M - 1, 0, -1):
         idx[m - 1] = back[m, idx[m]]
-    return idx
+    return idx if col is None else col[np.arange(M), idx]
+
+
+def _distinct(C: np.ndarray, nc: np.ndarray, ok: np.ndarray) -> np.ndarray | None:
+    """(M, U) per frame the indices of candidates C (M, K, n) equal to no earlier one of their frame
+    (configuration, node cost nc and feasibility ok, bit for bit), in order, then that frame's copies
+    (U: the most distinct ones of a frame); None when no frame has a copy. A copy costs what its
+    first does in every transition, so the DP over these columns picks, on every tie, the first
+    (lowest-index) candidate as over all K: the same indices, at (U / K)^2 of the transitions."""
+    M, K, _ = C.shape
+    dup = np.zeros((M, K), dtype=bool)
+    for m0 in range(0, M, TRAVEL_CHUNK):
+        c, v, f = C[m0:m0 + TRAVEL_CHUNK], nc[m0:m0 + TRAVEL_CHUNK], ok[m0:m0 + TRAVEL_CHUNK]
+        same = np.all(c[:, :, None, :] == c[:, None, :, :], axis=3) & (v[:, :, None] == v[:, None, :]) & \
+            (f[:, :, None] == f[:, None, :])  # (chunk, K, K)
+        dup[m0:m0 + TRAVEL_CHUNK] = np.any(np.tril(same, -1), axis=2)  # equal to an earlier candidate
+    U = int(K - dup.sum(axis=1).min())
+    if U == K:
+        return None
+    return np.argsort(dup, axis=1, kind="stable")[:, :U]
 
 
 TRAVEL_CHUNK = 256  # frames whose transition costs `branch` computes in one array ((chunk, K, K, n) values)
