@@ -7,7 +7,6 @@ import os
 import signal
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
@@ -15,6 +14,7 @@ import pytest
 from fuzz_bvh import fuzz
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
+from pauses import wait_for_pause
 
 from motionc.compiler import compile_clip, to_trajectory
 from motionc.errors import MotioncError
@@ -110,19 +110,21 @@ def test_status_in_the_file(shared, ruina, tmp_path):
     assert int(((status & 8) > 0).sum()) == c.summary["frames_step_failed"]
 
 
-@pytest.mark.slow
-def test_ctrl_c_leaves_no_partial_file(shared, tmp_path):
+def test_ctrl_c_leaves_no_partial_file(tmp_path):
+    """Ctrl-C while the new file is half written (the test-only write pause, which the signal ends; not
+    after a sleep, which on a loaded machine lands before the write or after it): exit 130, one line,
+    no output and no temporary file."""
     out = tmp_path / "o.h5"
-    p = subprocess.Popen([sys.executable, "-m", "motionc.cli", "compile", str(shared / "mocap" / "cmu_mb_01_01.bvh"),
-                          "-o", str(out), "--backend", "interpreted", "--rate", "20000"], cwd=ROOT,
-                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    time.sleep(2.5)
+    p = subprocess.Popen([sys.executable, "-m", "motionc.cli", "compile", str(BOX), "-o", str(out), "--frames", "0:90"],
+                         cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
+                         env={**os.environ, "MOTIONC_TEST_PAUSE_IN_WRITE": "60"})
+    tmp = wait_for_pause(p)
+    assert tmp.parent == tmp_path and tmp.stat().st_size > 0 and not out.exists()  # inside the write
     p.send_signal(signal.SIGINT)
     _, err = p.communicate(timeout=120)
     assert p.returncode == 130, err
-    assert "interrupted" in err and "Traceback" not in err
-    assert not out.exists()
-    assert not list(tmp_path.iterdir())  # no partial or temporary file
+    assert "interrupted" in err and "Traceback" not in err and len(err.strip().splitlines()) == 1, err
+    assert not list(tmp_path.iterdir())  # no output, no partial or temporary file
 
 
 @pytest.mark.slow
@@ -136,12 +138,10 @@ def test_sigkill_leaves_the_previous_output(shared, tmp_path):
     p = subprocess.Popen([sys.executable, "-m", "motionc.cli", "compile", str(shared / "mocap" / "cmu_mb_01_01.bvh"),
                           "-o", str(out), "--force", "--rate", "20000"], cwd=ROOT, stdout=subprocess.DEVNULL,
                          stderr=subprocess.PIPE, text=True, env={**os.environ, "MOTIONC_TEST_PAUSE_IN_WRITE": "60"})
-    t0 = time.monotonic()
-    while "test pause in write" not in p.stderr.readline():
-        assert p.poll() is None and time.monotonic() - t0 < 120, "the compile ended before it could be killed"
+    wait_for_pause(p)
     os.kill(p.pid, signal.SIGKILL)
     p.wait(timeout=60)
-    assert hashlib.sha256(out.read_bytes()).digest() == hashlib.sha256(before).digest()
+    assert hashlib.sha256(out.read_bytes()).hexdigest() == hashlib.sha256(before).hexdigest()
 
 
 def test_determinism(ruina):

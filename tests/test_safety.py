@@ -22,6 +22,7 @@ from pathlib import Path
 import h5py
 import numpy as np
 import pytest
+from pauses import wait_for_pause
 
 from motionc import fsio
 from motionc.errors import MotioncError
@@ -156,25 +157,12 @@ def test_existing_output_needs_force_and_missing_folder(tmp_path, good_h5):
     _one_line(r.stderr, str(tmp_path / "nope"), "does not exist")
 
 
-def _wait_for_pause(p: subprocess.Popen, timeout: float = 120.0) -> Path:
-    """Read the child's stderr until the test pause line; return the temporary file it names."""
-    t0 = time.monotonic()
-    while time.monotonic() - t0 < timeout:
-        line = p.stderr.readline()
-        if not line:
-            break
-        if "test pause in write:" in line:
-            return Path(line.split("test pause in write:", 1)[1].strip())
-    p.kill()
-    raise AssertionError(f"the writer never reached the write: {p.communicate()}")
-
-
 def test_two_writers_without_force_the_loser_exits_2(tmp_path):
     """A pauses inside its write; B writes the same output meanwhile; A then finds it and exits 2.
     A is stopped (SIGSTOP) while B runs, so on a loaded machine A's pause cannot end before B commits."""
     out = tmp_path / "o.h5"
     a = _popen("compile", BOX, "-o", out, *SHORT, env=_env(MOTIONC_TEST_PAUSE_IN_WRITE=3))
-    tmp = _wait_for_pause(a)
+    tmp = wait_for_pause(a)
     a.send_signal(signal.SIGSTOP)
     try:
         assert tmp.is_file() and tmp.parent == tmp_path and not out.exists()
@@ -199,7 +187,7 @@ def test_signal_during_the_hdf5_write_keeps_the_old_output(tmp_path, good_h5, si
     shutil.copy(good_h5, out)
     before = out.read_bytes()
     p = _popen("compile", BOX, "-o", out, "--force", "--frames", "0:90", env=_env(MOTIONC_TEST_PAUSE_IN_WRITE=60))
-    tmp = _wait_for_pause(p)
+    tmp = wait_for_pause(p)
     assert tmp.is_file() and tmp.stat().st_size > 0  # really inside the write, the file half written
     p.send_signal(sig)
     _, err = p.communicate(timeout=60)
@@ -216,9 +204,7 @@ def test_sigint_while_h5py_builds_the_file_is_held_until_it_returns(tmp_path, go
     shutil.copy(good_h5, out)
     before = out.read_bytes()
     p = _popen("compile", BOX, "-o", out, "--force", *SHORT, env=_env(MOTIONC_TEST_PAUSE_IN_IMAGE=1.5))
-    t0 = time.monotonic()
-    while "test pause in image" not in p.stderr.readline():
-        assert p.poll() is None and time.monotonic() - t0 < 120
+    wait_for_pause(p, "image")
     p.send_signal(signal.SIGINT)
     t_sig = time.monotonic()
     _, err = p.communicate(timeout=60)
@@ -233,7 +219,7 @@ def test_stale_temporary_file_of_a_killed_run_is_removed(tmp_path, good_h5):
     shutil.copy(good_h5, out)
     before = out.read_bytes()
     p = _popen("compile", BOX, "-o", out, "--force", *SHORT, env=_env(MOTIONC_TEST_PAUSE_IN_WRITE=60))
-    tmp = _wait_for_pause(p)
+    tmp = wait_for_pause(p)
     p.kill()  # SIGKILL: nothing can clean up
     p.wait(timeout=30)
     assert tmp.is_file() and out.read_bytes() == before
