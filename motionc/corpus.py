@@ -315,7 +315,13 @@ def _worker_init(cfg: CorpusConfig) -> None:
 
 
 def _exit_on_term(signum, frame):
-    raise SystemExit(128 + signum)
+    """Pool worker's SIGTERM (the parent stops the clips in flight): remove this process's temporary
+    files and end at once. Not an exception: landing in a finaliser (h5py's, a weakref callback),
+    Python would print it as "Exception ignored" with a traceback and the worker would go on."""
+    from motionc import fsio
+
+    fsio.cleanup_all()
+    os._exit(128 + signum)
 
 
 def _run_local(cfg: CorpusConfig, jobs: list[Job], n_jobs: int) -> Iterator[dict]:

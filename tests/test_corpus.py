@@ -318,3 +318,40 @@ def test_a_rerun_with_other_options_is_not_skipped_as_done(tmp_path):
 
     with h5py.File(h5, "r") as f:
         assert f.attrs["solver"] == "qp" and float(f.attrs["control_rate"]) == 1000.0
+
+
+def test_a_damaged_output_is_compiled_again(tmp_path):
+    """A rerun skips only outputs that read as complete trajectory files: one cut short (not HDF5 any
+    more) and one without its /summary are compiled again; the intact one is skipped."""
+    src = tmp_path / "in"
+    src.mkdir()
+    for name in ("box_lift.bvh", "cross_chest.bvh", "ellipse.bvh"):
+        shutil.copy(MOCAP / name, src / name)
+    out = tmp_path / "out"
+    assert run("compile", str(src), "-o", str(out), "--jobs", "1", *FRAMES).returncode == 0
+    whole = outputs(out)
+    cut, nosummary, intact = (out / f"{n}.ruina.h5" for n in ("box_lift", "cross_chest", "ellipse"))
+    cut.write_bytes(cut.read_bytes()[:3000])
+    with h5py.File(nosummary, "a") as f:
+        del f["summary"]
+    before = intact.stat().st_mtime_ns
+    r = run("compile", str(src), "-o", str(out), "--jobs", "1", *FRAMES)
+    assert r.returncode == 0 and "1 already compiled, 2 to compile" in r.stderr, r.stderr
+    assert {x["clip"]: x["status"] for x in summary(out)} == {"box_lift.bvh": "compiled",
+                                                              "cross_chest.bvh": "compiled", "ellipse.bvh": "skipped"}
+    assert outputs(out) == whole and intact.stat().st_mtime_ns == before
+
+
+def test_a_terminated_worker_ends_at_once_without_a_traceback(tmp_path):
+    """A pool worker's SIGTERM (sent when the run is interrupted) landing in a finaliser, as in h5py's
+    or a weakref callback: the worker's temporary file is removed and it exits 143 at once, with no
+    "Exception ignored" traceback and without going on with its clip."""
+    code = ("import os, signal, sys, time\nfrom pathlib import Path\nfrom motionc import corpus, fsio\n"
+            "fsio.tmp_path(Path(sys.argv[1])).write_bytes(b'half')\n"
+            "signal.signal(signal.SIGTERM, corpus._exit_on_term)\n"
+            "class Freed:\n    def __del__(self):\n        os.kill(os.getpid(), signal.SIGTERM)\n"
+            "        time.sleep(0.5)\nFreed()\nprint('went on', file=sys.stderr)\n")
+    r = subprocess.run([sys.executable, "-c", code, str(tmp_path / "o.h5")], capture_output=True, text=True,
+                       cwd=ROOT, timeout=60)
+    assert r.returncode == 143 and r.stderr == "", r.stderr
+    assert not list(tmp_path.iterdir())
