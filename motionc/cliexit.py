@@ -47,6 +47,16 @@ def shown_path(filename: str) -> str:
     return str(p.parent / m.group("name")) if m else filename
 
 
+def _usage(exc: click.UsageError) -> None:
+    """A wrong option value, an unknown option or command, a missing argument (click's check): one line
+    naming it, exit 2, as for any bad input (click itself prints usage, a hint and the error: 4 lines)."""
+    if isinstance(exc, click.exceptions.NoArgsIsHelpError):  # `motionc` alone: the help, as click shows it
+        exc.show()
+        sys.exit(exc.exit_code)
+    where = f" (see '{exc.ctx.command_path} --help')" if exc.ctx is not None else ""
+    _fail(MotioncError(exc.format_message().rstrip(".") + where))
+
+
 def _internal(exc: BaseException) -> None:
     """A bug: one line (MOTIONC_DEBUG=1 re-raises for the traceback), exit 1."""
     if os.environ.get("MOTIONC_DEBUG"):
@@ -90,6 +100,12 @@ class MotioncGroup(click.Group):
         fsio.install_signal_handlers(armed=True)
         return super().main(*args, **kwargs)
 
+    def make_context(self, *args, **kwargs):
+        try:
+            return super().make_context(*args, **kwargs)
+        except click.UsageError as exc:  # the group's own options (a subcommand's: in `_invoke`)
+            _usage(exc)
+
     def invoke(self, ctx):
         try:
             return self._invoke(ctx)
@@ -114,6 +130,8 @@ class MotioncGroup(click.Group):
         except SystemExit:
             fsio.check_signal()
             raise
+        except click.UsageError as exc:
+            _usage(exc)
         except (click.exceptions.Exit, click.exceptions.Abort, click.ClickException):
             raise
         except OSError as exc:

@@ -114,6 +114,22 @@ def test_bad_options(tmp_path):
     _one_line_error(run("compile", str(BOX), "--robot", str(cfg), "-o", o), "robot.toml", "TOML")
 
 
+@pytest.mark.parametrize("args, words", [
+    (["compile", "x.bvh", "--solver", "foo"], ["--solver", "'foo'", "hqp-nullspace"]),
+    (["compile", "x.bvh", "--jobs", "-1"], ["--jobs", "-1"]),
+    (["compile", "x.bvh", "--rate", "abc"], ["--rate", "'abc'"]),
+    (["compile", "x.bvh", "--executor", "ray"], ["--executor", "'ray'", "dask"]),
+    (["compile", "x.bvh", "--no-such-option"], ["--no-such-option"]),
+    (["compile"], ["PATHS"]),
+    (["robot", "init", "m.xml", "-o"], ["'-o'"]),
+    (["nosuchcommand"], ["nosuchcommand"]),
+])
+def test_click_usage_errors_are_one_line(args, words):
+    """What click refuses (an option's type or choices, an unknown option or command, a missing
+    argument) is one line naming it with exit 2, as motionc's own errors are, not click's 4 lines."""
+    _one_line_error(run(*args), *words)
+
+
 def test_robot_folder_and_h1_2(shared, tmp_path):
     out = tmp_path / "h1.h5"
     r = run("compile", str(BOX), "--robot", str(ROOT / "tests" / "robots" / "unitree_h1_2_urdf.toml"),
