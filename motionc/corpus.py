@@ -364,7 +364,13 @@ def _run_dask(cfg: CorpusConfig, jobs: list[Job], n_jobs: int, address: str | No
     if address is None:
         cluster = LocalCluster(n_workers=max(1, n_jobs), threads_per_worker=1, processes=True,
                                dashboard_address=None)
-    client = Client(address or cluster)
+    try:
+        client = Client(address or cluster)
+    except OSError as exc:  # no scheduler at that address (refused, timed out)
+        if cluster is not None:
+            cluster.close()
+        msg = (str(exc).strip().splitlines() or [type(exc).__name__])[0]
+        raise MotioncError(f"cannot reach the Dask scheduler ({msg})", "--scheduler") from None
     try:
         futures = [client.submit(compile_job, cfg, j, pure=False, key=f"motionc-{i}-{j.rel}")
                    for i, j in enumerate(jobs)]

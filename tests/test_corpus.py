@@ -355,3 +355,17 @@ def test_a_terminated_worker_ends_at_once_without_a_traceback(tmp_path):
                        cwd=ROOT, timeout=60)
     assert r.returncode == 143 and r.stderr == "", r.stderr
     assert not list(tmp_path.iterdir())
+
+
+def test_an_unreachable_dask_scheduler_is_one_line(tmp_path):
+    """--scheduler at an address where no scheduler listens: one line naming --scheduler, exit 2, no
+    traceback and no output file (was: "internal error (OSError)", exit 1)."""
+    pytest.importorskip("distributed", reason="the dask extra is not installed (pip install 'motionc[dask]')")
+    src = make_corpus(tmp_path, broken=False)
+    out = tmp_path / "out"
+    r = subprocess.run([sys.executable, "-m", "motionc.cli", "compile", str(src), "-o", str(out), "--executor", "dask",
+                        "--scheduler", "tcp://127.0.0.1:9", *FRAMES], capture_output=True, text=True, cwd=ROOT,
+                       env={**os.environ, "DASK_DISTRIBUTED__COMM__TIMEOUTS__CONNECT": "2s"}, timeout=120)
+    errors = [ln for ln in r.stderr.splitlines() if ln.startswith("motionc:")]
+    assert r.returncode == 2 and len(errors) == 1 and "--scheduler" in errors[0] and "Dask" in errors[0], r.stderr
+    assert "Traceback" not in r.stderr and not list(out.rglob("*.h5"))
