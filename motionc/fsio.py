@@ -228,7 +228,8 @@ def check_target(path: str | Path, inputs: Iterable = (), force: bool = False, w
     path = Path(path)
     dst = Path(os.path.realpath(path))
     if not dst.parent.is_dir():
-        raise MotioncError(f"{what} folder does not exist", path.parent)
+        missing = "is not a folder" if os.path.lexists(dst.parent) else "does not exist"
+        raise MotioncError(f"{what} folder {missing}", path.parent)
     st = _stat(dst)
     if st is not None and not stat.S_ISREG(st.st_mode):
         kind = "a directory" if stat.S_ISDIR(st.st_mode) else "not a regular file (a device, FIFO or socket)"
@@ -409,7 +410,8 @@ def check_folder(path: str | Path, inputs: Iterable = (), what: str = "output fo
     path = Path(path)
     dst = Path(os.path.realpath(path))
     if not dst.parent.is_dir():
-        raise MotioncError(f"{what}'s parent folder does not exist", path.parent)
+        missing = "is not a folder" if os.path.lexists(dst.parent) else "does not exist"
+        raise MotioncError(f"{what}'s parent folder {missing}", path.parent)
     st = _stat(dst)
     if st is not None and not stat.S_ISDIR(st.st_mode):
         raise MotioncError(f"{what} exists and is not a folder; not writing over it", path)

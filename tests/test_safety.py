@@ -155,6 +155,14 @@ def test_existing_output_needs_force_and_missing_folder(tmp_path, good_h5):
     r = _cli("compile", BOX, "-o", tmp_path / "nope" / "o.h5", *SHORT)
     assert r.returncode == 2
     _one_line(r.stderr, str(tmp_path / "nope"), "does not exist")
+    # a "folder" that is a file is named as such (it was "does not exist"), for a file and a folder output
+    r = _cli("compile", BOX, "-o", out / "o.h5", *SHORT)
+    assert r.returncode == 2
+    _one_line(r.stderr, str(out), "is not a folder")
+    r = _cli("robot", "init", RUINA / "ruina.xml", "-o", out / "myrobot")
+    assert r.returncode == 2
+    _one_line(r.stderr, str(out), "is not a folder")
+    assert out.read_bytes() == b"precious"
 
 
 def test_two_writers_without_force_the_loser_exits_2(tmp_path):

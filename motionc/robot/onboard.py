@@ -470,7 +470,7 @@ def init_robot(model_file: str | Path, folder: str | Path, force: bool = False) 
     if folder.exists():  # before the work
         check_target(out, inputs=[model_file], force=force, what="robot config")
     else:
-        check_target(folder, what="robot folder")  # its parent must exist
+        check_target(folder, what="robot folder's parent")  # its parent must exist
     ob = onboard(model_file)
     folder.mkdir(exist_ok=True)  # only once there is something to write
     with tempfile.TemporaryDirectory(dir=folder) as tmp:  # a first config without calibration
