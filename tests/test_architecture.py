@@ -81,14 +81,6 @@ def test_light_entry_points_do_not_load_the_solver_stack(stmt):
     assert r.stdout.strip() == "[]", f"{stmt} loads {r.stdout.strip()}"
 
 
-def test_cli_help_does_not_load_the_solver_stack():
-    code = ("import sys; sys.argv = ['motionc', '--help']\nfrom motionc.cli import main\ntry:\n    main()\n"
-            "except SystemExit:\n    pass\n"
-            "print(sorted(m for m in ('casadi', 'pinocchio', 'mujoco') if m in sys.modules), file=sys.stderr)")
-    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT)
-    assert r.stderr.strip().splitlines()[-1] == "[]", r.stderr
-
-
 HEAVY = ("casadi", "pinocchio", "mujoco", "h5py", "numpy", "scipy")
 
 

@@ -82,6 +82,18 @@ def run_batch(folder: Path, argvs: list[list[str]]) -> list[Result]:
     return [Result(x["code"], x["stderr"]) for x in json.loads((folder / "out.json").read_text())]
 
 
+def run_cases(d: Path, texts: dict[str, str], name: str, option: str, *extra: str) -> dict:
+    """Each case's text written to d/ID/NAME and compiled by the CLI (one batch) with `OPTION FILE -o
+    d/ID/out/o.h5 EXTRA`: case id -> (file, output path, result)."""
+    files = {}
+    for cid, text in texts.items():
+        (d / cid / "out").mkdir(parents=True)
+        (d / cid / name).write_text(text)
+        files[cid] = (d / cid / name, d / cid / "out" / "o.h5")
+    res = run_batch(d, [["compile", str(CLIP), option, str(f), "-o", str(o), *extra] for f, o in files.values()])
+    return {cid: (*files[cid], r) for cid, r in zip(files, res, strict=True)}
+
+
 def _refused(r: subprocess.CompletedProcess, path: Path, key: str, out: Path, *words: str) -> str:
     err = r.stderr.strip()
     assert r.returncode == 2, (r.returncode, err)
@@ -176,14 +188,8 @@ def _config_text(edit) -> str:
 @pytest.fixture(scope="module")
 def config_runs(tmp_path_factory):
     """Every bad config of CASES compiled by the CLI: case id -> (config file, output path, result)."""
-    d = tmp_path_factory.mktemp("configs")
-    files = {}
-    for cid, edit, *_ in CASES:
-        (d / cid / "out").mkdir(parents=True)
-        (d / cid / "bad.toml").write_text(_config_text(edit))
-        files[cid] = (d / cid / "bad.toml", d / cid / "out" / "o.h5")
-    res = run_batch(d, [["compile", str(CLIP), "--robot", str(c), "-o", str(o)] for c, o in files.values()])
-    return {cid: (*files[cid], r) for cid, r in zip(files, res, strict=True)}
+    return run_cases(tmp_path_factory.mktemp("configs"), {cid: _config_text(edit) for cid, edit, *_ in CASES},
+                     "bad.toml", "--robot")
 
 
 @pytest.mark.parametrize("cid, key, words", [(c[0], c[2], c[3]) for c in CASES], ids=[c[0] for c in CASES])
@@ -286,14 +292,8 @@ MAP_CASES = [
 
 @pytest.fixture(scope="module")
 def map_runs(tmp_path_factory):
-    d = tmp_path_factory.mktemp("maps")
-    files = {}
-    for cid, change, *_ in MAP_CASES:
-        (d / cid / "out").mkdir(parents=True)
-        (d / cid / "map.toml").write_text(change(MAP.read_text()))
-        files[cid] = (d / cid / "map.toml", d / cid / "out" / "o.h5")
-    res = run_batch(d, [["compile", str(CLIP), "--joint-map", str(m), "-o", str(o)] for m, o in files.values()])
-    return {cid: (*files[cid], r) for cid, r in zip(files, res, strict=True)}
+    return run_cases(tmp_path_factory.mktemp("maps"), {cid: change(MAP.read_text()) for cid, change, *_ in MAP_CASES},
+                     "map.toml", "--joint-map")
 
 
 @pytest.mark.parametrize("cid, key, words", [(c[0], c[2], c[3]) for c in MAP_CASES], ids=[c[0] for c in MAP_CASES])
@@ -324,15 +324,8 @@ SCENE_CASES = [
 
 @pytest.fixture(scope="module")
 def scene_runs(tmp_path_factory):
-    d = tmp_path_factory.mktemp("scenes")
-    files = {}
-    for cid, text, *_ in SCENE_CASES:
-        (d / cid / "out").mkdir(parents=True)
-        (d / cid / "scene.toml").write_text(text)
-        files[cid] = (d / cid / "scene.toml", d / cid / "out" / "o.h5")
-    res = run_batch(d, [["compile", str(CLIP), "--scene", str(sc), "-o", str(o), "--frames", "0:30"]
-                        for sc, o in files.values()])
-    return {cid: (*files[cid], r) for cid, r in zip(files, res, strict=True)}
+    return run_cases(tmp_path_factory.mktemp("scenes"), {cid: text for cid, text, *_ in SCENE_CASES}, "scene.toml",
+                     "--scene", "--frames", "0:30")
 
 
 @pytest.mark.parametrize("cid, key, words", [(c[0], c[2], c[3]) for c in SCENE_CASES],

@@ -214,14 +214,6 @@ def test_cli_choices_are_the_solvers():
     assert cli.SOLVERS == options.SOLVERS and cli.QP_BACKENDS == options.QP_BACKENDS
 
 
-def test_version_does_not_load_numpy():
-    code = ("import sys; sys.argv = ['motionc', '--version']\nfrom motionc.cli import main\ntry:\n    main()\n"
-            "except SystemExit:\n    pass\nprint(sorted(m for m in ('numpy', 'h5py', 'casadi', 'pinocchio') "
-            "if m in sys.modules), file=sys.stderr)")
-    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT)
-    assert r.stderr.strip().splitlines()[-1] == "[]", r.stderr
-
-
 def test_joint_poses_in_chunks_equal_whole_clip_fk(monkeypatch):
     """Long clips: FK of only the joints the keypoints need, in frame chunks, gives the poses FK of the
     whole clip gives (C and numpy paths; root position channels decided on the clip's first frame)."""

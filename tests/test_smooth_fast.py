@@ -27,21 +27,23 @@ def test_smoothing_spline_is_scipys(N, lam):
     assert np.abs(got[2][[0, -1]]).max() == 0.0  # natural: no curvature at the ends
 
 
-def _random_knots(rng, K: int, n: int):
-    """Knot times (K + 1,) s, with 5-30 ms steps, and a random walk of n joints at them, rad."""
+def _random_quintic(seed: int, K: int, n: int):
+    """(rng, knot times (K + 1,) s with 5-30 ms steps, a random walk of n joints at them (rad), its
+    knot velocities and accelerations, the quintic through them), built with the C evaluator when
+    there is one; skips the test without a C compiler (smoothing then runs in numpy)."""
+    if smooth._c_quintic() is None:
+        pytest.skip("no C compiler: smoothing runs in numpy")
+    rng = np.random.default_rng(seed)
     t = np.concatenate([[0.0], np.cumsum(rng.uniform(0.005, 0.03, K))])
-    return t, np.cumsum(rng.normal(size=(K + 1, n)), axis=0) * 0.01
+    q = np.cumsum(rng.normal(size=(K + 1, n)), axis=0) * 0.01
+    v, a = smooth.knot_derivatives(t, q, False)
+    return rng, t, q, v, a, smooth.quintic(t, q, v, a)
 
 
 def test_quintic_in_c_equals_numpy(monkeypatch, ruina):
     """The C evaluator and segment ratios give numpy's values (sorted and unsorted sample times,
     before the first and after the last knot)."""
-    if smooth._c_quintic() is None:
-        pytest.skip("no C compiler: smoothing runs in numpy")
-    rng = np.random.default_rng(3)
-    t, q = _random_knots(rng, 300, ruina.nq)
-    v, a = smooth.knot_derivatives(t, q, False)
-    Q = smooth.quintic(t, q, v, a)
+    rng, t, q, v, a, Q = _random_quintic(3, 300, ruina.nq)
     ts = np.concatenate([np.linspace(-0.1, t[-1] + 0.1, 5000), rng.uniform(0, t[-1], 500)])
     c_out = Q.evaluate_orders(ts, (0, 1, 2))
     c_ratio = smooth._segment_ratio(Q, ruina.limits)
@@ -56,12 +58,7 @@ def test_quintic_in_c_equals_numpy(monkeypatch, ruina):
 def test_c_quintic_coefficients_and_subset_ratios(ruina, monkeypatch):
     """The C coefficients equal numpy's; `_segment_ratio` of a subset of segments equals those
     segments' ratios over the whole reference (C and numpy)."""
-    if smooth._c_quintic() is None:
-        pytest.skip("no C compiler: smoothing runs in numpy")
-    rng = np.random.default_rng(4)
-    t, q = _random_knots(rng, 400, ruina.nq)
-    v, a = smooth.knot_derivatives(t, q, False)
-    Qc = smooth.quintic(t, q, v, a)
+    rng, t, q, v, a, Qc = _random_quintic(4, 400, ruina.nq)
     segs = np.sort(rng.choice(400, 57, replace=False))
     full_c = smooth._segment_ratio(Qc, ruina.limits)
     assert np.array_equal(smooth._segment_ratio(Qc, ruina.limits, segs=segs), full_c[segs])
