@@ -222,15 +222,21 @@ def _is_input(dst: Path, st: os.stat_result | None, inputs) -> Path | None:
     return None
 
 
-def check_target(path: str | Path, inputs: Iterable = (), force: bool = False, what: str = "output") -> Path:
-    """The real path to write `path` at, after the checks of the module docstring. Symbolic links
-    are followed: the file they point to is the one replaced."""
+def _resolve(path: str | Path, parent: str) -> tuple[Path, Path, os.stat_result | None]:
+    """(`path`, its real path, that path's stat or None); MotioncError naming the folder it goes in
+    (called `parent` in the message) when that folder is missing or not a folder."""
     path = Path(path)
     dst = Path(os.path.realpath(path))
     if not dst.parent.is_dir():
         missing = "is not a folder" if os.path.lexists(dst.parent) else "does not exist"
-        raise MotioncError(f"{what} folder {missing}", path.parent)
-    st = _stat(dst)
+        raise MotioncError(f"{parent} {missing}", path.parent)
+    return path, dst, _stat(dst)
+
+
+def check_target(path: str | Path, inputs: Iterable = (), force: bool = False, what: str = "output") -> Path:
+    """The real path to write `path` at, after the checks of the module docstring. Symbolic links
+    are followed: the file they point to is the one replaced."""
+    path, dst, st = _resolve(path, f"{what} folder")
     if st is not None and not stat.S_ISREG(st.st_mode):
         kind = "a directory" if stat.S_ISDIR(st.st_mode) else "not a regular file (a device, FIFO or socket)"
         raise MotioncError(f"{what} exists and is {kind}; not writing over it", path)
@@ -407,12 +413,7 @@ def write_bytes(path: str | Path, data: bytes, force: bool = False, inputs: Iter
 
 def check_folder(path: str | Path, inputs: Iterable = (), what: str = "output folder") -> Path:
     """The real path of a folder to (re)create: not a file or device, and holding no input."""
-    path = Path(path)
-    dst = Path(os.path.realpath(path))
-    if not dst.parent.is_dir():
-        missing = "is not a folder" if os.path.lexists(dst.parent) else "does not exist"
-        raise MotioncError(f"{what}'s parent folder {missing}", path.parent)
-    st = _stat(dst)
+    path, dst, st = _resolve(path, f"{what}'s parent folder")
     if st is not None and not stat.S_ISDIR(st.st_mode):
         raise MotioncError(f"{what} exists and is not a folder; not writing over it", path)
     for p, _ in _input_list(inputs):
