@@ -179,7 +179,8 @@ def clean_stale(folder: Path) -> list[Path]:
 
 def pause_point(where: str, tmp: Path, held: bool = False) -> None:
     """Test-only: `MOTIONC_TEST_PAUSE_IN_WRITE=SECONDS` pauses here (see the module docstring).
-    `held`: the pause stands for a library call, signals wait for its end; else a signal ends it."""
+    `held`: the pause stands for a library call, signals wait for its end (0.2 s after the first; a
+    line says it ended, and whether with a signal held); else a signal ends it."""
     s = os.environ.get(f"MOTIONC_TEST_PAUSE_IN_{where.upper()}")
     if not s:
         return
@@ -190,6 +191,11 @@ def pause_point(where: str, tmp: Path, held: bool = False) -> None:
         time.sleep(0.02)
         if not held:
             check_signal()  # a signal held meanwhile (`deferred_signals`) ends the pause
+        elif _signal:  # the call it stands for returns 0.2 s after the signal: no race with the test's timing
+            end = min(end, time.monotonic() + 0.2)
+    if held:
+        sys.stderr.write(f"motionc: test pause in {where} ended{' with a signal held' if _signal else ''}\n")
+        sys.stderr.flush()
 
 
 # -- checks of a target path

@@ -211,14 +211,14 @@ def test_sigint_while_h5py_builds_the_file_is_held_until_it_returns(tmp_path, go
     out = tmp_path / "o.h5"
     shutil.copy(good_h5, out)
     before = out.read_bytes()
-    p = _popen("compile", BOX, "-o", out, "--force", *SHORT, env=_env(MOTIONC_TEST_PAUSE_IN_IMAGE=1.5))
-    wait_for_pause(p, "image")
+    p = _popen("compile", BOX, "-o", out, "--force", *SHORT, env=_env(MOTIONC_TEST_PAUSE_IN_IMAGE=60))
+    wait_for_pause(p, "image")  # the pause stands for an h5py call: it returns 0.2 s after the signal
     p.send_signal(signal.SIGINT)
-    t_sig = time.monotonic()
-    _, err = p.communicate(timeout=60)
-    assert time.monotonic() - t_sig > 0.8  # held until the image was done, not raised inside h5py
+    _, err = p.communicate(timeout=120)
     assert p.returncode == 130, err
-    _one_line(err, "interrupted")
+    # held until the "call" returned, then raised from our code (not a time bound: no race on a loaded machine)
+    assert err.startswith("motionc: test pause in image ended with a signal held\n"), err
+    _one_line(err.split("\n", 1)[1], "interrupted")
     assert out.read_bytes() == before and not _temps(tmp_path)
 
 
