@@ -138,9 +138,12 @@ def discard(p: Path) -> None:
 
 
 def cleanup_all() -> None:
-    """Remove every temporary file and folder this process still has (on an interrupt, at exit)."""
+    """Remove every temporary file and folder this process still has (on an interrupt, at exit): the
+    ones it made (their names carry its pid), not those a forked child inherited from its parent."""
     for p in list(_live):
-        discard(p)
+        m = _TMP_RE.match(p.name)
+        if m is None or int(m.group(2)) == os.getpid():
+            discard(p)
 
 
 def _alive(pid: int) -> bool:

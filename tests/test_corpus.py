@@ -337,16 +337,21 @@ def test_a_damaged_output_is_compiled_again(tmp_path):
 def test_a_terminated_worker_ends_at_once_without_a_traceback(tmp_path):
     """A pool worker's SIGTERM (sent when the run is interrupted) landing in a finaliser, as in h5py's
     or a weakref callback: the worker's temporary file is removed and it exits 143 at once, with no
-    "Exception ignored" traceback and without going on with its clip."""
+    "Exception ignored" traceback and without going on with its clip; a temporary file its parent had
+    when it forked is the parent's, and stays."""
     code = ("import os, signal, sys, time\nfrom pathlib import Path\nfrom motionc import corpus, fsio\n"
-            "fsio.tmp_path(Path(sys.argv[1])).write_bytes(b'half')\n"
-            "signal.signal(signal.SIGTERM, corpus._exit_on_term)\n"
-            "class Freed:\n    def __del__(self):\n        os.kill(os.getpid(), signal.SIGTERM)\n"
-            "        time.sleep(0.5)\nFreed()\nprint('went on', file=sys.stderr)\n")
-    r = subprocess.run([sys.executable, "-c", code, str(tmp_path / "o.h5")], capture_output=True, text=True,
-                       cwd=ROOT, timeout=60)
-    assert r.returncode == 143 and r.stderr == "", r.stderr
-    assert not list(tmp_path.iterdir())
+            "parent = fsio.tmp_path(Path(sys.argv[1]) / 'parent.h5')\nparent.write_bytes(b'mine')\n"
+            "pid = os.fork()\nif pid == 0:\n"
+            "    fsio.tmp_path(Path(sys.argv[1]) / 'child.h5').write_bytes(b'half')\n"
+            "    signal.signal(signal.SIGTERM, corpus._exit_on_term)\n"
+            "    class Freed:\n        def __del__(self):\n            os.kill(os.getpid(), signal.SIGTERM)\n"
+            "            time.sleep(0.5)\n    Freed()\n    print('went on', file=sys.stderr)\n    os._exit(0)\n"
+            "print(os.waitstatus_to_exitcode(os.waitpid(pid, 0)[1]), sorted(p.name[:7] for p in "
+            "Path(sys.argv[1]).iterdir()))\n")
+    r = subprocess.run([sys.executable, "-c", code, str(tmp_path)], capture_output=True, text=True, cwd=ROOT,
+                       timeout=60)
+    assert r.returncode == 0 and r.stderr == "", r.stderr
+    assert r.stdout.split() == ["143", "['.parent']"], r.stdout
 
 
 def test_an_unreachable_dask_scheduler_is_one_line(tmp_path):
