@@ -177,6 +177,11 @@ def clean_stale(folder: Path) -> list[Path]:
     return removed
 
 
+def pause_requested(where: str) -> bool:
+    """Test-only: whether `pause_point(where, ...)` would pause (what prepares for it is skipped otherwise)."""
+    return bool(os.environ.get(f"MOTIONC_TEST_PAUSE_IN_{where.upper()}"))
+
+
 def pause_point(where: str, tmp: Path, held: bool = False) -> None:
     """Test-only: `MOTIONC_TEST_PAUSE_IN_WRITE=SECONDS` pauses here (see the module docstring).
     `held`: the pause stands for a library call, signals wait for its end; else a signal ends it."""

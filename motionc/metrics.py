@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from motionc import layout, so3
+from motionc.numeric import percentile
 from motionc.retarget import RobotTargets
 from motionc.robot import SIDES, Robot
 
@@ -36,7 +37,7 @@ def summarise(errors: dict, q: np.ndarray, robot: Robot, tol: float = 1e-6) -> d
     el = np.concatenate([errors[f"{s}_elbow_pos"] for s in SIDES])
     at_lim = (q <= robot.limits.lower + tol) | (q >= robot.limits.upper - tol)
     return {
-        "wrist_pos_err_mean": float(w.mean()), "wrist_pos_err_p99": float(np.percentile(w, 99)),
+        "wrist_pos_err_mean": float(w.mean()), "wrist_pos_err_p99": percentile(w, 99),
         "wrist_pos_err_max": float(w.max()),
         "wrist_rot_err_mean": float(o.mean()), "wrist_rot_err_max": float(o.max()),
         "elbow_pos_err_mean": float(el.mean()), "elbow_pos_err_max": float(el.max()),
@@ -67,6 +68,6 @@ def summarise_mapped(errors: dict) -> dict[str, float]:
     w = np.concatenate([errors[f"{s}_wrist_pos"] for s in SIDES])
     el = np.concatenate([errors[f"{s}_elbow_pos"] for s in SIDES])
     far = np.max([errors[f"{s}_wrist_pos"] for s in SIDES], axis=0) > FAR_FROM_MAPPED
-    return {"wrist_pos_err_mapped_mean": float(w.mean()), "wrist_pos_err_mapped_p99": float(np.percentile(w, 99)),
+    return {"wrist_pos_err_mapped_mean": float(w.mean()), "wrist_pos_err_mapped_p99": percentile(w, 99),
             "wrist_pos_err_mapped_max": float(w.max()), "elbow_pos_err_mapped_mean": float(el.mean()),
             "frames_far_from_mapped": int(far.sum()), "fraction_far_from_mapped": float(far.mean())}

@@ -50,6 +50,7 @@ import numpy as np
 
 from motionc import so3
 from motionc.cache import atomic_write_bytes, cache_dir
+from motionc.numeric import median
 from motionc.robot import Robot
 from motionc.sources.keypoints import SIDES, OperatorKeypoints
 
@@ -429,7 +430,7 @@ def retarget(kp: OperatorKeypoints, robot: Robot, workspace: dict[str, ArmWorksp
     max_w = rcfg.max_hand_angular_speed
     max_bend = np.radians(rcfg.max_wrist_bend)
     volume, max_outside = rcfg.reachable_volume, rcfg.max_outside
-    dt = float(np.median(np.diff(kp.time))) if len(kp.time) > 1 else 1.0
+    dt = median(np.diff(kp.time)) if len(kp.time) > 1 else 1.0
     wrist_pos, wrist_rot, elbow_pos, mapped = {}, {}, {}, {"wrist": {}, "elbow": {}}
     clamped = np.zeros(len(kp.frames), dtype=bool)
     rate_limited = np.zeros(len(kp.frames), dtype=bool)

@@ -46,6 +46,7 @@ from functools import cached_property
 import numpy as np
 
 from motionc.errors import MotioncError
+from motionc.numeric import median, unique
 from motionc.robot import JointLimits
 from motionc.robot.effort import Dynamics
 
@@ -222,7 +223,7 @@ def spline_knots(t: np.ndarray, q: np.ndarray, window: float, rest_ends: bool
     if N < 5:  # the spline needs 5 points: finite differences of the frames themselves
         v, a = knot_derivatives(t, q, rest_ends)
         return q.copy(), v, a
-    h = float(np.median(np.diff(t)))
+    h = median(np.diff(t))
     p, v, a = smoothing_spline(t, q, lam=(window / (2 * np.pi)) ** 4 / h)
     if rest_ends:
         v[0] = v[-1] = a[0] = a[-1] = 0.0
@@ -839,7 +840,7 @@ def _warp(t_ik, q_k, v, a, sigma_min, lim, window, h_ik, dyn: Dynamics | None = 
             segs = state["segs"]
             if segs.size:  # one pass over the moved segments' knots, packed (a segment of two knots not
                 # adjacent in the clip joins two runs: built and dropped)
-                kn = np.unique(np.concatenate([segs, segs + 1]))
+                kn = unique(np.concatenate([segs, segs + 1]))
                 s_k = sk[kn]
                 Qp = quintic(t[kn], q_k[kn], v[kn] / s_k[:, None],
                              a[kn] / s_k[:, None] ** 2 - v[kn] * (dsk[kn] / s_k**3)[:, None])
@@ -891,7 +892,7 @@ def _warp(t_ik, q_k, v, a, sigma_min, lim, window, h_ik, dyn: Dynamics | None = 
             Q = None
             Q = rewarp(need)
     state.update(r_kin=r_kin, r_tau=r_tau, t=Q.t, buf=None)
-    segs = np.unique(np.concatenate(changed)) if changed else np.zeros(0, dtype=np.int64)
+    segs = unique(np.concatenate(changed)) if changed else np.zeros(0, dtype=np.int64)
     return Q.t, Q, need, r_kin, segs
 
 
@@ -1113,7 +1114,7 @@ def smooth(t_ik: np.ndarray, q_ik: np.ndarray, lim: JointLimits, rate: float, po
     dt = 1.0 / rate
     q_k = np.clip(q_ik, lim.lower, lim.upper)
     t = t_ik - t_ik[0]
-    h_ik = float(np.median(np.diff(t)))
+    h_ik = median(np.diff(t))
     q_k, v, a = spline_knots(t, q_k, window, rest_ends)
     q_k, v, a = clip_knots(q_k, v, a, lim)
     Q = quintic(t, q_k, v, a)
@@ -1170,7 +1171,7 @@ def smooth(t_ik: np.ndarray, q_ik: np.ndarray, lim: JointLimits, rate: float, po
     for c in range(0, len(tk_all), CHUNK):  # frames in chunks: the samples gathered are O(chunk)
         tk = tk_all[c:c + CHUNK]
         i = np.clip(np.searchsorted(time, tk, side="right") - 1, 0, max(len(time) - 2, 0))
-        near = np.unique(np.concatenate([i, np.minimum(i + 1, len(time) - 1)]))
+        near = unique(np.concatenate([i, np.minimum(i + 1, len(time) - 1)]))
         qn = S.at(near)[0]
         qk = np.array([np.interp(tk, time[near], qn[:, j]) for j in range(qn.shape[1])]).T
         dev = max(dev, float(np.abs(qk - qi_all[c:c + CHUNK]).max()))

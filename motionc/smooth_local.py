@@ -30,6 +30,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from motionc import smooth as sm
+from motionc.numeric import unique
 
 
 @dataclass
@@ -195,6 +196,33 @@ def _widen(margin: np.ndarray, pos_over: np.ndarray, lim) -> np.ndarray:
     return np.minimum(np.where(pos_over > 1e-9, 4 * (margin + pos_over), margin), 0.2 * (lim.upper - lim.lower))
 
 
+def hot_growth(S: sm.Samples, tratio: np.ndarray, n_ts: int, planned: np.ndarray, seg_of, sigma_tau: np.ndarray,
+               seg_scale: np.ndarray, dynamics):
+    """One round's slow-down for forces, shared by `local_rounds` and `full_rounds`: the samples (of the
+    first `n_ts`) whose torque ratio `tratio` is over HOT_SHARE (half the room kept for the controller)
+    and that slowing can help (`sm._fixable`: only joints whose gravity is within HOT_SHARE), their
+    segments k (`seg_of`), each hot interval's need and its neighbours' grown by sqrt(r / TORQUE_SHARE)
+    x 1.02 (the warp spreads them; for forces to at most STRETCH_MAX), and, since Ruckig's segments use
+    the kinematic limits whatever the timing, the hot Ruckig-planned ones (pl = planned[k]; and the one
+    before each, whose chase it continues) with limits scaled as a slow-down would (`sm._scale_planned`).
+    Returns (hot, k, pl, sigma_tau, seg_scale); with no hot sample, (empty, None, None, unchanged)."""
+    hot = np.flatnonzero(tratio > sm.HOT_SHARE)
+    hot = hot[hot < n_ts]
+    if hot.size:
+        hot, r_hot = sm._fixable(S, hot, dynamics)
+    if not hot.size:
+        return hot, None, None, sigma_tau, seg_scale
+    k = seg_of(hot)
+    grow = np.ones(len(seg_scale))
+    np.maximum.at(grow, k, np.sqrt(r_hot / sm.TORQUE_SHARE) * 1.02)
+    grow = np.maximum(grow, np.maximum(np.roll(grow, 1), np.roll(grow, -1)))  # and neighbours
+    sigma_tau = np.minimum(sigma_tau * grow, np.maximum(sigma_tau, sm.STRETCH_MAX))
+    pl = planned[k]
+    if pl.any():
+        seg_scale = sm._scale_planned(seg_scale, k[pl], S, hot[pl], dynamics)
+    return hot, k, pl, sigma_tau, seg_scale
+
+
 def local_rounds(t_ik, q_k, v, a, sigma_tau, lim, window, h_ik, tdyn, tau0, ratio0, spare, Q, t, scale, dynamics,
                  rate, rest_ends) -> dict | None:
     """`full_rounds`' rounds, the first over the whole clip and the later ones over windows
@@ -267,19 +295,9 @@ def local_rounds(t_ik, q_k, v, a, sigma_tau, lim, window, h_ik, tdyn, tau0, rati
         dirty = np.zeros(K, dtype=bool)
         fix_t = np.zeros(K, dtype=bool)
         if scale and tratio is not None:
-            hot = np.flatnonzero(tratio > sm.HOT_SHARE)  # half the room kept for the controller
-            hot = hot[hot < n_ts]
-            if hot.size:  # only the joints whose gravity is within HOT_SHARE: slowing cannot help the others
-                hot, r_hot = sm._fixable(S, hot, dynamics)
+            hot, k, pl, sigma_tau, seg_scale = hot_growth(S, tratio, n_ts, planned, seg_of, sigma_tau, seg_scale,
+                                                          dynamics)
             if hot.size:
-                k = seg_of(hot)
-                grow = np.ones(K)
-                np.maximum.at(grow, k, np.sqrt(r_hot / sm.TORQUE_SHARE) * 1.02)
-                grow = np.maximum(grow, np.maximum(np.roll(grow, 1), np.roll(grow, -1)))  # and neighbours
-                sigma_tau = np.minimum(sigma_tau * grow, np.maximum(sigma_tau, sm.STRETCH_MAX))
-                pl = planned[k]
-                if pl.any():
-                    seg_scale = sm._scale_planned(seg_scale, k[pl], S, hot[pl], dynamics)
                 if pl.any() and best is not None and best_round != _round:
                     # no lower peak this round: the joints over their limits there plan gentler in that
                     # chase (the segment and the one before it), not everywhere
@@ -315,7 +333,7 @@ def local_rounds(t_ik, q_k, v, a, sigma_tau, lim, window, h_ik, tdyn, tau0, rati
                     jerk_seg = np.ones((K, n)) if jerk_seg is None else jerk_seg
                     jerk_seg[mask] *= 0.995
                     dirty |= mask.any(axis=1)
-            idx = np.unique(np.clip(np.concatenate([idx + o for o in range(-1, 4)]), 0, len(S) - 1))
+            idx = unique(np.clip(np.concatenate([idx + o for o in range(-1, 4)]), 0, len(S) - 1))
             ks = seg_of(idx[idx < n_ts])
             newly = ~force[ks]
             if not newly.any() and not fix_t.any() and not over_any:
@@ -398,22 +416,9 @@ def full_rounds(t_ik, q_k, v, a, sigma_tau, lim, window, h_ik, tdyn, tau0, ratio
 
         fix_t = np.zeros(K, dtype=bool)
         if scale and tratio is not None:
-            hot = np.flatnonzero(tratio > sm.HOT_SHARE)  # half the room kept for the controller
-            hot = hot[hot < n_ts]
-            if hot.size:  # only the joints whose gravity is within sm.HOT_SHARE: slowing cannot help the others
-                hot, r_hot = sm._fixable(S, hot, dynamics)
+            hot, k, pl, sigma_tau, seg_scale = hot_growth(S, tratio, n_ts, planned, seg_of, sigma_tau, seg_scale,
+                                                          dynamics)
             if hot.size:
-                k = seg_of(hot)
-                grow = np.ones(K)
-                np.maximum.at(grow, k, np.sqrt(r_hot / sm.TORQUE_SHARE) * 1.02)
-                grow = np.maximum(grow, np.maximum(np.roll(grow, 1), np.roll(grow, -1)))  # and neighbours
-                # the hot intervals' needs (the warp spreads them), grown for forces to at most sm.STRETCH_MAX
-                sigma_tau = np.minimum(sigma_tau * grow, np.maximum(sigma_tau, sm.STRETCH_MAX))
-                # Ruckig's segments use the kinematic limits whatever the timing: a hot one (and the one
-                # before it, whose chase it continues) plans with limits scaled as a slow-down would
-                pl = planned[k]
-                if pl.any():
-                    seg_scale = sm._scale_planned(seg_scale, k[pl], S, hot[pl], dynamics)
                 if pl.any() and best is not None and best_round != _round:
                     # no lower peak this round (the breach moved to another chase): the joints over their
                     # limits there plan gentler everywhere
@@ -432,7 +437,7 @@ def full_rounds(t_ik, q_k, v, a, sigma_tau, lim, window, h_ik, tdyn, tau0, ratio
             if len(S) >= 4:
                 jerk_share = np.where(over_j, jerk_share * 0.995, jerk_share)
             idx = np.flatnonzero(bad)
-            idx = np.unique(np.clip(np.concatenate([idx + o for o in range(-1, 4)]), 0, len(S) - 1))
+            idx = unique(np.clip(np.concatenate([idx + o for o in range(-1, 4)]), 0, len(S) - 1))
             ks = seg_of(idx[idx < n_ts])
             newly = ~force[ks]
             if not newly.any() and not fix_t.any() and not (len(S) >= 4 and over_j.any()):

@@ -27,6 +27,8 @@ FORBIDDEN = {
     "native": {"sources", "robot", "solver", "retarget", "export", "validate", "compiler", "smooth", "metrics"},
     "lapack": {"sources", "robot", "solver", "retarget", "export", "validate", "compiler", "smooth", "metrics",
                "native", "fsio", "cache", "cli", "corpus"},
+    "numeric": {"sources", "robot", "solver", "retarget", "export", "validate", "compiler", "smooth", "metrics",
+                "native", "fsio", "cache", "cli", "corpus", "lapack"},
 }
 
 
@@ -74,6 +76,7 @@ def test_packages_import_only_what_the_architecture_allows():
 
 @pytest.mark.parametrize("stmt", ["import motionc.bvh", "import motionc.sources", "import motionc.sources.keypoints",
                                   "import motionc.solver.options", "import motionc.layout", "import motionc.lapack",
+                                  "import motionc.numeric",
                                   "import motionc.robot.robot_cache"])
 def test_light_entry_points_do_not_load_the_solver_stack(stmt):
     code = f"{stmt}; import sys; print(sorted(m for m in ('casadi', 'pinocchio', 'mujoco') if m in sys.modules))"

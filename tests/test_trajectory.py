@@ -90,8 +90,9 @@ def test_storage_precision_float32_derived_float64_trajectory(ruina, tmp_path, m
         for k in ("q", "time", "ik/q", "ik/time", "targets/left_wrist_pos", "targets/right_wrist_rot",
                   "ik/errors/left_wrist_pos", *f32):
             assert f[k].dtype == (np.float32 if k in f32 else np.float64), k
-        assert f["q"].chunks == f["qd"].chunks == f["tau"].chunks  # one chunking for the streamed columns
-        assert f["qd"].compression is None and f["tau"].compression is None  # raw (UNFILTERED)
+        for k in ("qd", "qdd", "tau"):  # raw and contiguous (UNFILTERED): no chunk's tail stored past the end
+            assert f[k].compression is None and f[k].chunks is None, k
+            assert f[k].id.get_storage_size() == f[k].size * 4, k
     t = read_trajectory(p)
     assert all(t.datasets[k].dtype == np.float64 for k in ("q", "qd", "qdd", "tau", "operator/left_wrist_pos"))
     for k in ("q", "time", "ik/q", "targets/left_wrist_pos", "targets/left_wrist_rot"):
@@ -129,3 +130,29 @@ def test_read_bound_counts_float32_as_read(tmp_path, monkeypatch):
         read_trajectory(p)
     monkeypatch.setattr(tr, "MAX_READ_BYTES", 90_000)
     assert read_trajectory(p)["qd"].dtype == np.float64
+
+
+def test_storage_policy_compresses_large_datasets_and_stores_the_rest_raw(tmp_path):
+    """A numeric dataset of at least one chunk (CHUNK_BYTES) is chunked with shuffle + lzf, a smaller
+    one contiguous; /qd /qdd /tau contiguous whatever their size; every one reads back bit for bit,
+    and one the filter cannot shrink (noise) is stored at its raw size (lzf is an optional filter:
+    HDF5 keeps such a chunk as it is), so no trial compression is needed to decide."""
+    from motionc.export import trajectory as tr
+
+    rng = np.random.default_rng(0)
+    n = tr.CHUNK_BYTES // (14 * 8) * 3  # three chunks of float64 rows
+    smooth = np.cumsum(rng.normal(size=(n, 14)) * 1e-3, axis=0)
+    noise = rng.normal(size=(n, 14))
+    small = smooth[:100]
+    img = Trajectory(attrs={"format": tr.FORMAT}, datasets={"q": smooth, "noise": noise, "small": small,
+                                                             "qd": noise.copy()})
+    p = write_trajectory(tmp_path / "s.h5", img)
+    with h5py.File(p) as f:
+        assert f["q"].compression == "lzf" and f["q"].shuffle and f["q"].chunks[0] < n
+        assert f["q"].id.get_storage_size() < 0.9 * smooth.nbytes  # it pays on smooth samples
+        assert f["noise"].compression == "lzf"
+        assert f["noise"].id.get_storage_size() <= noise.nbytes * 1.001  # kept raw by the filter
+        assert f["small"].chunks is None and f["small"].compression is None
+        assert f["qd"].chunks is None and f["qd"].dtype == np.float32
+        for k in ("q", "noise", "small"):
+            assert f[k][()].tobytes() == img.datasets[k].tobytes(), k

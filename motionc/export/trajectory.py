@@ -28,7 +28,7 @@ FORMAT_VERSION = 2  # 2: /qd /qdd /tau /operator/* stored as float32 (1: all flo
 # Datasets (names, or group prefixes ending in "/") stored as float32: relative rounding error <= 2**-24
 # = 6e-8 (under 3e-6 N m on a 50 N m force): far below any actuator's resolution (docs/trajectory-format.md)
 FLOAT32 = ("qd", "qdd", "tau", "operator/")
-UNFILTERED = ("qd", "qdd", "tau")  # lzf saves 10-14 % of these float32 samples at 10x the raw write time
+UNFILTERED = ("qd", "qdd", "tau")  # lzf saves 6-14 % of these float32 samples at 10x the raw write time: contiguous
 MAX_READ_BYTES = 4 * 2**30  # a file declaring more data than this is refused before reading
 _STR = h5py.string_dtype("utf-8")
 
@@ -99,34 +99,26 @@ def stored_dtype(name: str, dtype) -> np.dtype:
 
 
 # Per-frame and per-sample datasets are chunked and compressed losslessly (byte shuffle + a filter
-# h5py always ships; docs/corpus.md has the size/speed measurements); small ones stay contiguous.
+# h5py always ships; docs/trajectory-format.md has the size/speed measurements); small ones, and the
+# float32 per-sample ones (`UNFILTERED`), are stored contiguous as they are.
 COMPRESSION = os.environ.get("MOTIONC_H5_COMPRESSION", "lzf")  # lzf | gzip | none
 GZIP_LEVEL = 1
 CHUNK_BYTES = 1 << 18  # ~256 kB of rows per chunk
-MIN_COMPRESSED = 4096  # bytes: smaller datasets are stored as they are
-MIN_SAVING = 0.15  # compress only datasets whose first chunk deflates by at least this fraction
+MIN_COMPRESSED = CHUNK_BYTES  # bytes: a dataset smaller than one chunk is stored as it is (contiguous)
 
 
-def _pays(chunk: np.ndarray) -> bool:
-    """Whether compressing pays: the byte-shuffled first chunk, deflated (level 1) as an estimate of
-    the filter, shrinks by MIN_SAVING. Noise-like samples (accelerations) are stored as they are."""
-    import zlib
-
-    b = np.ascontiguousarray(chunk).view(np.uint8).reshape(-1, chunk.dtype.itemsize).T.tobytes()
-    return len(zlib.compress(b, 1)) <= (1 - MIN_SAVING) * len(b)
-
-
-def _storage(shape: tuple, dtype: np.dtype, sample: np.ndarray, name: str = "") -> dict:
-    """create_dataset keyword arguments for a numeric dataset `name` of `shape`: chunked rows, shuffle +
-    compression where it pays (`_pays`, decided on `sample`, its first rows) and `name` is not `UNFILTERED`."""
+def _storage(shape: tuple, dtype: np.dtype, name: str = "") -> dict:
+    """create_dataset keyword arguments for a numeric dataset `name` of `shape`: chunked rows with
+    shuffle + compression, or {} (contiguous, unfiltered) for a small, non-numeric or `UNFILTERED` one.
+    No trial compression decides it: the filter stores a chunk it cannot shrink as it is, and every
+    dataset compressed here shrinks on real clips (docs/trajectory-format.md, "Storage and size")."""
     dtype = np.dtype(dtype)
     row = int(np.prod(shape[1:], dtype=np.int64)) * dtype.itemsize
-    if COMPRESSION == "none" or len(shape) == 0 or shape[0] * row < MIN_COMPRESSED or dtype.kind not in "fiub":
+    if (COMPRESSION == "none" or len(shape) == 0 or shape[0] * row < MIN_COMPRESSED or dtype.kind not in "fiub"
+            or name in UNFILTERED):
         return {}
-    row8 = int(np.prod(shape[1:], dtype=np.int64)) * max(8, dtype.itemsize)  # one chunking for /q and /qd
+    row8 = int(np.prod(shape[1:], dtype=np.int64)) * max(8, dtype.itemsize)  # float32 rows chunked as float64's
     rows = max(1, min(shape[0], CHUNK_BYTES // max(1, row8)))
-    if name in UNFILTERED or not _pays(sample[:max(1, min(rows, (1 << 16) // max(1, row)))]):  # 64 kB decide
-        return {"chunks": (rows,) + tuple(shape[1:])}
     opts = {"chunks": (rows,) + tuple(shape[1:]), "shuffle": dtype.itemsize > 1, "compression": COMPRESSION}
     if COMPRESSION == "gzip":
         opts["compression_opts"] = GZIP_LEVEL
@@ -196,15 +188,14 @@ def _fill(f: h5py.File, traj: Trajectory, tmp: Path, fo: fsio.ReservedFile) -> N
                 if id(st) not in streams:
                     streams[id(st)] = (st, st.rows(0, min(st.length, STREAM_ROWS)))
                 dt = stored_dtype(name, arr.dtype)
-                sample = np.asarray(streams[id(st)][1][arr.name], dtype=dt)
-                dsets[name] = f.create_dataset(name, shape=arr.shape, dtype=dt, **_storage(arr.shape, dt, sample, name))
+                dsets[name] = f.create_dataset(name, shape=arr.shape, dtype=dt, **_storage(arr.shape, dt, name))
             else:
                 arr = np.asarray(arr)
                 if arr.dtype.kind in "UO":
                     f.create_dataset(name, data=np.asarray(arr, dtype=object), dtype=_STR)
                 else:
                     arr = arr.astype(stored_dtype(name, arr.dtype), copy=False)  # numpy rounds to nearest
-                    f.create_dataset(name, data=arr, **_storage(arr.shape, arr.dtype, arr, name))
+                    f.create_dataset(name, data=arr, **_storage(arr.shape, arr.dtype, name))
             if i == len(traj.datasets) // 2:
                 fsio.pause_point("image", tmp, held=True)  # test-only (MOTIONC_TEST_PAUSE_IN_IMAGE), signals held
         fsio.check_signal()
@@ -237,9 +228,10 @@ def _fill(f: h5py.File, traj: Trajectory, tmp: Path, fo: fsio.ReservedFile) -> N
 
 
 def _pause_half_written(f: h5py.File, tmp: Path) -> bool:
-    with fsio.deferred_signals():
-        f.flush()
-    fsio.pause_point("write", tmp)  # test-only hook (MOTIONC_TEST_PAUSE_IN_WRITE), the file half written
+    if fsio.pause_requested("write"):  # test-only hook (MOTIONC_TEST_PAUSE_IN_WRITE), the file half written
+        with fsio.deferred_signals():
+            f.flush()
+        fsio.pause_point("write", tmp)
     return True
 
 

@@ -202,7 +202,9 @@ def spread_jumps(Q: np.ndarray, step_max: np.ndarray, groups: list[np.ndarray] |
     Returns the new solution and the (N,) mask of frames on a ramp."""
     if groups is not None:
         Q, ramped = Q.copy(), np.zeros(len(Q), dtype=bool)
-        rest = np.setdiff1d(np.arange(Q.shape[1]), np.concatenate(groups)) if groups else np.arange(Q.shape[1])
+        free = np.ones(Q.shape[1], dtype=bool)  # the other joints (np.setdiff1d's result; it imports numpy.ma)
+        free[np.concatenate(groups).astype(np.int64) if groups else []] = False
+        rest = np.flatnonzero(free)
         for j in [g for g in (*groups, rest) if len(g)]:
             def sub(X, lo, j=j):  # the group's ramp frames in the whole configuration (the rest as now)
                 F = np.repeat(Q[None, lo:lo + X.shape[1]], len(X), axis=0)

@@ -8,6 +8,7 @@ import numpy as np
 
 from motionc.errors import MotioncError
 from motionc.layout import SIDES
+from motionc.numeric import median
 
 FOOT_SHARE = 0.1  # the ankle: the deepest joint of a leg chain with at least this share of its length below it
 
@@ -56,7 +57,7 @@ def check_handedness(feet: dict[str, np.ndarray], jmap, source) -> bool:
     if not feet:
         return False
     x = [feet[s][:, 0] / np.maximum(np.linalg.norm(feet[s], axis=1), 1e-12) for s in SIDES]
-    along = float(np.median(np.mean(x, axis=0)))
+    along = median(np.mean(x, axis=0))
     if abs(along) < 0.2:
         return False
     if along < 0:

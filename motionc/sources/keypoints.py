@@ -27,6 +27,7 @@ from pathlib import Path
 import numpy as np
 
 from motionc.errors import MotioncError, read_toml
+from motionc.numeric import median, unique
 from motionc.sources.bvh import Clip, forward_kinematics, joint_poses, position_channels_absolute, rest_positions
 from motionc.sources.handedness import check_handedness, feet_joints
 
@@ -262,10 +263,10 @@ def check_sides(shoulder_pos: dict[str, np.ndarray], names: dict[str, str], sour
     other side. `above`: the shoulders are also above the origin (a pelvis frame's, not a thorax's,
     whose origin may sit at shoulder height). `names[side]` says which map entry to blame."""
     for s, sign in (("left", 1.0), ("right", -1.0)):
-        if above and s in shoulder_pos and float(np.median(shoulder_pos[s][:, 2])) <= 0:
+        if above and s in shoulder_pos and median(shoulder_pos[s][:, 2]) <= 0:
             raise MotioncError(f"{names[s]} is below the pelvis (z points from the pelvis to the neck: is the "
                                "neck, or the body frame's up direction, mapped to the right joints?)", source)
-        if s in shoulder_pos and sign * float(np.median(shoulder_pos[s][:, 1])) <= 0:
+        if s in shoulder_pos and sign * median(shoulder_pos[s][:, 1]) <= 0:
             other = SIDES[1 - SIDES.index(s)]
             raise MotioncError(f"{names[s]} is on the {other} side of the pelvis (left and right roles "
                                "swapped for the arms or for the hips?)", source)
@@ -312,7 +313,7 @@ def _feet(clip: Clip, scale: float, J: dict[str, int], A_pel: np.ndarray, absolu
     fj = feet_joints(clip.skeleton.parents, clip.skeleton.offsets, J)
     if not fj or clip.n_frames == 0:
         return {}
-    idx = np.unique(np.linspace(0, clip.n_frames - 1, min(clip.n_frames, FEET_FRAMES)).astype(int))
+    idx = unique(np.linspace(0, clip.n_frames - 1, min(clip.n_frames, FEET_FRAMES)).astype(int))
     rows = [J["pelvis"], *(j for s in SIDES for j in fj[s])]
     g = joint_poses(replace(clip, motion=clip.motion[idx]), scale, rows, absolute)
     R_wp = g.R_joint[0] @ A_pel
