@@ -11,6 +11,9 @@ $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
 	$(PY) -m pip install --quiet -e '.[test]'
+	@# the .pyc files a wheel install (pip) or a first run writes; an environment with PYTHONDONTWRITEBYTECODE=1
+	@# would otherwise compile motionc's modules on every run (stale ones are recompiled in memory: still correct)
+	$(PY) -m compileall -q motionc
 	@touch $@
 
 ## demo: install, compile the bundled box-lift clip onto the bundled robot, validate it in MuJoCo, print a summary

@@ -202,11 +202,16 @@ def build_folder(final: Path, lib: Path, make) -> bool:
     return True
 
 
+HELPER_OPT = "-O3"  # the runtime/ helpers' optimisation level (part of their cache key)
+
+
 def build_helper(name: str) -> Path:
     """A small robot-independent C helper of runtime/ (e.g. motionc_parse), built once and cached."""
     src = RUNTIME_DIR / f"{name}.c"
     cc = compiler()
-    flags = b"-O2 -fPIC -shared|entry-v2"  # v2: entries carry build.json with the library's sha256
+    # -O3 reorders no floating-point arithmetic (no fast-math; contraction as at -O2): -O2's results bit for
+    # bit, the RNEA ~19 % faster (docs/benchmarks.md); v2: entries carry build.json with the library's sha256
+    flags = f"{HELPER_OPT} -fPIC -shared|entry-v2".encode()
     key = hashlib.sha256(src.read_bytes() + compiler_id(cc).encode() + flags).hexdigest()[:24]
     final = cache_dir("helpers") / f"{name}-{key}"
     lib = final / f"lib{name}.so"
@@ -214,7 +219,7 @@ def build_helper(name: str) -> Path:
     if ok:
         return lib
     build_folder(final, lib, lambda tmp: run_compiler(
-        [cc, "-O2", "-fPIC", "-shared", "-o", str(tmp / lib.name), str(src)], name))
+        [cc, HELPER_OPT, "-fPIC", "-shared", "-o", str(tmp / lib.name), str(src)], name))
     if why:
         report_rebuilt(final, why)
     return lib
