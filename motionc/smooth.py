@@ -474,7 +474,11 @@ def brake_distance(v: np.ndarray, a: np.ndarray, A: np.ndarray, J: np.ndarray) -
     v, a = np.broadcast_arrays(np.asarray(v, float), np.asarray(a, float))
     A, J = np.broadcast_to(A, v.shape), np.broadcast_to(J, v.shape)
     v = np.where(a > 0, np.maximum(v, 0.0), v)
-    away = (v <= 0) & (a <= 0)
+    out = np.zeros(v.shape)
+    m = ~((v <= 0) & (a <= 0))  # the others move away: 0 (elementwise, so only these are computed)
+    if not m.any():
+        return out
+    v, a, A, J = v[m], a[m], A[m], J[m]
     v = np.maximum(v, 0.0)
     early = (a < 0) & (v < a * a / (2 * J))  # stops while the deceleration ramps out
     with np.errstate(invalid="ignore"):
@@ -489,7 +493,8 @@ def brake_distance(v: np.ndarray, a: np.ndarray, A: np.ndarray, J: np.ndarray) -
     d += v1 * t2 - am * t2**2 / 2
     v2 = v1 - am * t2
     d += v2 * t3 - am * t3**2 / 2 + J * t3**3 / 6
-    return np.where(away, 0.0, np.maximum(np.where(early, d_early, d), 0.0))
+    out[m] = np.maximum(np.where(early, d_early, d), 0.0)
+    return out
 
 
 def _feasible_target(p, v, acc, lim: JointLimits):

@@ -46,6 +46,20 @@ def test_brake_distance_is_ruckigs_own_brake():
     assert exact > 150
 
 
+def test_brake_distance_of_arrays_is_elementwise():
+    """Arrays (only the joints moving towards the limit computed) give each element's own result bit for
+    bit, 0 where the joint moves away (v <= 0 and a <= 0 after the v < 0, a > 0 case is counted from 0)."""
+    rng = np.random.default_rng(5)
+    v, a = rng.normal(size=(60, 7)), rng.normal(size=(60, 7)) * 30
+    v[::5], a[::4] = 0.0, -0.0
+    A, J = rng.uniform(5, 50, 7), rng.uniform(100, 3000, 7)
+    d = brake_distance(v, a, A, J)
+    one = np.array([[brake_distance(v[i, j:j + 1], a[i, j:j + 1], A[j], J[j])[0] for j in range(7)] for i in range(60)])
+    assert d.tobytes() == one.tobytes()
+    away = (v <= 0) & (a <= 0)
+    assert away.any() and np.all(d[away] == 0) and np.all(d[~away & (v > 0)] > 0)
+
+
 def test_clipped_knots_rest_inside_the_margin():
     lim = JointLimits(np.array([-0.5, -1.0]), np.array([0.5, 1.0]), np.ones(2), np.ones(2), np.ones(2))
     q = np.array([[0.3, 0.0], [0.6, 0.999], [-0.7, -1.2]])
