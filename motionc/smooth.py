@@ -436,11 +436,11 @@ class Smoothed:
 
 
 def fd_derivatives(q: np.ndarray, dt: float):
-    """Finite-difference velocity, acceleration and jerk of samples q (M, n) at spacing dt."""
-    v = np.diff(q, axis=0) / dt
-    a = np.diff(q, n=2, axis=0) / dt**2
-    j = np.diff(q, n=3, axis=0) / dt**3
-    return v, a, j
+    """Finite-difference velocity, acceleration and jerk of samples q (M, n) at spacing dt (each order
+    the difference of the one before, as `np.diff(q, n=k)` computes it)."""
+    d1 = np.diff(q, axis=0)
+    d2 = np.diff(d1, axis=0)
+    return d1 / dt, d2 / dt**2, np.diff(d2, axis=0) / dt**3
 
 
 def peak_ratios(q: np.ndarray, dt: float, lim: JointLimits) -> tuple[float, float, float]:
