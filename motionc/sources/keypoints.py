@@ -347,8 +347,10 @@ def operator_keypoints(clip: Clip, jmap: JointMap, scale: float, drop_rest_frame
         nat = (R_n, X_n, (A_pel if R_n is None else R_n[J["pelvis"]] @ A_pel)[:, 0])
     hand_axes = {s: _hand_axes(clip, J, s, ref, nat, notes) for s in SIDES}
     sub = clip if frames is None else replace(clip, motion=clip.motion[frames])
-    uniq = list(dict.fromkeys(J.values()))
-    Jg = {role: uniq.index(v) for role, v in J.items()}  # role -> row of the poses
+    # the roles each frame needs (hips, neck and the hand's points are read off the reference pose only)
+    per_frame = ["pelvis"] + [f"{s}_{k}" for s in SIDES for k in ("hand", "wrist", "elbow", "shoulder")]
+    uniq = list(dict.fromkeys(J[r] for r in per_frame))
+    Jg = {role: uniq.index(J[role]) for role in per_frame}  # role -> row of the poses
     F = sub.n_frames
     wrist_pos, elbow_pos, shoulder_pos = ({s: np.empty((F, 3)) for s in SIDES} for _ in range(3))
     wrist_rot = {s: np.empty((F, 3, 3)) for s in SIDES}
