@@ -28,7 +28,7 @@ FORMAT_VERSION = 2  # 2: /qd /qdd /tau /operator/* stored as float32 (1: all flo
 # Datasets (names, or group prefixes ending in "/") stored as float32: relative rounding error <= 2**-24
 # = 6e-8 (under 3e-6 N m on a 50 N m force): far below any actuator's resolution (docs/trajectory-format.md)
 FLOAT32 = ("qd", "qdd", "tau", "operator/")
-UNFILTERED = ("qd", "qdd", "tau")  # lzf saves 6-14 % of these float32 samples at 10x the raw write time: contiguous
+UNFILTERED = ("qd", "qdd", "tau")  # contiguous, raw: lzf saves 4-14 % of these float32 samples at ~10x the write time
 MAX_READ_BYTES = 4 * 2**30  # a file declaring more data than this is refused before reading
 _STR = h5py.string_dtype("utf-8")
 
