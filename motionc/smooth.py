@@ -475,15 +475,14 @@ def brake_distance(v: np.ndarray, a: np.ndarray, A: np.ndarray, J: np.ndarray) -
     A, J = np.broadcast_to(A, v.shape), np.broadcast_to(J, v.shape)
     v = np.where(a > 0, np.maximum(v, 0.0), v)
     out = np.zeros(v.shape)
-    m = ~((v <= 0) & (a <= 0))  # the others move away: 0 (elementwise, so only these are computed)
-    if not m.any():
+    # elementwise, so only the joints that move towards the limit are computed (the others travel 0),
+    # and the early stop only where it applies (numpy's power of a negative base is its slow path)
+    m = np.flatnonzero(~((v <= 0) & (a <= 0)))
+    if not m.size:
         return out
-    v, a, A, J = v[m], a[m], A[m], J[m]
+    v, a, A, J = (np.take(x, m) for x in (v, a, A, J))
     v = np.maximum(v, 0.0)
-    early = (a < 0) & (v < a * a / (2 * J))  # stops while the deceleration ramps out
-    with np.errstate(invalid="ignore"):
-        te = (-a - np.sqrt(np.maximum(a * a - 2 * J * v, 0.0))) / J
-    d_early = v * te + a * te**2 / 2 + J * te**3 / 6
+    early = np.flatnonzero((a < 0) & (v < a * a / (2 * J)))  # stops while the deceleration ramps out
     am = np.minimum(np.sqrt(np.maximum((2 * J * v + a * a) / 2, 0.0)), A)
     t1 = np.maximum(a + am, 0.0) / J
     v1 = v + a * t1 - J * t1**2 / 2
@@ -493,7 +492,12 @@ def brake_distance(v: np.ndarray, a: np.ndarray, A: np.ndarray, J: np.ndarray) -
     d += v1 * t2 - am * t2**2 / 2
     v2 = v1 - am * t2
     d += v2 * t3 - am * t3**2 / 2 + J * t3**3 / 6
-    out[m] = np.maximum(np.where(early, d_early, d), 0.0)
+    if early.size:
+        ve, ae, Je = v[early], a[early], J[early]
+        with np.errstate(invalid="ignore"):
+            te = (-ae - np.sqrt(np.maximum(ae * ae - 2 * Je * ve, 0.0))) / Je
+        d[early] = ve * te + ae * te**2 / 2 + Je * te**3 / 6
+    np.put(out, m, np.maximum(d, 0.0))
     return out
 
 
