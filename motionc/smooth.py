@@ -46,6 +46,7 @@ from functools import cached_property
 import numpy as np
 
 from motionc.errors import MotioncError
+from motionc.numeric import median, unique
 from motionc.robot import JointLimits
 from motionc.robot.effort import Dynamics
 
@@ -222,7 +223,7 @@ def spline_knots(t: np.ndarray, q: np.ndarray, window: float, rest_ends: bool
     if N < 5:  # the spline needs 5 points: finite differences of the frames themselves
         v, a = knot_derivatives(t, q, rest_ends)
         return q.copy(), v, a
-    h = float(np.median(np.diff(t)))
+    h = median(np.diff(t))
     p, v, a = smoothing_spline(t, q, lam=(window / (2 * np.pi)) ** 4 / h)
     if rest_ends:
         v[0] = v[-1] = a[0] = a[-1] = 0.0
@@ -435,11 +436,11 @@ class Smoothed:
 
 
 def fd_derivatives(q: np.ndarray, dt: float):
-    """Finite-difference velocity, acceleration and jerk of samples q (M, n) at spacing dt."""
-    v = np.diff(q, axis=0) / dt
-    a = np.diff(q, n=2, axis=0) / dt**2
-    j = np.diff(q, n=3, axis=0) / dt**3
-    return v, a, j
+    """Finite-difference velocity, acceleration and jerk of samples q (M, n) at spacing dt (each order
+    the difference of the one before, as `np.diff(q, n=k)` computes it)."""
+    d1 = np.diff(q, axis=0)
+    d2 = np.diff(d1, axis=0)
+    return d1 / dt, d2 / dt**2, np.diff(d2, axis=0) / dt**3
 
 
 def peak_ratios(q: np.ndarray, dt: float, lim: JointLimits) -> tuple[float, float, float]:
@@ -473,12 +474,15 @@ def brake_distance(v: np.ndarray, a: np.ndarray, A: np.ndarray, J: np.ndarray) -
     v, a = np.broadcast_arrays(np.asarray(v, float), np.asarray(a, float))
     A, J = np.broadcast_to(A, v.shape), np.broadcast_to(J, v.shape)
     v = np.where(a > 0, np.maximum(v, 0.0), v)
-    away = (v <= 0) & (a <= 0)
+    out = np.zeros(v.shape)
+    # elementwise, so only the joints that move towards the limit are computed (the others travel 0),
+    # and the early stop only where it applies (numpy's power of a negative base is its slow path)
+    m = np.flatnonzero(~((v <= 0) & (a <= 0)))
+    if not m.size:
+        return out
+    v, a, A, J = (np.take(x, m) for x in (v, a, A, J))
     v = np.maximum(v, 0.0)
-    early = (a < 0) & (v < a * a / (2 * J))  # stops while the deceleration ramps out
-    with np.errstate(invalid="ignore"):
-        te = (-a - np.sqrt(np.maximum(a * a - 2 * J * v, 0.0))) / J
-    d_early = v * te + a * te**2 / 2 + J * te**3 / 6
+    early = np.flatnonzero((a < 0) & (v < a * a / (2 * J)))  # stops while the deceleration ramps out
     am = np.minimum(np.sqrt(np.maximum((2 * J * v + a * a) / 2, 0.0)), A)
     t1 = np.maximum(a + am, 0.0) / J
     v1 = v + a * t1 - J * t1**2 / 2
@@ -488,7 +492,13 @@ def brake_distance(v: np.ndarray, a: np.ndarray, A: np.ndarray, J: np.ndarray) -
     d += v1 * t2 - am * t2**2 / 2
     v2 = v1 - am * t2
     d += v2 * t3 - am * t3**2 / 2 + J * t3**3 / 6
-    return np.where(away, 0.0, np.maximum(np.where(early, d_early, d), 0.0))
+    if early.size:
+        ve, ae, Je = v[early], a[early], J[early]
+        with np.errstate(invalid="ignore"):
+            te = (-ae - np.sqrt(np.maximum(ae * ae - 2 * Je * ve, 0.0))) / Je
+        d[early] = ve * te + ae * te**2 / 2 + Je * te**3 / 6
+    np.put(out, m, np.maximum(d, 0.0))
+    return out
 
 
 def _feasible_target(p, v, acc, lim: JointLimits):
@@ -839,7 +849,7 @@ def _warp(t_ik, q_k, v, a, sigma_min, lim, window, h_ik, dyn: Dynamics | None = 
             segs = state["segs"]
             if segs.size:  # one pass over the moved segments' knots, packed (a segment of two knots not
                 # adjacent in the clip joins two runs: built and dropped)
-                kn = np.unique(np.concatenate([segs, segs + 1]))
+                kn = unique(np.concatenate([segs, segs + 1]))
                 s_k = sk[kn]
                 Qp = quintic(t[kn], q_k[kn], v[kn] / s_k[:, None],
                              a[kn] / s_k[:, None] ** 2 - v[kn] * (dsk[kn] / s_k**3)[:, None])
@@ -891,7 +901,7 @@ def _warp(t_ik, q_k, v, a, sigma_min, lim, window, h_ik, dyn: Dynamics | None = 
             Q = None
             Q = rewarp(need)
     state.update(r_kin=r_kin, r_tau=r_tau, t=Q.t, buf=None)
-    segs = np.unique(np.concatenate(changed)) if changed else np.zeros(0, dtype=np.int64)
+    segs = unique(np.concatenate(changed)) if changed else np.zeros(0, dtype=np.int64)
     return Q.t, Q, need, r_kin, segs
 
 
@@ -1113,7 +1123,7 @@ def smooth(t_ik: np.ndarray, q_ik: np.ndarray, lim: JointLimits, rate: float, po
     dt = 1.0 / rate
     q_k = np.clip(q_ik, lim.lower, lim.upper)
     t = t_ik - t_ik[0]
-    h_ik = float(np.median(np.diff(t)))
+    h_ik = median(np.diff(t))
     q_k, v, a = spline_knots(t, q_k, window, rest_ends)
     q_k, v, a = clip_knots(q_k, v, a, lim)
     Q = quintic(t, q_k, v, a)
@@ -1170,7 +1180,7 @@ def smooth(t_ik: np.ndarray, q_ik: np.ndarray, lim: JointLimits, rate: float, po
     for c in range(0, len(tk_all), CHUNK):  # frames in chunks: the samples gathered are O(chunk)
         tk = tk_all[c:c + CHUNK]
         i = np.clip(np.searchsorted(time, tk, side="right") - 1, 0, max(len(time) - 2, 0))
-        near = np.unique(np.concatenate([i, np.minimum(i + 1, len(time) - 1)]))
+        near = unique(np.concatenate([i, np.minimum(i + 1, len(time) - 1)]))
         qn = S.at(near)[0]
         qk = np.array([np.interp(tk, time[near], qn[:, j]) for j in range(qn.shape[1])]).T
         dev = max(dev, float(np.abs(qk - qi_all[c:c + CHUNK]).max()))

@@ -27,6 +27,7 @@ from pathlib import Path
 import numpy as np
 
 from motionc.errors import MotioncError, read_toml
+from motionc.numeric import median, unique
 from motionc.sources.bvh import Clip, forward_kinematics, joint_poses, position_channels_absolute, rest_positions
 from motionc.sources.handedness import check_handedness, feet_joints
 
@@ -262,10 +263,10 @@ def check_sides(shoulder_pos: dict[str, np.ndarray], names: dict[str, str], sour
     other side. `above`: the shoulders are also above the origin (a pelvis frame's, not a thorax's,
     whose origin may sit at shoulder height). `names[side]` says which map entry to blame."""
     for s, sign in (("left", 1.0), ("right", -1.0)):
-        if above and s in shoulder_pos and float(np.median(shoulder_pos[s][:, 2])) <= 0:
+        if above and s in shoulder_pos and median(shoulder_pos[s][:, 2]) <= 0:
             raise MotioncError(f"{names[s]} is below the pelvis (z points from the pelvis to the neck: is the "
                                "neck, or the body frame's up direction, mapped to the right joints?)", source)
-        if s in shoulder_pos and sign * float(np.median(shoulder_pos[s][:, 1])) <= 0:
+        if s in shoulder_pos and sign * median(shoulder_pos[s][:, 1]) <= 0:
             other = SIDES[1 - SIDES.index(s)]
             raise MotioncError(f"{names[s]} is on the {other} side of the pelvis (left and right roles "
                                "swapped for the arms or for the hips?)", source)
@@ -312,7 +313,7 @@ def _feet(clip: Clip, scale: float, J: dict[str, int], A_pel: np.ndarray, absolu
     fj = feet_joints(clip.skeleton.parents, clip.skeleton.offsets, J)
     if not fj or clip.n_frames == 0:
         return {}
-    idx = np.unique(np.linspace(0, clip.n_frames - 1, min(clip.n_frames, FEET_FRAMES)).astype(int))
+    idx = unique(np.linspace(0, clip.n_frames - 1, min(clip.n_frames, FEET_FRAMES)).astype(int))
     rows = [J["pelvis"], *(j for s in SIDES for j in fj[s])]
     g = joint_poses(replace(clip, motion=clip.motion[idx]), scale, rows, absolute)
     R_wp = g.R_joint[0] @ A_pel
@@ -346,8 +347,10 @@ def operator_keypoints(clip: Clip, jmap: JointMap, scale: float, drop_rest_frame
         nat = (R_n, X_n, (A_pel if R_n is None else R_n[J["pelvis"]] @ A_pel)[:, 0])
     hand_axes = {s: _hand_axes(clip, J, s, ref, nat, notes) for s in SIDES}
     sub = clip if frames is None else replace(clip, motion=clip.motion[frames])
-    uniq = list(dict.fromkeys(J.values()))
-    Jg = {role: uniq.index(v) for role, v in J.items()}  # role -> row of the poses
+    # the roles each frame needs (hips, neck and the hand's points are read off the reference pose only)
+    per_frame = ["pelvis"] + [f"{s}_{k}" for s in SIDES for k in ("hand", "wrist", "elbow", "shoulder")]
+    uniq = list(dict.fromkeys(J[r] for r in per_frame))
+    Jg = {role: uniq.index(J[role]) for role in per_frame}  # role -> row of the poses
     F = sub.n_frames
     wrist_pos, elbow_pos, shoulder_pos = ({s: np.empty((F, 3)) for s in SIDES} for _ in range(3))
     wrist_rot = {s: np.empty((F, 3, 3)) for s in SIDES}
