@@ -21,6 +21,12 @@ has no `robot init`), for the "no worse than today" rows. `MOTIONC_BENCH_ROBOTS`
     MOTIONC_BENCH_ROBOTS="H1-2 MJCF" MOTIONC_BENCH_CLIPS=cmu_iclone_006_15.bvh python benchmarks/robots.py
 
 `MOTIONC_BENCH_ROBOTS=tiny_humanoid` adds the tests' made-up humanoid (not in the default rows).
+`MOTIONC_EXTRA_ROBOTS="NAME=MODEL,..."` adds models that are not in ../shared, each onboarded by
+`robot init` like the others (e.g. the URDFs of the example-robot-data wheel, unzipped; not measured
+unless set):
+
+    R=/tmp/erd/cmeel.prefix/share/example-robot-data/robots
+    MOTIONC_EXTRA_ROBOTS="G1=$R/g1_description/urdf/g1_29dof_rev_1_0.urdf" python benchmarks/robots.py
 """
 
 from __future__ import annotations
@@ -57,6 +63,17 @@ CLIPS = ["cmu_mb_01_01.bvh", "cmu_max_131_03.bvh", "cmu_iclone_006_15.bvh"]
 REPEATS = int(os.environ.get("MOTIONC_BENCH_REPEATS", "1"))
 
 
+def _extra_models() -> dict[str, Path]:
+    """`MOTIONC_EXTRA_ROBOTS`: comma-separated NAME=MODEL pairs (a missing model file stops the run)."""
+    out = {}
+    for item in filter(None, (w.strip() for w in os.environ.get("MOTIONC_EXTRA_ROBOTS", "").split(","))):
+        name, sep, path = item.partition("=")
+        if not sep or not Path(path).is_file():
+            raise SystemExit(f"MOTIONC_EXTRA_ROBOTS: '{item}' is not NAME=MODEL with an existing model file")
+        out[name.strip()] = Path(path)
+    return out
+
+
 def _subset(var: str, names: list[str]) -> list[str]:
     """`names` restricted to the comma-separated list in environment variable `var` (all when unset)."""
     want = [w.strip() for w in os.environ.get(var, "").split(",") if w.strip()]
@@ -67,7 +84,8 @@ def _subset(var: str, names: list[str]) -> list[str]:
 
 
 def robots(shared: Path, work: Path) -> dict:
-    chosen = _subset("MOTIONC_BENCH_ROBOTS", ["Ruina", *SHARED_MODELS, *EXTRA_MODELS])
+    extra = _extra_models()
+    chosen = _subset("MOTIONC_BENCH_ROBOTS", ["Ruina", *SHARED_MODELS, *EXTRA_MODELS, *extra])
     if not os.environ.get("MOTIONC_BENCH_ROBOTS"):
         chosen = [c for c in chosen if c not in EXTRA_MODELS]
     out = {"Ruina": load_robot("ruina")} if "Ruina" in chosen else {}
@@ -75,7 +93,7 @@ def robots(shared: Path, work: Path) -> dict:
         from motionc.robot.onboard import init_robot
     except ImportError:  # a checkout without `robot init`
         return out
-    models = {**{k: shared / "robots" / v for k, v in SHARED_MODELS.items()}, **EXTRA_MODELS}
+    models = {**{k: shared / "robots" / v for k, v in SHARED_MODELS.items()}, **EXTRA_MODELS, **extra}
     for name, path in models.items():
         if name not in chosen:
             continue
