@@ -175,3 +175,55 @@ def test_words():
     assert words("LArm_2") == {"l", "arm"}
     assert words("left_shoulder_pitch_joint") == {"left", "shoulder", "pitch", "joint"}
     assert words("EE_BODY_R") == {"ee", "body", "r"}
+
+
+HAND = HERE / "robots" / "hand_humanoid" / "hand_humanoid.urdf"
+
+
+def test_hand_joints_do_not_extend_the_arm(tmp_path):
+    """Fingers branch at the wrist, one of them (a hand-closing joint) named like no finger: the arm
+    ends at the wrist, not in the hand (pattern of URDF humanoids with articulated hands)."""
+    ob = init_robot(HAND, tmp_path)
+    r = load_robot(tmp_path)
+    for s, S in (("left", "L"), ("right", "R")):
+        names = ["ShoulderPitch", "ShoulderRoll", "ShoulderYaw", "Elbow", "WristYaw", "WristRoll", "WristPitch"]
+        assert list(r.arms[s].joints) == [S + n for n in names]
+        assert r.arms[s].wrist_frame == f"{S}WristPitchLink" and r.arms[s].elbow_frame == f"{S}ElbowLink"
+        assert {f"{S}Hand", f"{S}Thumb1", f"{S}Finger12"} <= set(r.locked)
+    assert r.root_frame == "base_link"
+    _check_hanging(r)
+    # a reference value outside an arm joint's limits is the calibration's business: no "locked" note
+    assert not any("locked joint" in n for n in ob.notes), ob.notes
+
+
+def _face_backwards(text: str) -> str:
+    """The model turned half a turn about z inside its root link: the robot faces the link's -x."""
+    for child, y, z in (("LHipYawLink", "0.1", "-0.05"), ("RHipYawLink", "-0.1", "-0.05"), ("TorsoLink", "0", "0.1")):
+        old = f'<child link="{child}"/><origin xyz="0 {y} {z}" rpy="0 0 0"/>'
+        assert old in text
+        my = y if y == "0" else str(-float(y))
+        text = text.replace(old, f'<child link="{child}"/><origin xyz="0 {my} {z}" rpy="0 0 3.141592653589793"/>')
+    return text
+
+
+def test_root_frame_not_facing_forward(tmp_path):
+    """A root link that is not x forward, y left (the arm named left at its -y): with no frame fixed to
+    it that is, one line and exit 2, nothing written; with one (a link fixed to it), that one is taken."""
+    back = tmp_path / "back.urdf"
+    back.write_text(_face_backwards(HAND.read_text()))
+    run = [sys.executable, "-m", "motionc.cli", "robot", "init", str(back), "-o", str(tmp_path / "b")]
+    p = subprocess.run(run, capture_output=True, text=True)
+    assert p.returncode == 2 and len(p.stderr.strip().splitlines()) == 1, p.stderr
+    assert "not x forward, y left, z up" in p.stderr and "'LShoulderPitch'" in p.stderr and str(back) in p.stderr
+    assert not (tmp_path / "b" / "robot.toml").exists()
+    # the same model with a forward-facing link fixed to its root: chosen, arms sided by it
+    text = _face_backwards(HAND.read_text()).replace(
+        "</robot>", '  <link name="front"/>\n  <joint name="front_fixed" type="fixed"><parent link="base_link"/>'
+        '<child link="front"/><origin xyz="0 0 0" rpy="0 0 3.141592653589793"/></joint>\n</robot>')
+    fixed = tmp_path / "fixed.urdf"
+    fixed.write_text(text)
+    ob = init_robot(fixed, tmp_path / "f")
+    r = load_robot(tmp_path / "f")
+    assert r.root_frame == "front" and any("'front'" in n for n in ob.notes)
+    assert r.arms["left"].joints[0] == "LShoulderPitch"
+    _check_hanging(r)  # left arm at +y of the new root, forearm forward

@@ -131,10 +131,11 @@ def _mujoco_facts(model_file: Path) -> tuple[dict, dict]:
     return ref, effort
 
 
-def _reference_q(full: pin.Model, model_file: Path) -> tuple[np.ndarray, dict, list[str]]:
-    """Full-model configuration to lock joints at, the efforts found, notes."""
+def _reference_q(full: pin.Model, model_file: Path) -> tuple[np.ndarray, dict, dict]:
+    """Full-model configuration to lock joints at, the efforts found, the joints clipped into their
+    limits (name -> value)."""
     q = pin.neutral(full)
-    notes: list[str] = []
+    clipped: dict[str, float] = {}
     effort: dict[str, float] = {}
     if model_file.suffix.lower() == ".xml":
         ref, effort = _mujoco_facts(model_file)
@@ -164,9 +165,8 @@ def _reference_q(full: pin.Model, model_file: Path) -> tuple[np.ndarray, dict, l
         k = jm.idx_q
         if np.isfinite(lo[k]) and np.isfinite(hi[k]) and not lo[k] <= q[k] <= hi[k]:
             q[k] = min(max(q[k], lo[k]), hi[k])
-            notes.append(f"locked joint '{full.names[i]}': its reference value is outside its limits; "
-                         f"locked at {q[k]:.4g}")
-    return q, effort, notes
+            clipped[full.names[i]] = float(q[k])
+    return q, effort, clipped
 
 
 def _revolute(full: pin.Model, i: int) -> bool:
@@ -191,8 +191,9 @@ def _path(full: pin.Model, j: int) -> list[int]:
 
 
 def _tips(full: pin.Model) -> list[int]:
-    """Revolute joints where a serial revolute chain ends: no revolute child that is not a finger,
-    or several (a hand's fingers branch there)."""
+    """Revolute joints where a serial revolute chain ends: no revolute child, several (a hand's fingers
+    branch there, whatever their names: a hand-closing joint among them does not extend the arm), or a
+    finger."""
     kids: dict[int, list[int]] = {i: [] for i in range(full.njoints)}
     for i in range(1, full.njoints):
         kids[full.parents[i]].append(i)
@@ -200,8 +201,8 @@ def _tips(full: pin.Model) -> list[int]:
     for i in range(1, full.njoints):
         if not _revolute(full, i) or words(full.names[i]) & FINGER_WORDS:
             continue
-        rk = [k for k in kids[i] if _revolute(full, k) and not words(full.names[k]) & FINGER_WORDS]
-        if len(rk) != 1:
+        rk = [k for k in kids[i] if _revolute(full, k)]
+        if len(rk) != 1 or words(full.names[rk[0]]) & FINGER_WORDS:
             tips.append(i)
     return tips
 
@@ -228,6 +229,7 @@ def find_arms(full: pin.Model, q: np.ndarray, root_frame: str, source: Path) -> 
         return oMr.actInv(data.oMi[j]).translation
 
     tips = _tips(full)
+    tipset = set(tips)
     best, best_score = None, -np.inf
     for ia, a in enumerate(tips):
         for b in tips[ia + 1:]:
@@ -240,6 +242,8 @@ def find_arms(full: pin.Model, q: np.ndarray, root_frame: str, source: Path) -> 
                 continue
             if not all(_revolute(full, j) for j in ca + cb):
                 continue
+            if tipset & set(ca[:-1] + cb[:-1]):
+                continue  # a chain does not run on past a branch (into a hand)
             sa, sb = pos(ca[0]), pos(cb[0])
             if abs(sa[1] + sb[1]) > 0.02 + 0.1 * abs(sa[1] - sb[1]) or abs(sa[1] - sb[1]) < 0.02:
                 continue  # not mirrored about the root's x-z plane
@@ -257,6 +261,52 @@ def find_arms(full: pin.Model, q: np.ndarray, root_frame: str, source: Path) -> 
         raise MotioncError(f"the best pair of mirrored chains ('{full.names[ca[-1]]}', '{full.names[cb[-1]]}') "
                            "does not look like arms; write [arms.left] and [arms.right] by hand", source)
     return {"left": ca, "right": cb} if pos(ca[0])[1] > pos(cb[0])[1] else {"left": cb, "right": ca}
+
+
+def _named_side(full: pin.Model, chain: list[int]) -> str | None:
+    """'left' or 'right' when most of the chain's joint names say so, else None."""
+    votes = [("left" if w & LEFT_WORDS else "right") for w in (words(full.names[j]) for j in chain)
+             if bool(w & LEFT_WORDS) != bool(w & RIGHT_WORDS)]
+    for side in SIDES:
+        if votes.count(side) > len(chain) / 2:
+            return side
+    return None
+
+
+def check_root_axes(full: pin.Model, q: np.ndarray, root: str, chains: dict[str, list[int]],
+                    source: Path) -> tuple[str, dict[str, list[int]], list[str]]:
+    """The root frame must be x forward, y left, z up. Where the joint names put the left arm at the
+    root's -y (or the shoulders are not above it), a frame fixed to the root that has those axes is
+    taken instead (said so); with none, a one-line error says what to add."""
+    named = {s: _named_side(full, chains[s]) for s in SIDES}
+    data = full.createData()
+    pin.framesForwardKinematics(full, data, q)
+    sh = {s: data.oMi[chains[s][0]].translation for s in SIDES}
+    if set(named.values()) == set(SIDES) and named["left"] == "right":
+        sh = {"left": sh["right"], "right": sh["left"]}  # the names decide which arm is the left
+    lat = (sh["left"] - sh["right"]) / np.linalg.norm(sh["left"] - sh["right"])
+
+    def fits(f: int) -> bool:
+        R, p = data.oMf[f].rotation, data.oMf[f].translation
+        up = (sh["left"] + sh["right"]) / 2 - p
+        return R[:, 1] @ lat > 0.9 and R[:, 2] @ up > 0.7 * np.linalg.norm(up)
+
+    rid = full.getFrameId(root)
+    if fits(rid):
+        return root, chains, []
+    fixed = [f for f in range(full.nframes) if full.frames[f].parentJoint == full.frames[rid].parentJoint
+             and full.frames[f].type in (pin.FrameType.BODY, pin.FrameType.OP_FRAME) and fits(f)]
+    fixed.sort(key=lambda f: not words(full.frames[f].name) & PELVIS_WORDS)
+    left = chains["left"] if named["left"] != "right" else chains["right"]
+    if not fixed:
+        raise MotioncError(f"the root frame '{root}' is not x forward, y left, z up (the arm named left, "
+                           f"'{full.names[left[0]]}', is not at its +y, or the shoulders are not above it), and no "
+                           "frame fixed to it is; add a fixed link named 'pelvis' with those axes to the model "
+                           "(docs/robots.md)", source)
+    new = full.frames[fixed[0]].name
+    sides = {"left": left, "right": chains["right"] if left is chains["left"] else chains["left"]}
+    return new, sides, [f"root frame '{root}' is not x forward, y left, z up (by the arms' names and the "
+                        f"shoulders); '{new}', fixed to it, is: targets are expressed in '{new}'"]
 
 
 def _elbow_index(full: pin.Model, chain: list[int], q_ref: np.ndarray, seed: int = 0) -> int:
@@ -285,9 +335,12 @@ def onboard(model_file: str | Path) -> Onboarding:
     """Everything robot.toml needs for `model_file`, except the calibration (see `calibrate`)."""
     model_file = Path(model_file).resolve()
     full = _load_model(model_file)
-    q_ref, effort, notes = _reference_q(full, model_file)
+    q_ref, effort, clipped = _reference_q(full, model_file)
+    notes: list[str] = []
     root = _root_frame(full, model_file)
     chains = find_arms(full, q_ref, root, model_file)
+    root, chains, root_notes = check_root_axes(full, q_ref, root, chains, model_file)
+    notes += root_notes
     arms, limits, sources, plim = {}, {}, {}, {}
     lo, hi = full.lowerPositionLimit, full.upperPositionLimit
     for s in SIDES:
@@ -319,6 +372,8 @@ def onboard(model_file: str | Path) -> Onboarding:
         notes.append("position limits narrowed to the position servos' ctrlrange (what they can be commanded "
                      "to): " + ", ".join(narrowed))
     active = {n for s in SIDES for n in arms[s].joints}
+    notes += [f"locked joint '{j}': its reference value is outside its limits; locked at {v:.4g}"
+              for j, v in clipped.items() if j not in active]  # an arm joint's value is the calibration's
     locked = {}
     for i in range(1, full.njoints):
         jm = full.joints[i]
