@@ -227,3 +227,19 @@ def test_root_frame_not_facing_forward(tmp_path):
     assert r.root_frame == "front" and any("'front'" in n for n in ob.notes)
     assert r.arms["left"].joints[0] == "LShoulderPitch"
     _check_hanging(r)  # left arm at +y of the new root, forearm forward
+
+
+def test_slow_arms_get_a_velocity_scale(tmp_path):
+    """Arm joints at 1.5 rad/s (REFERENCE_VELOCITY / 1.5 = 6.7): the IK's bounds are scaled by 7 and the
+    note says so; at 6 rad/s (under a factor 2) the config keeps the paper's bounds."""
+    cfg = tomllib.loads((init_robot(HAND, tmp_path / "a") and tmp_path / "a" / "robot.toml").read_text())
+    assert "velocity_scale" not in cfg.get("solver", {})
+    slow = tmp_path / "slow.urdf"
+    text = HAND.read_text()
+    assert 'velocity="6.0"' in text
+    slow.write_text(text.replace('velocity="6.0"', 'velocity="1.5"'))
+    ob = init_robot(slow, tmp_path / "s")
+    cfg = tomllib.loads((tmp_path / "s" / "robot.toml").read_text())
+    assert cfg["solver"]["velocity_scale"] == 7.0 and cfg["limits"]["LElbow"]["velocity"] == 1.5
+    assert any("7x slower" in n for n in ob.notes)
+    assert load_robot(tmp_path / "s").config.solver.velocity_scale == 7.0

@@ -314,6 +314,9 @@ class SolverConfig:
                               NON_NEGATIVE)
     posture: bool = key(False, "a third level pulling towards the calibration pose (HQP formulations)")
     slack_weight: float = key(1e4, "cost of the collision constraints' slack of last resort", "1/m^2", POSITIVE)
+    velocity_scale: float = key(1.0, "the IK's joint velocity bounds are the limits times this: it solves the clip "
+                                "as if played this many times slower (the time-scale policy then slows the "
+                                "trajectory until the limits hold)", "", Range(1.0, 100.0))
     levels: tuple = key(DEFAULT_LEVELS, "priority levels, highest first, each a list of tasks ("
                         + ", ".join(TASKS) + "); level 1 holds a wrist task", parse=_levels)
 

@@ -14,6 +14,11 @@ Every choice comes from the model's topology and geometry; names only break ties
 - limits: position limits from the model; velocity (URDF `velocity`) and effort (URDF `effort`,
   MJCF `actuatorfrcrange` or an actuator's `forcerange` x gear) where the model has them, else
   `DEFAULT_VELOCITY`; acceleration and jerk are always `DEFAULT_ACCELERATION` / `DEFAULT_JERK`.
+- `[solver] velocity_scale`: where an arm joint is slower than `REFERENCE_VELOCITY` / 2, the IK's
+  velocity bounds are its limits times ceil(REFERENCE_VELOCITY / the slowest limit): bounded by the
+  real limits at the clip's own timing, such an arm lags the operator and misses targets it can
+  reach (Talos, 1.76 rad/s wrists), while the smoothing's time-scale policy slows the trajectory
+  until the limits hold anyway.
 - calibration: arms hanging, palms to the thighs, by optimisation inside the limits (IPOPT via
   CasADi): upper arm straight down, forearm `CAL_ELBOW_BEND` forward of down (so the elbow flexes
   forward, as it does with the palm facing the thigh), wrist joints as near their zero as allowed
@@ -58,6 +63,7 @@ DEFAULT_JERK = 5000.0  # rad/s^3
 CAL_ELBOW_BEND = math.radians(10.0)  # forearm forward of straight down in the calibration pose
 MIN_ARM_JOINTS = 4
 SHORT_WRIST_RANGE = 1.2  # rad (upper - lower) of a joint after the elbow: below it, position first
+REFERENCE_VELOCITY = 10.0  # rad/s: arms this fast follow the shared clips at their own timing (H1-2: 9-31)
 POSITION_FIRST = [["wrist_position"], ["wrist_orientation", "elbow_position"]]
 
 ARM_WORDS = {"arm", "shoulder", "elbow", "wrist", "hand", "forearm", "upperarm", "humerus", "palm", "sho", "elb"}
@@ -98,6 +104,7 @@ class Onboarding:
     calibration_residual: dict[str, float] = field(default_factory=dict)  # side -> rad
     levels: list[list[str]] | None = None  # [solver] levels, None: the paper's default
     levels_reason: str = ""
+    velocity_scale: int = 1  # [solver] velocity_scale: the IK's velocity bounds, limits x this
     notes: list[str] = field(default_factory=list)
     collision: object = None  # robot.collision_pairs.PairChoice (MJCF), None: no self-collision pairs
 
@@ -381,6 +388,12 @@ def onboard(model_file: str | Path) -> Onboarding:
             locked[full.names[i]] = [float(x) for x in q_ref[jm.idx_q:jm.idx_q + jm.nq]]
     name = re.sub(r"[^A-Za-z0-9_]+", "_", model_file.stem).strip("_") or "robot"
     ob = Onboarding(model_file, name, root, arms, locked, limits, sources, plim, notes=notes)
+    slowest = min((lim["velocity"], j) for j, lim in limits.items())
+    if REFERENCE_VELOCITY / slowest[0] >= 2.0:
+        ob.velocity_scale = math.ceil(REFERENCE_VELOCITY / slowest[0])
+        ob.notes.append(f"'{slowest[1]}' moves at most {slowest[0]:g} rad/s: the IK solves the clip as if played "
+                        f"{ob.velocity_scale}x slower ([solver] velocity_scale; the smoothing's time-scale policy "
+                        "then slows the trajectory until the limits hold)")
     wrist = [(plim[j][1] - plim[j][0], j) for s in SIDES for j in arms[s].joints[arms[s].elbow_index + 1:]]
     if wrist and min(wrist)[0] < SHORT_WRIST_RANGE:
         ob.levels = POSITION_FIRST
@@ -470,9 +483,14 @@ def render_toml(ob: Onboarding, folder: Path) -> str:
           "at the wrist position gives way to the position",
           "wrist_first = false   # the reachability pass repairs lagging wrists, with avoidance too; easing the "
           "elbows towards the wrist-only QP's costs the HQP its elbow"]
+    if ob.levels or ob.velocity_scale > 1:
+        L += ["", "[solver]"]
     if ob.levels:
-        L += ["", f"[solver]   # wrist position first: {ob.levels_reason}",
+        L += [f"# wrist position first: {ob.levels_reason}",
               "levels = [" + ", ".join("[" + ", ".join(json.dumps(t) for t in lv) + "]" for lv in ob.levels) + "]"]
+    if ob.velocity_scale > 1:
+        L += [f"velocity_scale = {float(ob.velocity_scale)}   # an arm joint is slower than "
+              f"{REFERENCE_VELOCITY:g} rad/s / 2: the IK solves the clip as if played this many times slower"]
     L += ["", "[limits.default]   # documented defaults (docs/robots.md); per joint below",
           f"velocity = {DEFAULT_VELOCITY}", f"acceleration = {DEFAULT_ACCELERATION}", f"jerk = {DEFAULT_JERK}"]
     for j, lim in ob.limits.items():

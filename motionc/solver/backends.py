@@ -56,7 +56,11 @@ class InterpretedStepper:
             self._maps[m] = self.step.mapaccum(m)
         return self._maps[m]
 
-    def run(self, q0: np.ndarray, targets: np.ndarray, dt: float, vscale: float = 1.0, progress=None) -> np.ndarray:
+    def run(self, q0: np.ndarray, targets: np.ndarray, dt: float, vscale: float | None = None,
+            progress=None) -> np.ndarray:
+        """The frame loop from q0 over targets (N, 30), frame time dt (s); the velocity bounds are the
+        limits times vscale (None: the options' `velocity_scale`)."""
+        vscale = self.opts.velocity_scale if vscale is None else vscale
         N = targets.shape[0]
         Q = np.empty((N, self.n))
         q = np.asarray(q0, dtype=float)
@@ -238,7 +242,11 @@ class CompiledStepper(InterpretedStepper):
             res.append(v.reshape(N, 3, 3).transpose(2, 0, 1).reshape(3, 3 * N) if name.endswith("_rot") else v.T)
         return res
 
-    def run(self, q0: np.ndarray, targets: np.ndarray, dt: float, vscale: float = 1.0, progress=None) -> np.ndarray:
+    def run(self, q0: np.ndarray, targets: np.ndarray, dt: float, vscale: float | None = None,
+            progress=None) -> np.ndarray:
+        """The frame loop from q0 over targets (N, 30), frame time dt (s); the velocity bounds are the
+        limits times vscale (None: the options' `velocity_scale`)."""
+        vscale = self.opts.velocity_scale if vscale is None else vscale
         N = targets.shape[0]
         T = np.ascontiguousarray(targets, dtype=np.float64)
         q0 = np.ascontiguousarray(q0, dtype=np.float64)

@@ -204,7 +204,7 @@ def repair(stepper, T: np.ndarray, Q: np.ndarray, q_start: np.ndarray, frame_tim
     computes them once for both of its repairs). `place`: ramps placed where they miss least (`ramps`)."""
     r = stepper.robot
     lo, hi = r.limits.lower, r.limits.upper
-    step_max = r.limits.velocity * frame_time
+    step_max = r.limits.velocity * frame_time * stepper.opts.velocity_scale  # the tracker's bounds
     rng = np.random.default_rng(seed)
     N, n = Q.shape
     Q = Q.copy()

@@ -29,6 +29,7 @@ class SolverOptions:
     slack_weight: float = _S.slack_weight  # cost of the collision constraints' slack of last resort (1/m^2)
     scene: str | None = None  # a scene file (motionc.robot.scene): obstacles kept clear of, as collisions are
     posture: bool = _S.posture
+    velocity_scale: float = _S.velocity_scale  # the tracker's velocity bounds: limits x this (a runtime input)
     qpsol_options: dict = field(default_factory=dict)
     # priority levels, highest first: each a tuple of task names (TASKS); qp solves level 1 only,
     # wqp weighs level t by elbow_weight**(t - 1), hqp-* keep a strict priority between levels

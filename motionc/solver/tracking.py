@@ -83,6 +83,6 @@ def solve_clip(stepper: InterpretedStepper, targets: np.ndarray, frame_time: flo
                progress: Callable[[int], None] | None = None, clearance=None) -> IKSolution:
     """Joint positions for every frame of `targets` (N, 30); `clearance`: see `start_pose`."""
     q0, e0 = start_pose(stepper, targets[0], clearance=clearance)
-    Q = stepper.run(q0, targets, frame_time, 1.0, progress)
+    Q = stepper.run(q0, targets, frame_time, progress=progress)
     return IKSolution(q=Q, q_start=q0, start_error=e0, failed=stepper.last_failed.copy(),
                       slack=stepper.last_slack.copy())
