@@ -288,10 +288,6 @@ class Compiler:
                 "time_stretch": sm.time_stretch, "samples_over_effort_limit": sm.samples_force_over,
                 "samples_gravity_over_effort_limit": sm.samples_gravity_over,
             })
-            if sm.policy == "track" and options.velocity_scale > 1.0:
-                notes.append(f"[solver] velocity_scale {options.velocity_scale:g}: the IK moved up to that many times "
-                             "faster than the velocity limits allow at the clip's timing, which the track policy "
-                             "keeps: it follows with lag (set velocity_scale = 1 to track at the clip's timing)")
             if sm.static_overload:
                 notes.append(f"{sm.static_overload} reference sample(s) where gravity alone exceeds "
                              f"{TORQUE_SHARE:.0%} of a joint's effort limit (the share the timing plans for)")

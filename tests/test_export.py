@@ -384,17 +384,13 @@ def test_urdf_robot_exports_joints_and_says_when_mujoco_cannot_load_it(shared, t
     assert set(df.columns[8:]) == set(names) | set(locked)
     _one_line_exit_2(cli("export", str(src), "-f", "npz", "-o", str(tmp_path / "u.npz")), "MuJoCo")
     assert not (tmp_path / "u.npz").exists()
-    # compile --validate on a URDF robot is refused before the compile (it compiled, then exited 2)
-    v = tmp_path / "v.h5"
-    _one_line_exit_2(cli("compile", "mocap/ellipse.bvh", "--robot", str(ROOT / "tests" / "robots" /
-                                                                       "unitree_h1_2_urdf.toml"),
-                         "-o", str(v), "--frames", "0:30", "--validate"), "needs an MJCF model")
-    assert not v.exists()
-    d = tmp_path / "corpus"  # and so is a corpus run with --validate, before any clip
-    _one_line_exit_2(cli("compile", "mocap/ellipse.bvh", "mocap/box_lift.bvh", "--robot",
-                         str(ROOT / "tests" / "robots" / "unitree_h1_2_urdf.toml"), "-o", str(d), "--validate"),
-                     "needs an MJCF model")
-    assert not d.exists()
+    # validation imports the URDF into MuJoCo (motionc.robot.mujoco_model): the vendor's missing meshes are
+    # left out and said so, the replay runs (exit 0: all checks pass, 1: one fails; never 2 or a traceback)
+    r = cli("validate", str(src), "--no-video", "-o", str(tmp_path / "u.report"))
+    assert r.returncode in (0, 1) and "Traceback" not in r.stderr, r.stderr
+    summary = json.loads((tmp_path / "u.report" / "summary.json").read_text())
+    checks = {c["name"]: c for c in summary["checks"]}
+    assert "mesh not found" in json.dumps(summary) and checks["joint_limits"]["passed"], summary
 
 
 def test_mcap_messages_decode_with_the_official_ros2_definitions(ruina_file, tmp_path):

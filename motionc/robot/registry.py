@@ -85,7 +85,7 @@ def model_path(cfg: RobotConfig, cfg_file: Path) -> Path:
 
 
 def require_mjcf(model_file: str | Path) -> None:
-    """Validation replays the model in MuJoCo: a URDF robot is refused (before any work is done)."""
-    if Path(model_file).suffix.lower() != ".xml":
-        raise MotioncError("validation needs an MJCF model (this robot's model is URDF; convert it to "
-                           "MJCF, e.g. by loading it in MuJoCo and saving with mj_saveLastXML)", model_file)
+    """Validation replays the model in MuJoCo: an MJCF, or a URDF through MuJoCo's importer
+    (`robot.mujoco_model`); anything else is refused (before any work is done)."""
+    if Path(model_file).suffix.lower() not in (".xml", ".urdf"):
+        raise MotioncError("validation needs an MJCF (.xml) or URDF (.urdf) model", model_file)

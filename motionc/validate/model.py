@@ -1,4 +1,5 @@
-"""The MuJoCo models a trajectory is played back on, built from the robot's MJCF with `MjSpec`.
+"""The MuJoCo models a trajectory is played back on, built from the robot's MJCF (or its URDF, imported
+by MuJoCo: `motionc.robot.mujoco_model`) with `MjSpec`.
 
 - Every joint the file does not drive (the floating base, legs, waist: the robot's locked joints) is
   removed and its body welded to its parent at the pose it has in the file's locked configuration
@@ -25,6 +26,7 @@ import numpy as np
 
 from motionc.errors import MotioncError
 from motionc.robot.config import ValidationConfig
+from motionc.robot.mujoco_model import mujoco_spec
 
 ALL_BIT = 1 << 30  # the contact bit every robot collision geom of `col` carries
 
@@ -88,12 +90,13 @@ def build_models(model_file: Path, active: list[str], robot, attrs, scene=None) 
     """The validation models of `model_file` driving the joints `active` (the file's joint names)."""
     import mujoco as mj
 
-    m0 = mj.MjModel.from_xml_path(str(model_file))
+    spec, spec_notes = mujoco_spec(model_file)  # an MJCF as it is, a URDF imported (motionc.robot.mujoco_model)
+    m0 = _compile(spec, model_file)
     qlock, notes = _locked_qpos(m0, robot, attrs)
+    notes = spec_notes + notes
     d0 = mj.MjData(m0)
     d0.qpos[:] = qlock
     mj.mj_kinematics(m0, d0)
-    spec = mj.MjSpec.from_file(str(model_file))
     for k in list(spec.keys):
         spec.delete(k)
     act = set(active)
@@ -160,6 +163,10 @@ def build_models(model_file: Path, active: list[str], robot, attrs, scene=None) 
     for g in np.flatnonzero(is_col):  # the contact's margin is the check's, not the model's
         col.geom_margin[g] = 0.0
         col.geom_gap[g] = 0.0
+    urdf = model_file.suffix.lower() == ".urdf"
+    if urdf:  # a URDF states no contacts: the replay has none (`col` checks them)
+        sim.geom_contype[robot_geom], sim.geom_conaffinity[robot_geom] = 0, 0
+        notes.append("URDF model: its collision geometry is checked (self_collision), not simulated in the replay")
     models = Models(sim, col, welded, is_col, env_body, notes, excluded)
     always = always_touching(models, active, float(cfg["penetration_tolerance"]))
     if always:
@@ -170,6 +177,8 @@ def build_models(model_file: Path, active: list[str], robot, attrs, scene=None) 
         sim, col2 = _compile(spec, model_file), _compile(spec, model_file)
         for f in ("geom_contype", "geom_conaffinity", "body_contype", "body_conaffinity", "geom_margin", "geom_gap"):
             getattr(col2, f)[:] = getattr(col, f)
+        if urdf:
+            sim.geom_contype[robot_geom], sim.geom_conaffinity[robot_geom] = 0, 0
         models.sim, models.col = sim, col2
     return models
 
