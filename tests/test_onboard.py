@@ -243,3 +243,21 @@ def test_slow_arms_get_a_velocity_scale(tmp_path):
     assert cfg["solver"]["velocity_scale"] == 7.0 and cfg["limits"]["LElbow"]["velocity"] == 1.5
     assert any("7x slower" in n for n in ob.notes)
     assert load_robot(tmp_path / "s").config.solver.velocity_scale == 7.0
+
+
+def test_arms_too_short_are_out_of_scope(tmp_path):
+    """6-joint arms (the wrist's last joint fixed): found, and refused in one line naming the model, exit 2,
+    no folder made (not an error about a temporary draft config)."""
+    text = HAND.read_text()
+    for S in "LR":
+        a = text.index(f'<joint name="{S}WristPitch" type="revolute">')
+        b = text.index("</joint>", a)
+        joint = text[a:b].replace('type="revolute"', 'type="fixed"')
+        text = text[:a] + joint[:joint.index("<limit")] + text[b:]
+    six = tmp_path / "six.urdf"
+    six.write_text(text)
+    p = subprocess.run([sys.executable, "-m", "motionc.cli", "robot", "init", str(six), "-o", str(tmp_path / "s")],
+                       capture_output=True, text=True)
+    assert p.returncode == 2 and len(p.stderr.strip().splitlines()) == 1, p.stderr
+    assert f"{six}: the arms found ('LShoulderPitch' .. 'LWristRoll') have 6 revolute joints" in p.stderr, p.stderr
+    assert not (tmp_path / "s").exists()

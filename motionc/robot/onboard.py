@@ -55,6 +55,7 @@ import pinocchio as pin
 
 from motionc.errors import MotioncError
 from motionc.layout import SIDES
+from motionc.robot.config import MIN_ARM_JOINTS as NEEDED_ARM_JOINTS
 from motionc.robot.model import _load_model, commandable_range
 
 DEFAULT_VELOCITY = 10.0  # rad/s, where the model has no velocity limit (MJCF never has one)
@@ -347,6 +348,11 @@ def onboard(model_file: str | Path) -> Onboarding:
     root = _root_frame(full, model_file)
     chains = find_arms(full, q_ref, root, model_file)
     root, chains, root_notes = check_root_axes(full, q_ref, root, chains, model_file)
+    if len(chains["left"]) < NEEDED_ARM_JOINTS:
+        ch = chains["left"]
+        raise MotioncError(f"the arms found ('{full.names[ch[0]]}' .. '{full.names[ch[-1]]}') have {len(ch)} revolute "
+                           f"joints: motionc needs at least {NEEDED_ARM_JOINTS} per arm (6 for the wrist pose, 1 for "
+                           "the elbow); out of scope (docs/robots.md)", model_file)
     notes += root_notes
     arms, limits, sources, plim = {}, {}, {}, {}
     lo, hi = full.lowerPositionLimit, full.upperPositionLimit
