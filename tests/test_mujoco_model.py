@@ -66,3 +66,27 @@ def test_unreadable_model_is_one_error(tmp_path):
     with pytest.raises(MotioncError) as e:
         mujoco_spec(bad)
     assert str(bad) in str(e.value) and len(str(e.value).splitlines()) == 1
+
+
+def test_urdf_robot_without_collision_geometry_validates(tmp_path):
+    """A URDF humanoid whose every geom is gone (here: none written; Romeo: all its meshes are .dae):
+    robot init, a short compile and validate run end to end, the self-collision check says it is
+    vacuous (exit 1), no internal error."""
+    import re
+    import subprocess
+    import sys
+
+    bare = tmp_path / "bare.urdf"
+    bare.write_text(re.sub(r"<collision>.*?</collision>", "", HAND.read_text()))
+    root = Path(__file__).resolve().parent.parent
+
+    def run(*a):
+        return subprocess.run([sys.executable, "-m", "motionc.cli", *a], capture_output=True, text=True, cwd=root,
+                              timeout=600)
+    assert run("robot", "init", str(bare), "-o", str(tmp_path / "r")).returncode == 0
+    out = tmp_path / "e.h5"
+    p = run("compile", "mocap/ellipse.bvh", "--robot", str(tmp_path / "r"), "--frames", "0:20", "-o", str(out))
+    assert p.returncode == 0, p.stderr
+    p = run("validate", str(out), "--no-video", "-o", str(tmp_path / "e.report"))
+    assert p.returncode == 1 and "internal error" not in p.stderr, p.stderr
+    assert "FAIL  self_collision         vacuous" in p.stdout and "PASS  joint_limits" in p.stdout, p.stdout

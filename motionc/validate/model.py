@@ -150,7 +150,7 @@ def build_models(model_file: Path, active: list[str], robot, attrs, scene=None) 
     robot_geom = ~env_body[sim.geom_bodyid]
     is_col = robot_geom & (((sim.geom_contype | sim.geom_conaffinity) != 0)
                            | np.isin(sim.geom_group, list(groups))
-                           | np.array([n in extra or n in named for n in names]))
+                           | np.array([n in extra or n in named for n in names], dtype=bool))  # bool also with no geom
     env_bits = int(np.bitwise_or.reduce((sim.geom_contype | sim.geom_conaffinity)[~robot_geom], initial=0))
     col.geom_contype[:] = np.where(is_col, sim.geom_contype | ALL_BIT | env_bits,
                                    np.where(robot_geom, 0, sim.geom_contype))
