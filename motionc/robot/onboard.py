@@ -318,10 +318,9 @@ def render_toml(ob: Onboarding, folder: Path) -> str:
           "wrist_first = false   # the reachability pass repairs lagging wrists, with avoidance too; easing the "
           "elbows towards the wrist-only QP's costs the HQP its elbow"]
     if ob.levels or ob.velocity_scale > 1:
-        L += ["", "[solver]"]
+        L += ["", "[solver]" + (f"   # wrist position first: {ob.levels_reason}" if ob.levels else "")]
     if ob.levels:
-        L += [f"# wrist position first: {ob.levels_reason}",
-              "levels = [" + ", ".join("[" + ", ".join(json.dumps(t) for t in lv) + "]" for lv in ob.levels) + "]"]
+        L += ["levels = [" + ", ".join("[" + ", ".join(json.dumps(t) for t in lv) + "]" for lv in ob.levels) + "]"]
     if ob.velocity_scale > 1:
         L += [f"velocity_scale = {float(ob.velocity_scale)}   # an arm joint is slower than "
               f"{REFERENCE_VELOCITY:g} rad/s / 2: the IK solves the clip as if played this many times slower"]
