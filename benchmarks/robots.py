@@ -66,6 +66,9 @@ REPEATS = int(os.environ.get("MOTIONC_BENCH_REPEATS", "1"))
 def _extra_models() -> dict[str, Path]:
     """`MOTIONC_EXTRA_ROBOTS`: comma-separated NAME=MODEL pairs (a missing model file stops the run)."""
     out = {}
+    if not os.environ.get("MOTIONC_EXTRA_ROBOTS", "").strip():
+        print("note: MOTIONC_EXTRA_ROBOTS not set: no robots beyond ../shared and Ruina (docs/benchmarks.md, "
+              "\"Unseen humanoids\")", file=sys.stderr)
     for item in filter(None, (w.strip() for w in os.environ.get("MOTIONC_EXTRA_ROBOTS", "").split(","))):
         name, sep, path = item.partition("=")
         if not sep or not Path(path).is_file():
