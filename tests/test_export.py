@@ -368,9 +368,11 @@ def test_pictures_without_skeleton_or_robot_lack_them(ruina_file, h1_file):
 
 
 def test_urdf_robot_exports_joints_and_says_when_mujoco_cannot_load_it(shared, tmp_path):
-    """A URDF model: joints and root from Pinocchio; formats with bodies need MuJoCo to load the URDF
-    (H1-2's vendor URDF names mesh files that are not shipped): one line, exit 2, no file."""
+    """A URDF model: joints and root from Pinocchio; formats with bodies from MuJoCo's import of the URDF
+    (H1-2's vendor URDF names mesh files that are not shipped: left out, they move no body); validation
+    runs on it too."""
     import pandas as pd  # test extra: a missing consumer library fails, it does not skip
+    import pinocchio as pin
     src = tmp_path / "u.h5"
     r = cli("compile", "mocap/ellipse.bvh", "--robot", str(ROOT / "tests" / "robots" / "unitree_h1_2_urdf.toml"),
             "-o", str(src), "--frames", "0:30", "--export", "csv")
@@ -382,8 +384,25 @@ def test_urdf_robot_exports_joints_and_says_when_mujoco_cannot_load_it(shared, t
     for k, n in enumerate(names):
         assert np.abs(df[n].to_numpy() - q[:, k]).max() <= TOL
     assert set(df.columns[8:]) == set(names) | set(locked)
-    _one_line_exit_2(cli("export", str(src), "-f", "npz", "-o", str(tmp_path / "u.npz")), "MuJoCo")
-    assert not (tmp_path / "u.npz").exists()
+    # formats with bodies: MuJoCo imports the URDF (motionc.robot.mujoco_model; the vendor's missing meshes
+    # move no body); the bodies' poses agree with Pinocchio's FK of the file's q (distances: frame-free)
+    r = cli("export", str(src), "-f", "npz", "-o", str(tmp_path / "u.npz"))
+    assert r.returncode == 0, r.stderr
+    z = np.load(tmp_path / "u.npz")
+    bodies = [str(b) for b in z["body_names"]]
+    with h5py.File(src) as f:
+        q_full = np.array(json.loads(f.attrs["locked_q_full"]))
+        model = pin.buildModelFromUrdf(f.attrs["model_file"])
+    data = model.createData()
+    for k in (0, len(q) - 1):
+        qk = q_full.copy()
+        qk[[model.joints[model.getJointId(n)].idx_q for n in names]] = q[k]
+        pin.framesForwardKinematics(model, data, qk)
+        for a, b in (("pelvis", "left_wrist_yaw_link"), ("left_shoulder_pitch_link", "right_wrist_yaw_link")):
+            pa, pb = (data.oMf[model.getFrameId(x)].translation for x in (a, b))
+            d_pin = np.linalg.norm(pa - pb)
+            d_mj = np.linalg.norm(z["body_pos_w"][k, bodies.index(a)] - z["body_pos_w"][k, bodies.index(b)])
+            assert abs(d_pin - d_mj) < 1e-6, (k, a, b, d_pin, d_mj)
     # validation imports the URDF into MuJoCo (motionc.robot.mujoco_model): the vendor's missing meshes are
     # left out and said so, the replay runs (exit 0: all checks pass, 1: one fails; never 2 or a traceback)
     r = cli("validate", str(src), "--no-video", "-o", str(tmp_path / "u.report"))

@@ -73,12 +73,14 @@ def _pinocchio(model_file: Path):
 
 
 def mujoco_model(model_file: Path):
-    import mujoco
+    """The model in MuJoCo: an MJCF, or a URDF imported (`robot.mujoco_model`: links kept as bodies)."""
+    from motionc.robot.mujoco_model import mujoco_spec
 
     if not model_file.is_file():
         raise MotioncError("robot model file not found", model_file)
+    spec, _ = mujoco_spec(model_file)  # geoms it had to leave out do not move any body
     try:
-        return mujoco.MjModel.from_xml_path(str(model_file))
+        return spec.compile()
     except Exception as exc:  # mujoco raises ValueError with a multi-line message
         msg = (str(exc).strip().splitlines() or [type(exc).__name__])[0]
         raise MotioncError(f"MuJoCo cannot load the model: {msg}", model_file) from None
