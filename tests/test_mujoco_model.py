@@ -6,7 +6,6 @@ from __future__ import annotations
 import struct
 from pathlib import Path
 
-import mujoco
 import pytest
 
 from motionc.errors import MotioncError
@@ -45,6 +44,8 @@ def _package(tmp_path: Path) -> Path:
 
 
 def test_urdf_meshes_and_massless_links(tmp_path):
+    import mujoco  # here, not at collection: test_export sets MUJOCO_GL before mujoco's first import
+
     urdf = _package(tmp_path)
     assert resolve_mesh("package://my_robot/meshes/torso.stl", urdf) == urdf.parent.parent / "meshes" / "torso.stl"
     assert resolve_mesh("package://other/meshes/torso.stl", urdf) is None
