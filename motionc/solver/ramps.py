@@ -56,7 +56,8 @@ def ramps(stepper, T: np.ndarray, raw: tuple, rounds: int, frame_time: float, to
     frames that miss their targets are unreachable."""
     Q, repaired, unreachable, blocked = (x.copy() for x in raw)
     r = stepper.robot
-    Q, ramped = spread_jumps(Q, r.limits.velocity * frame_time, [r.arm_indices(s) for s in SIDES],
+    step_max = r.limits.velocity * frame_time * stepper.opts.velocity_scale  # the tracker's bounds, as the repair's
+    Q, ramped = spread_jumps(Q, step_max, [r.arm_indices(s) for s in SIDES],
                              ramp_miss(stepper, T, clearance) if place else None, tol)
     if ramped.any():  # ramp frames miss their targets
         repaired |= ramped
