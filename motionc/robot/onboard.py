@@ -1,6 +1,7 @@
 """`motionc robot init MODEL -o FOLDER`: write a `robot.toml` for an MJCF or URDF humanoid.
 
-Every choice comes from the model's topology and geometry; names only break ties:
+Every choice comes from the model's topology and geometry; names only break ties (the arm chains,
+the root frame's check and the elbow: `robot/arm_chains.py`):
 - arms: the two mirrored serial chains of 1-DOF revolute joints that branch from one body (the
   torso) and end at a tip (a joint with no revolute child, or where a hand's fingers branch). Of the
   candidate pairs (legs are mirrored chains too), the one whose chains start above the root frame
@@ -14,6 +15,11 @@ Every choice comes from the model's topology and geometry; names only break ties
 - limits: position limits from the model; velocity (URDF `velocity`) and effort (URDF `effort`,
   MJCF `actuatorfrcrange` or an actuator's `forcerange` x gear) where the model has them, else
   `DEFAULT_VELOCITY`; acceleration and jerk are always `DEFAULT_ACCELERATION` / `DEFAULT_JERK`.
+- `[solver] velocity_scale`: where an arm joint is slower than `REFERENCE_VELOCITY` / 2, the IK's
+  velocity bounds are its limits times ceil(REFERENCE_VELOCITY / the slowest limit): bounded by the
+  real limits at the clip's own timing, such an arm lags the operator and misses targets it can
+  reach (Talos, 1.76 rad/s wrists), while the smoothing's time-scale policy slows the trajectory
+  until the limits hold anyway.
 - calibration: arms hanging, palms to the thighs, by optimisation inside the limits (IPOPT via
   CasADi): upper arm straight down, forearm `CAL_ELBOW_BEND` forward of down (so the elbow flexes
   forward, as it does with the palm facing the thigh), wrist joints as near their zero as allowed
@@ -50,28 +56,18 @@ import pinocchio as pin
 
 from motionc.errors import MotioncError
 from motionc.layout import SIDES
+from motionc.robot.arm_chains import _body_frame, _elbow_index, _root_frame, check_root_axes, find_arms
+from motionc.robot.arm_chains import words as words  # re-exported: the name rules live there
+from motionc.robot.config import MIN_ARM_JOINTS as NEEDED_ARM_JOINTS
 from motionc.robot.model import _load_model, commandable_range
 
 DEFAULT_VELOCITY = 10.0  # rad/s, where the model has no velocity limit (MJCF never has one)
 DEFAULT_ACCELERATION = 100.0  # rad/s^2
 DEFAULT_JERK = 5000.0  # rad/s^3
 CAL_ELBOW_BEND = math.radians(10.0)  # forearm forward of straight down in the calibration pose
-MIN_ARM_JOINTS = 4
 SHORT_WRIST_RANGE = 1.2  # rad (upper - lower) of a joint after the elbow: below it, position first
+REFERENCE_VELOCITY = 10.0  # rad/s: arms this fast follow the shared clips at their own timing (H1-2: 9-31)
 POSITION_FIRST = [["wrist_position"], ["wrist_orientation", "elbow_position"]]
-
-ARM_WORDS = {"arm", "shoulder", "elbow", "wrist", "hand", "forearm", "upperarm", "humerus", "palm", "sho", "elb"}
-LEG_WORDS = {"leg", "hip", "knee", "ankle", "foot", "toe", "thigh", "shin", "calf", "wheel", "femur", "tibia"}
-FINGER_WORDS = {"finger", "thumb", "index", "middle", "ring", "pinky", "little", "gripper", "grip", "claw"}
-PELVIS_WORDS = {"pelvis", "pelvic", "hips"}
-LEFT_WORDS, RIGHT_WORDS = {"left", "l", "lft"}, {"right", "r", "rgt", "rt"}
-
-
-def words(name: str) -> set[str]:
-    """Lower-case words of a name: split at non-letters and camelCase humps ('LArm_2' -> l, arm)."""
-    parts = re.findall(r"[A-Z]+(?![a-z])|[A-Z]?[a-z]+", name)
-    return {p.lower() for p in parts}
-
 
 @dataclass
 class ArmChoice:
@@ -98,6 +94,7 @@ class Onboarding:
     calibration_residual: dict[str, float] = field(default_factory=dict)  # side -> rad
     levels: list[list[str]] | None = None  # [solver] levels, None: the paper's default
     levels_reason: str = ""
+    velocity_scale: int = 1  # [solver] velocity_scale: the IK's velocity bounds, limits x this
     notes: list[str] = field(default_factory=list)
     collision: object = None  # robot.collision_pairs.PairChoice (MJCF), None: no self-collision pairs
 
@@ -131,10 +128,11 @@ def _mujoco_facts(model_file: Path) -> tuple[dict, dict]:
     return ref, effort
 
 
-def _reference_q(full: pin.Model, model_file: Path) -> tuple[np.ndarray, dict, list[str]]:
-    """Full-model configuration to lock joints at, the efforts found, notes."""
+def _reference_q(full: pin.Model, model_file: Path) -> tuple[np.ndarray, dict, dict]:
+    """Full-model configuration to lock joints at, the efforts found, the joints clipped into their
+    limits (name -> value)."""
     q = pin.neutral(full)
-    notes: list[str] = []
+    clipped: dict[str, float] = {}
     effort: dict[str, float] = {}
     if model_file.suffix.lower() == ".xml":
         ref, effort = _mujoco_facts(model_file)
@@ -164,120 +162,8 @@ def _reference_q(full: pin.Model, model_file: Path) -> tuple[np.ndarray, dict, l
         k = jm.idx_q
         if np.isfinite(lo[k]) and np.isfinite(hi[k]) and not lo[k] <= q[k] <= hi[k]:
             q[k] = min(max(q[k], lo[k]), hi[k])
-            notes.append(f"locked joint '{full.names[i]}': its reference value is outside its limits; "
-                         f"locked at {q[k]:.4g}")
-    return q, effort, notes
-
-
-def _revolute(full: pin.Model, i: int) -> bool:
-    jm = full.joints[i]
-    return jm.nq == 1 and jm.nv == 1 and ("JointModelR" in jm.shortname() and "Unbounded" not in jm.shortname())
-
-
-def _body_frame(full: pin.Model, joint: int) -> str:
-    """The body a joint moves (its first BODY frame)."""
-    for f in full.frames:
-        if f.parentJoint == joint and f.type == pin.FrameType.BODY:
-            return f.name
-    raise MotioncError(f"joint '{full.names[joint]}' moves no body", None)
-
-
-def _path(full: pin.Model, j: int) -> list[int]:
-    out = []
-    while j > 0:
-        out.append(j)
-        j = full.parents[j]
-    return out[::-1]
-
-
-def _tips(full: pin.Model) -> list[int]:
-    """Revolute joints where a serial revolute chain ends: no revolute child that is not a finger,
-    or several (a hand's fingers branch there)."""
-    kids: dict[int, list[int]] = {i: [] for i in range(full.njoints)}
-    for i in range(1, full.njoints):
-        kids[full.parents[i]].append(i)
-    tips = []
-    for i in range(1, full.njoints):
-        if not _revolute(full, i) or words(full.names[i]) & FINGER_WORDS:
-            continue
-        rk = [k for k in kids[i] if _revolute(full, k) and not words(full.names[k]) & FINGER_WORDS]
-        if len(rk) != 1:
-            tips.append(i)
-    return tips
-
-
-def _root_frame(full: pin.Model, model_file: Path) -> str:
-    bodies = [f for f in full.frames if f.type == pin.FrameType.BODY and f.name not in ("universe", "world")]
-    for f in bodies:
-        if words(f.name) & PELVIS_WORDS:
-            return f.name
-    for f in bodies:  # the body of the root joint (a free joint), or a fixed base's root link
-        if f.parentJoint == 0 or full.parents[f.parentJoint] == 0 and not _revolute(full, f.parentJoint):
-            return f.name
-    raise MotioncError("cannot find the root (pelvis) body: no body named like a pelvis, and none hangs from the "
-                       "world by a free or fixed joint (a humanoid model with two arms is needed)", model_file)
-
-
-def find_arms(full: pin.Model, q: np.ndarray, root_frame: str, source: Path) -> dict[str, list[int]]:
-    """Joint ids of the left and right arm chains (see the module docstring)."""
-    data = full.createData()
-    pin.framesForwardKinematics(full, data, q)
-    oMr = data.oMf[full.getFrameId(root_frame)]
-
-    def pos(j):  # joint origin in the root frame
-        return oMr.actInv(data.oMi[j]).translation
-
-    tips = _tips(full)
-    best, best_score = None, -np.inf
-    for ia, a in enumerate(tips):
-        for b in tips[ia + 1:]:
-            pa, pb = _path(full, a), _path(full, b)
-            k = 0
-            while k < min(len(pa), len(pb)) and pa[k] == pb[k]:
-                k += 1
-            ca, cb = pa[k:], pb[k:]
-            if len(ca) != len(cb) or len(ca) < MIN_ARM_JOINTS:
-                continue
-            if not all(_revolute(full, j) for j in ca + cb):
-                continue
-            sa, sb = pos(ca[0]), pos(cb[0])
-            if abs(sa[1] + sb[1]) > 0.02 + 0.1 * abs(sa[1] - sb[1]) or abs(sa[1] - sb[1]) < 0.02:
-                continue  # not mirrored about the root's x-z plane
-            names = [w for j in ca + cb for w in words(full.names[j])]
-            score = (2.0 * sum(w in ARM_WORDS for w in names) - 4.0 * sum(w in LEG_WORDS for w in names)) / len(names)
-            score += 2.0 if min(sa[2], sb[2]) > 0.0 else -2.0  # arms start above the pelvis, legs below
-            score += 0.5 if len(ca) == 7 else 0.0
-            if score > best_score:
-                best, best_score = (ca, cb), score
-    if best is None:
-        raise MotioncError("found no two mirrored serial chains of >= 4 revolute joints (arms); "
-                           "write [arms.left] and [arms.right] in robot.toml by hand (docs/robots.md)", source)
-    ca, cb = best
-    if best_score < 0:
-        raise MotioncError(f"the best pair of mirrored chains ('{full.names[ca[-1]]}', '{full.names[cb[-1]]}') "
-                           "does not look like arms; write [arms.left] and [arms.right] by hand", source)
-    return {"left": ca, "right": cb} if pos(ca[0])[1] > pos(cb[0])[1] else {"left": cb, "right": ca}
-
-
-def _elbow_index(full: pin.Model, chain: list[int], q_ref: np.ndarray, seed: int = 0) -> int:
-    """The chain joint with the largest mean |d(shoulder-wrist distance)/dq| over samples in the limits."""
-    rng = np.random.default_rng(seed)
-    data = full.createData()
-    lo, hi = full.lowerPositionLimit, full.upperPositionLimit
-    idx = [full.joints[j].idx_q for j in chain]
-    sens = np.zeros(len(chain))
-    for _ in range(24):
-        q = q_ref.copy()
-        q[idx] = rng.uniform(lo[idx], hi[idx])
-        for i, k in enumerate(idx):
-            r = []
-            for d in (-1e-4, 1e-4):
-                qq = q.copy()
-                qq[k] += d
-                pin.forwardKinematics(full, data, qq)
-                r.append(np.linalg.norm(data.oMi[chain[-1]].translation - data.oMi[chain[0]].translation))
-            sens[i] += abs(r[1] - r[0]) / 2e-4
-    return int(np.argmax(sens))
+            clipped[full.names[i]] = float(q[k])
+    return q, effort, clipped
 
 
 # ---------------------------------------------------------------------------------- the choice
@@ -285,9 +171,17 @@ def onboard(model_file: str | Path) -> Onboarding:
     """Everything robot.toml needs for `model_file`, except the calibration (see `calibrate`)."""
     model_file = Path(model_file).resolve()
     full = _load_model(model_file)
-    q_ref, effort, notes = _reference_q(full, model_file)
+    q_ref, effort, clipped = _reference_q(full, model_file)
+    notes: list[str] = []
     root = _root_frame(full, model_file)
     chains = find_arms(full, q_ref, root, model_file)
+    root, chains, root_notes = check_root_axes(full, q_ref, root, chains, model_file)
+    if len(chains["left"]) < NEEDED_ARM_JOINTS:
+        ch = chains["left"]
+        raise MotioncError(f"the arms found ('{full.names[ch[0]]}' .. '{full.names[ch[-1]]}') have {len(ch)} revolute "
+                           f"joints: motionc needs at least {NEEDED_ARM_JOINTS} per arm (6 for the wrist pose, 1 for "
+                           "the elbow); out of scope (docs/robots.md)", model_file)
+    notes += root_notes
     arms, limits, sources, plim = {}, {}, {}, {}
     lo, hi = full.lowerPositionLimit, full.upperPositionLimit
     for s in SIDES:
@@ -319,6 +213,8 @@ def onboard(model_file: str | Path) -> Onboarding:
         notes.append("position limits narrowed to the position servos' ctrlrange (what they can be commanded "
                      "to): " + ", ".join(narrowed))
     active = {n for s in SIDES for n in arms[s].joints}
+    notes += [f"locked joint '{j}': its reference value is outside its limits; locked at {v:.4g}"
+              for j, v in clipped.items() if j not in active]  # an arm joint's value is the calibration's
     locked = {}
     for i in range(1, full.njoints):
         jm = full.joints[i]
@@ -326,6 +222,12 @@ def onboard(model_file: str | Path) -> Onboarding:
             locked[full.names[i]] = [float(x) for x in q_ref[jm.idx_q:jm.idx_q + jm.nq]]
     name = re.sub(r"[^A-Za-z0-9_]+", "_", model_file.stem).strip("_") or "robot"
     ob = Onboarding(model_file, name, root, arms, locked, limits, sources, plim, notes=notes)
+    slowest = min((lim["velocity"], j) for j, lim in limits.items())
+    if REFERENCE_VELOCITY / slowest[0] >= 2.0:
+        ob.velocity_scale = math.ceil(REFERENCE_VELOCITY / slowest[0])
+        ob.notes.append(f"'{slowest[1]}' moves at most {slowest[0]:g} rad/s: the IK solves the clip as if played "
+                        f"{ob.velocity_scale}x slower ([solver] velocity_scale; the smoothing's time-scale policy "
+                        "then slows the trajectory until the limits hold)")
     wrist = [(plim[j][1] - plim[j][0], j) for s in SIDES for j in arms[s].joints[arms[s].elbow_index + 1:]]
     if wrist and min(wrist)[0] < SHORT_WRIST_RANGE:
         ob.levels = POSITION_FIRST
@@ -415,9 +317,13 @@ def render_toml(ob: Onboarding, folder: Path) -> str:
           "at the wrist position gives way to the position",
           "wrist_first = false   # the reachability pass repairs lagging wrists, with avoidance too; easing the "
           "elbows towards the wrist-only QP's costs the HQP its elbow"]
+    if ob.levels or ob.velocity_scale > 1:
+        L += ["", "[solver]" + (f"   # wrist position first: {ob.levels_reason}" if ob.levels else "")]
     if ob.levels:
-        L += ["", f"[solver]   # wrist position first: {ob.levels_reason}",
-              "levels = [" + ", ".join("[" + ", ".join(json.dumps(t) for t in lv) + "]" for lv in ob.levels) + "]"]
+        L += ["levels = [" + ", ".join("[" + ", ".join(json.dumps(t) for t in lv) + "]" for lv in ob.levels) + "]"]
+    if ob.velocity_scale > 1:
+        L += [f"velocity_scale = {float(ob.velocity_scale)}   # an arm joint is slower than "
+              f"{REFERENCE_VELOCITY:g} rad/s / 2: the IK solves the clip as if played this many times slower"]
     L += ["", "[limits.default]   # documented defaults (docs/robots.md); per joint below",
           f"velocity = {DEFAULT_VELOCITY}", f"acceleration = {DEFAULT_ACCELERATION}", f"jerk = {DEFAULT_JERK}"]
     for j, lim in ob.limits.items():
