@@ -86,3 +86,41 @@ def test_projection_runs_with_hierarchical_solvers_and_a_pose_level_only(ruina):
     st = Compiler(ruina, SolverOptions.from_robot(ruina, solver="hqp-original"), "interpreted").position_first()
     assert st is not None and st.opts.solver == "hqp-nullspace"
     assert st.opts.levels == (("wrist_position",), ("wrist_orientation", "elbow_position"))
+
+
+def test_projection_takes_the_position_first_branch_search_where_the_tracker_sticks(ruina):
+    """`project`'s position-first motion: the tracker alone follows one branch and, from the
+    calibration pose, misses wrist positions that configurations inside the limits reach (targets:
+    the poses of 3 random configurations, 40 frames each, with random orientations no configuration
+    reaches there); repaired by the global IK (`global_ik.repair_lower` on position errors) it reaches
+    far more of them, inside the limits, and only frames it reaches get a projected orientation."""
+    from motionc.metrics import achieved_poses
+    from motionc.retarget import RobotTargets
+    from motionc.robot import SIDES
+    from motionc.solver.backends import stepper
+    from motionc.solver.options import SolverOptions
+    from motionc.solver.reach_orientation import project
+
+    opts = SolverOptions.from_robot(ruina, collision=False)
+    st_pos = stepper(ruina, dataclasses.replace(opts, solver="hqp-nullspace", levels=position_first(opts.levels)))
+    rng = np.random.default_rng(3)
+    lo, hi = ruina.limits.lower, ruina.limits.upper
+    N = 120
+    ach = achieved_poses(st_pos, np.repeat(rng.uniform(lo, hi, (3, ruina.nq)), 40, axis=0))
+    no = np.zeros(N, dtype=bool)
+    tg = RobotTargets({s: ach[f"{s}_wrist_pos"] for s in SIDES}, {s: so3.exp(rng.normal(size=(N, 3))) for s in SIDES},
+                      {s: ach[f"{s}_elbow_pos"] for s in SIDES}, no, no, no)
+    lagging = {f"{s}_wrist_pos": np.zeros((N, 3)) for s in SIDES}  # the compile's wrists: off everywhere
+    tol = ruina.config.retarget.reach_tol
+    reached = {}
+    for g in (False, True):
+        out, projected, Qp, _ = project(st_pos, tg, ruina.q_calibration, lagging, 1 / 60, tol, global_=g)
+        r = achieved_poses(st_pos, Qp)
+        e = {s: np.linalg.norm(r[f"{s}_wrist_pos"] - tg.wrist_pos[s], axis=1) for s in SIDES}
+        reached[g] = int(np.sum(np.maximum(*e.values()) <= tol))
+        assert np.all((Qp >= lo - 1e-9) & (Qp <= hi + 1e-9))
+        assert np.all(projected <= np.any([e[s] <= tol for s in SIDES], axis=0))  # projected: a side reached
+        for s in SIDES:  # a reached side's orientation target is the one reached
+            k = e[s] <= tol
+            assert np.allclose(so3.angle_between(out.wrist_rot[s][k], r[f"{s}_wrist_rot"][k]), 0.0, atol=1e-6)
+    assert reached[True] >= reached[False] + N // 5, reached  # measured: 90 against 53 of 120

@@ -10,15 +10,17 @@ wrist inside the sampled reachable volume). This pass, run after the first track
    (m) from its position target;
 2. the reachable orientation: the clip tracked once more with the wrist position first and the
    orientation below it, with the elbow (`position_first`; hqp-nullspace, the same
-   collision rows), from the same start - a continuous motion inside the limits whose orientation
-   is the nearest this tracker reaches with the wrist on its position target;
+   collision rows), from the same start, and repaired as the compile's (`global_ik.repair_lower`,
+   position errors: the branch search where this tracker lags too) - a continuous motion inside the
+   limits whose orientation is the nearest found with the wrist on its position target;
 3. where that tracking reaches the position (within `tol`) on a lagging side, the orientation
    target is replaced by the one it reached, blended in and out along the geodesic over `RAMP`
    frames (no step in the targets), and the frame counted as projected (`project`);
 4. the reachability pass again on those targets, from the position-first configurations where
    the targets changed (or, a second try, on the projected frames only); the result whose wrists
    end nearest their position targets is kept, if nearer than after the first pass (distances
-   summed over the clip, `position_miss`; `reproject`).
+   summed over the clip, `position_miss`; `reproject`). Steps 2-4 run twice: with the
+   position-first tracker alone and with it repaired globally (step 2); the nearest of the four is kept.
 Without unreachable frames nothing runs; compiles with the single-QP solvers (qp, wqp: the paper's
 baselines) never run it (`Compiler.position_first`). The orientation the operator's hand asked for (eq. 4)
 is what the targets were before; `/ik/status` flags projected frames as repaired (2).
@@ -74,9 +76,13 @@ def slerp_towards(Ra: np.ndarray, Rb: np.ndarray, w: np.ndarray) -> np.ndarray:
 
 
 def project(st_pos: InterpretedStepper, targets: RobotTargets, q_start: np.ndarray, achieved: dict,
-            frame_time: float, tol: float, ramp: int = RAMP) -> tuple[RobotTargets, np.ndarray, np.ndarray, np.ndarray]:
+            frame_time: float, tol: float, ramp: int = RAMP, global_: bool = True, clearance=None
+            ) -> tuple[RobotTargets, np.ndarray, np.ndarray, np.ndarray]:
     """Steps 1-3 of the module docstring. `st_pos`: a stepper whose levels are `position_first` of
     the compile's; `achieved`: the poses the compile reached against `targets` (metrics.achieved_poses).
+    `global_`: the position-first tracking repaired by `global_ik.repair_lower` (its wrist errors are
+    position errors; `clearance` as there) before its orientations are taken: the tracker alone follows
+    one branch and can miss positions another reaches (simple_humanoid cmu_iclone_006_15: 75 frames).
     Returns the targets, the (N,) mask of frames whose orientation target was projected, the (N, n)
     configurations of the position-first tracking and the (N,) mask of frames whose targets changed."""
     N = len(targets.clamped)
@@ -85,7 +91,10 @@ def project(st_pos: InterpretedStepper, targets: RobotTargets, q_start: np.ndarr
     changed = np.zeros(N, dtype=bool)
     if not any(m.any() for m in lag.values()):
         return targets, projected, None, changed
-    Qp = st_pos.run(q_start, targets.packed(), frame_time)
+    T = targets.packed()
+    Qp = st_pos.run(q_start, T, frame_time)
+    if global_:  # the position-first tracker can stick on a branch as the compile's did: repaired globally
+        Qp = global_ik.repair_lower(st_pos, T, Qp, q_start, frame_time, tol, clearance=clearance).q
     reach = achieved_poses(st_pos, Qp)
     wr = {s: targets.wrist_rot[s].copy() for s in SIDES}
     for s in SIDES:
@@ -116,17 +125,19 @@ def reproject(st: InterpretedStepper, st_pos: InterpretedStepper, before: Tracke
     if not rep.unreachable.any():
         return after, rep, none
     ach = achieved_poses(st, rep.q)
-    targets, projected, Qp, changed = project(st_pos, before.targets, before.solution.q_start, ach, frame_time, tol)
-    if not projected.any():
-        return after, rep, none
-    best = (position_miss(st, rep.q, before.targets), after, rep)
-    for start in (changed, projected):  # two starts: the position-first configurations on every frame whose
-        Q = rep.q.copy()                # targets changed, or on the projected frames only
-        Q[start] = Qp[start]
-        ach = achieved_poses(st, Q)
-        mid = Tracked(targets, replace(before.solution, q=Q), ach, tracking_errors(ach, targets))
-        tr2, rep2 = global_ik.reachability(st, mid, frame_time, tol, elbow_for, clearance)
-        miss = position_miss(st, rep2.q, before.targets)
-        if miss < best[0]:
-            best = (miss, tr2, replace(rep2, repaired=rep.repaired | rep2.repaired))
-    return (best[1], best[2], projected) if best[2] is not rep else (after, rep, none)
+    best = (position_miss(st, rep.q, before.targets), after, rep, none)
+    for global_ in (False, True):  # the position-first tracker alone, and repaired globally: either can end nearer
+        targets, projected, Qp, changed = project(st_pos, before.targets, before.solution.q_start, ach, frame_time,
+                                                  tol, global_=global_, clearance=clearance)
+        if not projected.any():
+            continue
+        for start in (changed, projected):  # two starts: the position-first configurations on every frame whose
+            Q = rep.q.copy()                # targets changed, or on the projected frames only
+            Q[start] = Qp[start]
+            ach2 = achieved_poses(st, Q)
+            mid = Tracked(targets, replace(before.solution, q=Q), ach2, tracking_errors(ach2, targets))
+            tr2, rep2 = global_ik.reachability(st, mid, frame_time, tol, elbow_for, clearance)
+            miss = position_miss(st, rep2.q, before.targets)
+            if miss < best[0]:
+                best = (miss, tr2, replace(rep2, repaired=rep.repaired | rep2.repaired), projected)
+    return best[1], best[2], best[3]
