@@ -76,13 +76,14 @@ def slerp_towards(Ra: np.ndarray, Rb: np.ndarray, w: np.ndarray) -> np.ndarray:
 
 
 def project(st_pos: InterpretedStepper, targets: RobotTargets, q_start: np.ndarray, achieved: dict,
-            frame_time: float, tol: float, ramp: int = RAMP, global_: bool = True, clearance=None
-            ) -> tuple[RobotTargets, np.ndarray, np.ndarray, np.ndarray]:
+            frame_time: float, tol: float, ramp: int = RAMP, global_: bool = True, clearance=None,
+            tracked: np.ndarray | None = None) -> tuple[RobotTargets, np.ndarray, np.ndarray, np.ndarray]:
     """Steps 1-3 of the module docstring. `st_pos`: a stepper whose levels are `position_first` of
     the compile's; `achieved`: the poses the compile reached against `targets` (metrics.achieved_poses).
     `global_`: the position-first tracking repaired by `global_ik.repair_lower` (its wrist errors are
     position errors; `clearance` as there) before its orientations are taken: the tracker alone follows
     one branch and can miss positions another reaches (simple_humanoid cmu_iclone_006_15: 75 frames).
+    `tracked`: the position-first tracking from `q_start` where the caller already has it (N, n).
     Returns the targets, the (N,) mask of frames whose orientation target was projected, the (N, n)
     configurations of the position-first tracking and the (N,) mask of frames whose targets changed."""
     N = len(targets.clamped)
@@ -92,7 +93,7 @@ def project(st_pos: InterpretedStepper, targets: RobotTargets, q_start: np.ndarr
     if not any(m.any() for m in lag.values()):
         return targets, projected, None, changed
     T = targets.packed()
-    Qp = st_pos.run(q_start, T, frame_time)
+    Qp = st_pos.run(q_start, T, frame_time) if tracked is None else tracked
     if global_:  # the position-first tracker can stick on a branch as the compile's did: repaired globally
         Qp = global_ik.repair_lower(st_pos, T, Qp, q_start, frame_time, tol, clearance=clearance).q
     reach = achieved_poses(st_pos, Qp)
@@ -126,9 +127,13 @@ def reproject(st: InterpretedStepper, st_pos: InterpretedStepper, before: Tracke
         return after, rep, none
     ach = achieved_poses(st, rep.q)
     best = (position_miss(st, rep.q, before.targets), after, rep, none)
+    tracked = None
     for global_ in (False, True):  # the position-first tracker alone, and repaired globally: either can end nearer
         targets, projected, Qp, changed = project(st_pos, before.targets, before.solution.q_start, ach, frame_time,
-                                                  tol, global_=global_, clearance=clearance)
+                                                  tol, global_=global_, clearance=clearance, tracked=tracked)
+        if global_ and tracked is not None and np.array_equal(Qp, tracked):
+            continue  # the repair changed nothing: the same candidates as the tracker's, already tried
+        tracked = Qp
         if not projected.any():
             continue
         for start in (changed, projected):  # two starts: the position-first configurations on every frame whose
